@@ -1,0 +1,371 @@
+"""One interaction run in the simulated cell, through the real chain:
+
+rendered RGB-D frame → zero-shot segmentation → Γ (base frame) → per-frame pointing target →
+target locked at the approval word → intent fusion → plan → swept-volume cross-check (re-plan on
+failure) → execution on the simulated UR5 → success judged from the simulator's state.
+
+The simulator's ground truth (object identities, masks) is read only to choose what the operator
+intends and to score the run; no stage of the chain sees it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import NvpHriError, PlanRejected
+from ..intent import IntentFuser
+from ..language.grammar import Utterance
+from ..perception.frame import RGBDFrame
+from ..perception.scene_builder import build_scene
+from ..perception.scoring import score_segmentation
+from ..perception.segmentation import build_segmenter
+from ..planning import Grasp, Move, PlanRequest, build_planner, plan_and_check
+from ..posture.pointing import TargetTracker
+from ..robots.sim import SimRobot
+from ..safety.crosscheck import CrossCheckConfig
+from ..scene import Scene, SceneObject
+from ..sim.cell import CellConfig, SimCell
+from ..sim.operator import OperatorConfig, SimulatedOperator
+from .scenarios import Scenario
+
+CAMERA_FPS = 30.0
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    cell: CellConfig = field(default_factory=CellConfig)
+    operator: OperatorConfig = field(default_factory=OperatorConfig)
+    segmenter: str = "geometric"
+    planner: str = "grammar"
+    max_attempts: int = 4
+
+
+@dataclass
+class RunRecord:
+    scenario: str
+    seed: int
+    success: bool = False
+    failure: str | None = None
+    targets: list = field(default_factory=list)  # per locked slot: chosen vs intended Γ index
+    attempts: list = field(default_factory=list)  # per intent: [{"ok", "collisions", "problems"}...]
+    executions: list = field(default_factory=list)
+    criteria: list = field(default_factory=list)
+    prompts: list = field(default_factory=list)
+    latency_ms: dict = field(default_factory=dict)
+    perception: dict = field(default_factory=dict)
+    images: list = field(default_factory=list)
+
+    @property
+    def target_correct(self) -> bool:
+        return all(t["correct"] for t in self.targets)
+
+    def to_dict(self) -> dict:
+        return {"scenario": self.scenario, "seed": self.seed, "success": self.success, "failure": self.failure,
+                "targets": self.targets, "target_correct": self.target_correct, "plan_attempts": self.attempts,
+                "executions": self.executions, "criteria": self.criteria, "prompts": self.prompts,
+                "latency_ms": self.latency_ms, "perception": self.perception, "images": self.images}
+
+
+def _ms(seconds: float) -> float:
+    return round(seconds * 1000.0, 3)
+
+
+class DemoSession:
+    """Runs scenarios in a fresh simulated cell per run (the seed fixes layout, noise and operator)."""
+
+    def __init__(self, config: DemoConfig | None = None, out_dir: str | Path | None = None):
+        self.config = config or DemoConfig()
+        self.out_dir = Path(out_dir) if out_dir else None
+        self.segmenter = build_segmenter(self.config.segmenter)
+        self.planner = build_planner(self.config.planner)
+        self.check = CrossCheckConfig(home_tcp=self.config.cell.home_tcp)
+
+    # -- helpers ----------------------------------------------------------------------------------
+    def _roles(self, scenario: Scenario, cell: SimCell, rng: np.random.Generator) -> dict:
+        chosen: dict = {}
+        opening = cell.config.gripper_max_opening
+        for role, kind in scenario.roles.items():
+            if kind == "unknown":
+                pool = [o for o in cell.objects if o.kind == "unknown"
+                        and min((cell.aabb(o.body)[1] - cell.aabb(o.body)[0])[:2]) <= opening - 0.012]
+            elif kind == "other cup":
+                pool = [o for o in cell.objects if o.kind == "cup" and o not in chosen.values()]
+            else:
+                pool = [o for o in cell.objects if o.kind == kind and o not in chosen.values()]
+            if not pool:
+                raise NvpHriError(f"seed {cell.seed}: no {kind} on the table for role {role}")
+            chosen[role] = pool[int(rng.integers(len(pool)))]
+        return chosen
+
+    def _perceive(self, cell: SimCell, robot: SimRobot, carried: SceneObject | None, rec: RunRecord,
+                  t: float) -> tuple[Scene, RGBDFrame, list]:
+        rgb, depth, gt = cell.render()
+        frame = RGBDFrame(rgb, depth, cell.config.intrinsics, cell.config.T_base_cam, t)
+        exclude = []
+        tcp = robot.tcp_position()
+        exclude.append((tcp - [0.07, 0.08, 0.03], tcp + [0.07, 0.08, 0.25]))  # robot self-filter: the gripper
+        if carried is not None:
+            exclude.append((carried.box_min - 0.02, carried.box_max + 0.02))
+        t0 = time.perf_counter()
+        masks = self.segmenter.segment(frame, exclude_boxes=exclude)
+        t1 = time.perf_counter()
+        scene = build_scene(frame, masks, cell.config.gripper_max_opening, self.segmenter.table_height)
+        t2 = time.perf_counter()
+        if carried is not None:
+            idx = max((o.index for o in scene.objects), default=-1) + 1
+            carried = SceneObject(idx, carried.centroid, carried.size, True, carried.center)
+            scene = Scene(scene.objects + (carried,), scene.gripper_max_opening, scene.table_height)
+        rec.latency_ms.setdefault("segmentation", []).append(_ms(t1 - t0))
+        rec.latency_ms.setdefault("scene", []).append(_ms(t2 - t1))
+        if not rec.perception:
+            bodies = {o.body: o.name for o in cell.objects}
+            score = score_segmentation(masks, gt, bodies)
+            rec.perception = {"objects": len(scene.objects), "mean_iou": score.get("mean_iou"),
+                              "missed": score.get("missed"), "spurious": score.get("spurious")}
+        return scene, frame, masks
+
+    @staticmethod
+    def _intended_index(scene: Scene, cell: SimCell, obj) -> int | None:
+        """The Γ index whose box centre is nearest the intended object's true centre (scoring only)."""
+        lo, hi = cell.aabb(obj.body)
+        c = (lo + hi) / 2
+        best = min(scene.objects, key=lambda o: np.linalg.norm(o.box_center[:2] - c[:2]), default=None)
+        if best is None or np.linalg.norm(best.box_center[:2] - c[:2]) > 0.06:
+            return None
+        return best.index
+
+    # -- one run ----------------------------------------------------------------------------------
+    def run(self, scenario: Scenario, seed: int) -> RunRecord:
+        rec = RunRecord(scenario.name, seed)
+        cfg = self.config
+        with SimCell(cfg.cell, seed) as cell:
+            rng = np.random.default_rng([seed, sum(map(ord, scenario.name))])
+            operator = SimulatedOperator(cfg.cell.T_base_cam, rng, cfg.operator)
+            robot = SimRobot(cell)
+            robot.connect()
+            try:
+                roles = self._roles(scenario, cell, rng)
+                self._run_segments(scenario, cell, robot, operator, roles, rec)
+            except NvpHriError as exc:
+                rec.failure = rec.failure or f"{type(exc).__name__}: {exc}"
+            finally:
+                robot.disconnect()
+            if rec.failure is None:
+                self._judge(scenario, cell, robot, roles, rec)
+        for key, values in list(rec.latency_ms.items()):
+            if isinstance(values, list):
+                rec.latency_ms[key] = float(np.median(values)) if values else None
+        return rec
+
+    def _run_segments(self, scenario, cell, robot, operator, roles, rec: RunRecord) -> None:
+        carried: SceneObject | None = None  # what the gripper holds, where it is now (base frame)
+        carried_tcp = None
+        clock = 0.0
+        self._events: list = []
+        self._first_frame = None
+        for seg_i, cues in enumerate(scenario.segments):
+            scene, frame, masks = self._perceive(cell, robot, carried, rec, clock)
+            intended = {role: self._intended_index(scene, cell, o) for role, o in roles.items()}
+            if carried is not None:
+                held_role = next((r for r, o in roles.items() if o.body == robot.held_body), None)
+                if held_role:
+                    intended[held_role] = scene.objects[-1].index
+            tracker = TargetTracker(scene)
+            fuser = IntentFuser(None, holding=robot.held_index is not None)
+            carried_index = scene.objects[-1].index if carried is not None else None
+
+            def target_at(when: float, action: str, fuser=fuser, tracker=tracker, carried_index=carried_index):
+                # What is (or will be) in the hand cannot also be where it goes.
+                taken = {s.target for s in fuser.current().steps if s.action in ("pick", "give")}
+                taken.add(carried_index)
+                return tracker.target_at(when, action, frozenset(taken - {None}))
+
+            fuser.target_at = target_at
+            intent, t_finish_wall, last_skel = None, None, None
+            utterances = [c for c in cues if c.say]
+            pending = list(utterances)
+            end = max(c.at + (c.dur if c.say else 0.0) for c in cues) + 0.2
+            point_role, point_since, prev_point = None, 0.0, None
+            pointing_slots = []  # the role pointed at when each approval word was said
+
+            def role_at(when: float):
+                marks = [c for c in cues if c.point is not None and c.at <= when]
+                return None if not marks or marks[-1].point == "none" else marks[-1].point
+
+            target_times = []
+            t = 0.0
+            while t <= end and intent is None:
+                for c in cues:
+                    if c.point is not None and c.at <= t < c.at + 1.0 / CAMERA_FPS:
+                        prev_point = self._role_point(cell, roles, point_role)
+                        point_role = None if c.point == "none" else c.point
+                        point_since = c.at
+                aim = self._role_point(cell, roles, point_role)
+                if aim is not None and prev_point is not None and t - point_since < cfg_reach(operator):
+                    s = (t - point_since) / cfg_reach(operator)
+                    aim = prev_point + s * (aim - prev_point)
+                skel = operator.skeleton(clock + t, aim, new_gesture=abs(t - point_since) < 1e-9)
+                t0 = time.perf_counter()
+                est = tracker.update(skel.to_base(cell.config.T_base_cam)) if aim is not None else None
+                target_times.append(time.perf_counter() - t0)
+                if est is not None:
+                    last_skel = skel
+                for u in [u for u in pending if u.at + u.dur <= t]:
+                    pending.remove(u)
+                    t0 = time.perf_counter()
+                    updates = fuser.feed_utterance(Utterance(u.say, clock + u.at, clock + u.at + u.dur))
+                    rec.latency_ms.setdefault("parse_fuse", []).append(_ms(time.perf_counter() - t0))
+                    if any(e for e in updates if e.prompt):
+                        rec.prompts.extend(e.prompt for e in updates if e.prompt)
+                    if "confirm" in u.say:
+                        pointing_slots.append(role_at(u.at))
+                    done = next((e.intent for e in updates if e.intent is not None), None)
+                    if done is not None:
+                        intent, t_finish_wall = done, time.perf_counter()
+                        break
+                t += 1.0 / CAMERA_FPS
+            rec.latency_ms.setdefault("target_per_frame", []).extend(_ms(x) for x in target_times)
+            if intent is None:
+                raise NvpHriError(f"segment {seg_i}: the command sequence never completed "
+                                  f"({'; '.join(fuser.current().missing) or 'no finish word'})")
+            bound = [s for s in intent.steps if s.needs_target]
+            for slot, role in zip(bound, pointing_slots):
+                rec.targets.append({"segment": seg_i, "action": slot.action, "chosen": slot.target,
+                                    "intended": intended.get(role), "role": role,
+                                    "correct": slot.target is not None and slot.target == intended.get(role)})
+            self._save_image(cell, seg_i, frame, scene, masks, last_skel, intent, rec)
+            state = robot.state()
+            if carried is not None:
+                state = type(state)(state.tcp, state.yaw_deg, scene.objects[-1].index)
+            request = PlanRequest(intent, scene, state)
+            t0 = time.perf_counter()
+            try:
+                outcome = plan_and_check(self.planner, request, self.check, cfg_attempts(self))
+            except PlanRejected as exc:
+                attempts = getattr(exc, "attempts", [])
+                rec.attempts.append([_attempt_summary(a) for a in attempts])
+                raise
+            t1 = time.perf_counter()
+            rec.attempts.append([_attempt_summary(a) for a in outcome.attempts])
+            rec.latency_ms.setdefault("plan_and_check", []).append(_ms(t1 - t0))
+            result = robot.execute(outcome.checked)
+            rec.latency_ms.setdefault("finish_to_first_command", []).append(
+                _ms(result.first_command_wall - t_finish_wall))
+            rec.executions.append(result.to_dict())
+            self._events.extend(result.events)
+            clock += end + result.duration_s
+            if not result.ok:
+                raise NvpHriError(f"segment {seg_i}: execution failed: {result.failure}")
+            for k, step in enumerate(outcome.checked.plan.steps):
+                if isinstance(step, Grasp):
+                    carried, carried_tcp = scene.get(step.target), np.asarray(_tcp_before(outcome.checked.plan, k, state))
+            if robot.held_body is None:
+                carried = None
+            elif carried is not None:
+                # The arm knows what it holds and where: the next perception excludes it and uses this.
+                shift = robot.tcp_position() - carried_tcp
+                carried = SceneObject(carried.index, carried.centroid + shift, carried.size, True,
+                                      carried.box_center + shift)
+                carried_tcp = robot.tcp_position()
+
+    @staticmethod
+    def _role_point(cell, roles, role):
+        if role is None:
+            return None
+        lo, hi = cell.aabb(roles[role].body)
+        return (lo + hi) / 2
+
+    # -- judging -------------------------------------------------------------------------------
+    def _judge(self, scenario, cell, robot, roles, rec: RunRecord) -> None:
+        ok_all = True
+        for crit in scenario.success:
+            (kind, arg), = crit.items()
+            ok, why = judge(kind, arg, cell, robot, roles, self._events, self.planner.config)
+            rec.criteria.append({"criterion": {kind: arg}, "ok": ok, "why": why})
+            ok_all &= ok
+        contacts = [e for e in self._events if e["type"] == "contact"]
+        if contacts:
+            ok_all = False
+            rec.criteria.append({"criterion": "no contact", "ok": False, "why": str(contacts[0])})
+        rec.success = ok_all
+        if not ok_all:
+            rec.failure = "; ".join(c["why"] for c in rec.criteria if not c["ok"])
+
+    def _save_image(self, cell, seg_i, frame, scene, masks, skeleton, intent, rec) -> None:
+        if self.out_dir is None:
+            return
+        from ..feedback.draw import draw_interaction
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        path = self.out_dir / f"{rec.scenario}_seed{rec.seed}_seg{seg_i}.png"
+        draw_interaction(frame, scene, skeleton, intent).save(path)
+        rec.images.append(str(path))
+
+
+def _tcp_before(plan, k: int, state) -> tuple:
+    """TCP position (base frame) when step ``k`` of ``plan`` starts."""
+    tcp = state.tcp
+    for step in plan.steps[:k]:
+        if isinstance(step, Move):
+            tcp = step.position
+    return tcp
+
+
+def cfg_reach(operator: SimulatedOperator) -> float:
+    return operator.cfg.reach_time_s
+
+
+def cfg_attempts(session: DemoSession) -> int:
+    return session.config.max_attempts
+
+
+def _attempt_summary(a) -> dict:
+    d = {"ok": bool(a.verdict and a.verdict.ok), "seconds": round(a.seconds, 6)}
+    if a.verdict is not None:
+        d["collisions"] = [c.to_dict() for c in a.verdict.collisions]
+        d["problems"] = list(a.verdict.problems)
+    if a.error:
+        d["error"] = a.error
+    return d
+
+
+def judge(kind: str, arg, cell, robot, roles, events, planner_cfg) -> tuple[bool, str]:
+    """Judge one success criterion from the simulator's state and the execution events."""
+    if kind == "home":
+        err = float(np.linalg.norm(robot.tcp_position() - np.asarray(cell.config.home_tcp)))
+        return err < 0.01, f"TCP {err * 1000:.1f} mm from home"
+    if kind == "held":
+        o = roles[arg]
+        return robot.held_body == o.body, f"{o.name} {'is' if robot.held_body == o.body else 'is not'} in the gripper"
+    if kind == "on":
+        o, s = roles[arg[0]], roles[arg[1]]
+        lo, hi = cell.aabb(o.body)
+        slo, shi = cell.aabb(s.body)
+        c = (lo + hi) / 2
+        on = (robot.held_body != o.body and slo[0] <= c[0] <= shi[0] and slo[1] <= c[1] <= shi[1]
+              and shi[2] - 0.01 <= lo[2] <= shi[2] + 0.03)
+        return on, f"{o.name} bottom at z={lo[2]:.3f}, centre ({c[0]:.3f}, {c[1]:.3f}); {s.name} top {shi[2]:.3f}"
+    if kind == "poured":
+        o, b = roles[arg[0]], roles[arg[1]]
+        pours = [e for e in events if e["type"] == "pour" and e.get("body") == o.body]
+        good = [e for e in pours if e["over_body"] == b.body and abs(e["tilt_deg"] - e["commanded_deg"]) <= 5.0]
+        why = (f"{o.name} tilted {pours[-1]['tilt_deg']:.0f}° (commanded {pours[-1]['commanded_deg']:.0f}°), "
+               f"mouth over {'the ' + b.name if pours[-1]['over_body'] == b.body else 'something else'}"
+               if pours else f"{o.name} was never poured")
+        return bool(good), why
+    if kind == "dropped":
+        o = roles[arg]
+        lo, hi = cell.aabb(o.body)
+        c = (lo + hi) / 2
+        d = float(np.linalg.norm(c[:2] - np.asarray(planner_cfg.drop_zone)))
+        ok = robot.held_body != o.body and d < 0.15 and lo[2] < 0.03
+        return ok, f"{o.name} rests {d * 100:.0f} cm from the drop zone"
+    if kind == "handed":
+        o = roles[arg]
+        d = float(np.linalg.norm(robot.tcp_position()[:2] - np.asarray(planner_cfg.handover_tcp[:2])))
+        ok = robot.held_body == o.body and d < 0.03
+        return ok, f"{o.name} {'held' if robot.held_body == o.body else 'not held'}, {d * 100:.0f} cm from the hand-over pose"
+    return False, f"unknown criterion {kind}"

@@ -1,0 +1,74 @@
+"""One error hierarchy for the whole pipeline.
+
+Every message says what was wrong and, where it can, how to fix the call.
+"""
+
+from __future__ import annotations
+
+
+class NvpHriError(Exception):
+    """Base class of every error this package raises on purpose."""
+
+
+class ConfigError(NvpHriError, ValueError):
+    """A configuration value is out of range or inconsistent; the message names the field."""
+
+
+class InputFileError(NvpHriError, ValueError):
+    """A JSON/TOML input file is malformed; the message names the file and the field."""
+
+
+class DependencyMissing(NvpHriError, ImportError):
+    """An optional backend's package is not installed; the message gives the install line."""
+
+
+class DeviceNotConnected(NvpHriError, RuntimeError):
+    """A camera/robot was used before ``connect()`` or after ``disconnect()``."""
+
+
+class PerceptionError(NvpHriError, RuntimeError):
+    """The scene could not be built from the frame (no table plane, empty depth, ...)."""
+
+
+class NoPersonInView(PerceptionError):
+    """No usable skeleton: the operator's upper body is not visible."""
+
+
+class NoTargetFound(NvpHriError, RuntimeError):
+    """The pointing ray passes near no candidate object."""
+
+
+class CommandIncomplete(NvpHriError, RuntimeError):
+    """A verbal command sequence was finished but is missing a part (action, target, ...)."""
+
+
+class PlanningError(NvpHriError, RuntimeError):
+    """The planner could not produce a plan for the intent."""
+
+
+class PlanValidationError(PlanningError, ValueError):
+    """A plan breaks the action language (unknown action, bad type, NaN, out of workspace...)."""
+
+
+class PlanRejected(PlanningError):
+    """Every planning attempt failed the cross-check; ``verdicts`` holds the reasons per attempt."""
+
+    def __init__(self, message: str, verdicts: list | None = None):
+        super().__init__(message)
+        self.verdicts = list(verdicts or [])
+
+
+class ExecutionError(NvpHriError, RuntimeError):
+    """The robot could not carry out a step (IK failure, lost connection, contact, ...)."""
+
+
+def require_package(module: str, extra: str, purpose: str):
+    """Import ``module`` or raise :class:`DependencyMissing` with the install line that fixes it."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:  # pragma: no cover - exercised only without the package
+        raise DependencyMissing(
+            f"{purpose} needs the '{module}' package: pip install 'nvp-hri[{extra}]'"
+        ) from exc

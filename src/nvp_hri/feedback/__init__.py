@@ -1,0 +1,1 @@
+"""Visual feedback: the camera image with the segmented objects, the pointing ray and the target."""

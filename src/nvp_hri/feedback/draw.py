@@ -1,0 +1,69 @@
+"""Pictures of an interaction: what the operator would see on the feedback screen.
+
+Graspable objects are outlined in green, obstacles (too wide for the gripper) in orange, each with
+its Γ index; the pointing ray is drawn from the elbow through the wrist; locked targets get a thick
+high-contrast box and their action as a label.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from PIL import Image, ImageDraw
+from scipy import ndimage
+
+from ..geometry import invert_transform, project, transform_points
+
+GRASPABLE = (40, 220, 90)
+OBSTACLE = (255, 150, 30)
+TARGET = (255, 255, 0)
+RAY = (255, 40, 200)
+
+
+def draw_interaction(frame, scene, skeleton=None, intent=None) -> Image.Image:
+    """RGB frame + scene masks/indices + skeleton ray (camera-frame skeleton) + intent targets."""
+    img = frame.rgb.copy()
+    for o in scene.objects:
+        if o.mask is None:
+            continue
+        edge = o.mask & ~ndimage.binary_erosion(o.mask, iterations=2)
+        img[edge] = GRASPABLE if o.graspable else OBSTACLE
+    pil = Image.fromarray(img)
+    draw = ImageDraw.Draw(pil)
+    K = frame.intrinsics
+    T_cam_base = invert_transform(frame.T_base_cam)
+
+    def to_px(points_base):
+        return project(transform_points(T_cam_base, np.atleast_2d(points_base)), K)
+
+    for o in scene.objects:
+        u, v = to_px(o.box_center)[0]
+        if np.isfinite(u):
+            draw.text((u - 4, v - 6), str(o.index), fill=(255, 255, 255), stroke_width=2, stroke_fill=(0, 0, 0))
+    if intent is not None:
+        for step in intent.steps:
+            if step.target is None or step.target not in scene:
+                continue
+            o = scene.get(step.target)
+            if o.mask is not None and o.mask.any():
+                rows, cols = np.nonzero(o.mask)
+                box = [cols.min() - 6, rows.min() - 6, cols.max() + 6, rows.max() + 6]
+            else:
+                (u, v), = to_px(o.box_center)
+                box = [u - 30, v - 30, u + 30, v + 30]
+            draw.rectangle(box, outline=TARGET, width=4)
+            draw.text((box[0], box[1] - 14), f"{step.action} #{o.index}", fill=TARGET, stroke_width=2,
+                      stroke_fill=(0, 0, 0))
+    if skeleton is not None and skeleton.has("right_elbow", "right_wrist"):
+        e = np.asarray(skeleton.joints["right_elbow"])
+        w = np.asarray(skeleton.joints["right_wrist"])
+        d = (w - e) / np.linalg.norm(w - e)
+        pts = np.array([e, w, w + 1.2 * d])  # camera frame already
+        px = project(pts, K)
+        if np.all(np.isfinite(px)):
+            draw.line([tuple(px[0]), tuple(px[1])], fill=RAY, width=5)
+            draw.line([tuple(px[1]), tuple(px[2])], fill=RAY, width=2)
+    draw.rectangle([0, K.height - 22, K.width, K.height], fill=(0, 0, 0))
+    n_g = sum(o.graspable for o in scene.objects)
+    draw.text((6, K.height - 18), f"{len(scene.objects)} objects: {n_g} graspable (green), "
+                                  f"{len(scene.objects) - n_g} obstacles (orange)", fill=(255, 255, 255))
+    return pil

@@ -1,0 +1,48 @@
+"""The verbal half of a command: vocabulary and the utterance parser."""
+
+from .grammar import EVENT_KINDS, CommandEvent, Utterance, parse_text, parse_utterance, tokenize
+from .vocabulary import (
+    ACTIONS,
+    APPROVALS,
+    CANCELS,
+    CONNECTORS,
+    DEICTICS,
+    DIRECTION_VECTORS,
+    DIRECTIONS,
+    FINISHES,
+    NUMBER_WORDS,
+    SPEEDS,
+    STOPS,
+    TURNS,
+    UNIT_SCALE,
+    UNITS,
+    WORD_CLASSES,
+    all_phrases,
+    phrase_table,
+)
+
+__all__ = [
+    "ACTIONS",
+    "APPROVALS",
+    "CANCELS",
+    "CONNECTORS",
+    "DEICTICS",
+    "DIRECTION_VECTORS",
+    "DIRECTIONS",
+    "EVENT_KINDS",
+    "FINISHES",
+    "NUMBER_WORDS",
+    "SPEEDS",
+    "STOPS",
+    "TURNS",
+    "UNIT_SCALE",
+    "UNITS",
+    "WORD_CLASSES",
+    "CommandEvent",
+    "Utterance",
+    "all_phrases",
+    "parse_text",
+    "parse_utterance",
+    "phrase_table",
+    "tokenize",
+]

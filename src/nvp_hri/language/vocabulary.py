@@ -1,0 +1,144 @@
+"""Every word the command language knows: the single source for the parser and for a JSGF generator.
+
+Each word class is a dict ``canonical -> tuple of surface forms``; a surface form is one word or a
+space-separated phrase, written exactly as :func:`nvp_hri.language.grammar.tokenize` splits text
+(lower case, no punctuation except ``°``).
+
+Directions are in the operator's frame. The operator faces the robot, and the robot base frame has
++x towards the operator, +y to the robot's left, +z up, so the operator's left is -y.
+"""
+
+from __future__ import annotations
+
+ACTIONS: dict[str, tuple[str, ...]] = {
+    "pick": ("pick", "pick up", "take", "grab", "lift", "get"),
+    "place": ("put", "place", "set", "put down"),
+    # "add water" means pour.
+    "pour": ("pour", "tilt", "add"),
+    "give": ("give", "pass", "hand"),
+    "home": ("home", "reset", "go home"),
+    "drop": ("throw", "drop"),
+    "move": ("move", "shift"),
+}
+
+DEICTICS: dict[str, tuple[str, ...]] = {w: (w,) for w in ("this", "that", "here", "there", "it")}
+
+APPROVALS: dict[str, tuple[str, ...]] = {
+    "confirm": ("confirm", "yes", "okay", "ok", "correct", "that one", "this one"),
+}
+
+FINISHES: dict[str, tuple[str, ...]] = {
+    "done": ("done", "finish", "finished", "execute", "go ahead"),
+}
+
+CANCELS: dict[str, tuple[str, ...]] = {
+    "cancel": ("cancel", "never mind", "forget it"),
+}
+
+STOPS: dict[str, tuple[str, ...]] = {
+    "stop": ("stop", "halt", "freeze"),
+}
+
+SPEEDS: dict[str, tuple[str, ...]] = {
+    "slow": ("slowly", "slow", "gently", "carefully"),
+    "fast": ("fast", "quickly", "quick"),
+    "normal": ("normal",),
+}
+
+DIRECTIONS: dict[str, tuple[str, ...]] = {
+    "up": ("up",),
+    "down": ("down",),
+    "left": ("left",),
+    "right": ("right",),
+    "forward": ("forward", "away"),
+    "back": ("back", "toward me", "towards me", "closer"),
+}
+
+#: Unit vector of each direction in the robot base frame.
+DIRECTION_VECTORS: dict[str, tuple[float, float, float]] = {
+    "up": (0.0, 0.0, 1.0),
+    "down": (0.0, 0.0, -1.0),
+    "left": (0.0, -1.0, 0.0),
+    "right": (0.0, 1.0, 0.0),
+    "forward": (-1.0, 0.0, 0.0),
+    "back": (1.0, 0.0, 0.0),
+}
+
+_NUMBER_NAMES = (
+    "zero one two three four five six seven eight nine ten eleven twelve thirteen fourteen "
+    "fifteen sixteen seventeen eighteen nineteen"
+).split()
+_TENS_NAMES = "twenty thirty forty fifty sixty seventy eighty ninety".split()
+
+#: Number words by value; compound numbers ("forty five", "one hundred and eighty") are built by the parser.
+NUMBER_WORDS: dict[int, tuple[str, ...]] = {
+    **{v: (w,) for v, w in enumerate(_NUMBER_NAMES)},
+    **{20 + 10 * k: (w,) for k, w in enumerate(_TENS_NAMES)},
+    100: ("hundred",),
+}
+
+#: Rotations said as fractions of a turn, in degrees.
+TURNS: dict[float, tuple[str, ...]] = {
+    90.0: ("a quarter turn", "quarter turn", "quarter of a turn"),
+    180.0: ("half turn", "a half turn", "half a turn"),
+}
+
+UNITS: dict[str, tuple[str, ...]] = {
+    "deg": ("degrees", "degree", "deg", "°"),
+    "cm": ("centimetres", "centimeters", "centimetre", "centimeter", "cm"),
+    "mm": ("millimetres", "millimeters", "millimetre", "millimeter", "mm"),
+    "m": ("metres", "meters", "metre", "meter", "m"),
+}
+
+#: How each unit is reported: (event unit, factor to that unit). Lengths become metres.
+UNIT_SCALE: dict[str, tuple[str, float]] = {
+    "deg": ("deg", 1.0),
+    "cm": ("m", 0.01),
+    "mm": ("m", 0.001),
+    "m": ("m", 1.0),
+}
+
+CONNECTORS: dict[str, tuple[str, ...]] = {
+    "and": ("and",),
+    "then": ("then", "and then"),
+}
+
+#: Word class name -> its table; the event kind the parser emits has the same name where one exists.
+WORD_CLASSES: dict[str, dict] = {
+    "action": ACTIONS,
+    "deictic": DEICTICS,
+    "approval": APPROVALS,
+    "finish": FINISHES,
+    "cancel": CANCELS,
+    "stop": STOPS,
+    "speed": SPEEDS,
+    "direction": DIRECTIONS,
+    "turn": TURNS,
+    "unit": UNITS,
+    "connector": CONNECTORS,
+    "number": NUMBER_WORDS,
+}
+
+
+def all_phrases() -> list[str]:
+    """Every surface form of every word class, sorted and without duplicates."""
+    return sorted({form for table in WORD_CLASSES.values() for forms in table.values() for form in forms})
+
+
+def phrase_table() -> dict[tuple[str, ...], tuple[str, object]]:
+    """Map each phrase (as a token tuple) to ``(word class, canonical)``; number words are left out.
+
+    Raises ``ValueError`` if one surface form belongs to two classes, because the parser could then
+    not tell which one was meant.
+    """
+    table: dict[tuple[str, ...], tuple[str, object]] = {}
+    for kind, words in WORD_CLASSES.items():
+        if kind == "number":
+            continue
+        for canonical, forms in words.items():
+            for form in forms:
+                key = tuple(form.split())
+                if key in table and table[key] != (kind, canonical):
+                    raise ValueError(f"vocabulary: '{form}' is both {table[key]} and {(kind, canonical)}")
+                table[key] = (kind, canonical)
+    return table

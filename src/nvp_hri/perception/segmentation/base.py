@@ -1,0 +1,201 @@
+"""The class-agnostic segmenter interface, its configuration, and the backend registry.
+
+A segmenter turns one :class:`~nvp_hri.perception.frame.RGBDFrame` into one boolean pixel mask per
+object on the table, without knowing what the objects are. Every backend shares the same workspace
+rules, so they live here: a region of interest in the base frame (which keeps the robot base and the
+operator out) and the robot self-filter boxes (the gripper and what it holds).
+"""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ...errors import ConfigError
+from ...geometry import CameraIntrinsics
+from ..frame import RGBDFrame
+
+#: An axis-aligned box in the base frame: ((3,) min corner, (3,) max corner), metres.
+Box = tuple[np.ndarray, np.ndarray]
+
+
+def _vec3(name: str, value) -> tuple[float, float, float]:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"SegmenterConfig.{name}: expected 3 numbers (metres, base frame)") from None
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ConfigError(f"SegmenterConfig.{name}: expected 3 finite numbers (metres, base frame)")
+    return tuple(float(v) for v in arr)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class SegmenterConfig:
+    """Workspace and thresholds shared by the segmentation backends (metres, base frame).
+
+    roi_min, roi_max: corners of the workspace box; points outside are ignored. The defaults start
+        22 cm in front of the base (the UR5 base and shoulder stay out) and end at x = 0.95 m,
+        before the operator.
+    min_height_above_table: a pixel is foreground when its point is this far above the table plane.
+    depth_edge_threshold: two neighbouring pixels whose 3D points are further apart than
+        ``depth_edge_threshold * depth`` (metres, i.e. this value at 1 m, growing linearly with depth)
+        belong to different surfaces.
+    merge_gap: a component that does not reach the table joins an image-adjacent one whose points
+        come this close in 3D (metres): the parts of one object split by self-occlusion.
+    min_pixels: masks with fewer pixels are dropped as specks.
+    max_depth: readings beyond this are discarded (metres along the optical axis).
+    plane_inlier_threshold: RANSAC residual (vertical metres) for a table point.
+    plane_samples: how many low points RANSAC fits the table plane on.
+    max_table_tilt_deg: a fitted plane tilted more than this from horizontal is not a table.
+    seed: seeds the plane-fit subsampling and RANSAC, so one frame always gives the same masks.
+    """
+
+    roi_min: tuple[float, float, float] = (0.22, -0.60, -0.05)
+    roi_max: tuple[float, float, float] = (0.95, 0.60, 0.40)
+    min_height_above_table: float = 0.008
+    depth_edge_threshold: float = 0.015
+    merge_gap: float = 0.02
+    min_pixels: int = 150
+    max_depth: float = 2.5
+    plane_inlier_threshold: float = 0.006
+    plane_samples: int = 2000
+    max_table_tilt_deg: float = 15.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        lo = _vec3("roi_min", self.roi_min)
+        hi = _vec3("roi_max", self.roi_max)
+        object.__setattr__(self, "roi_min", lo)
+        object.__setattr__(self, "roi_max", hi)
+        for axis, a, b in zip("xyz", lo, hi):
+            if a >= b:
+                raise ConfigError(f"SegmenterConfig.roi_min/roi_max: the {axis} range is empty ({a} >= {b})")
+        positive = {
+            "min_height_above_table": (0.0, 0.2),
+            "depth_edge_threshold": (0.0, 0.5),
+            "merge_gap": (0.0, 0.2),
+            "max_depth": (0.0, 20.0),
+            "plane_inlier_threshold": (0.0, 0.1),
+            "max_table_tilt_deg": (0.0, 60.0),
+        }
+        for name, (low, high) in positive.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not low < value <= high:
+                raise ConfigError(f"SegmenterConfig.{name}: expected a number in ({low}, {high}], got {value!r}")
+        for name, low in (("min_pixels", 1), ("plane_samples", 50), ("seed", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ConfigError(f"SegmenterConfig.{name}: expected an integer >= {low}, got {value!r}")
+
+    @property
+    def roi_center(self) -> np.ndarray:
+        """(3,) centre of the workspace box, base frame."""
+        return (np.asarray(self.roi_min) + np.asarray(self.roi_max)) / 2
+
+
+@lru_cache(maxsize=8)
+def _pixel_rays(intrinsics: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) float32 normalised image coordinates (u - cx)/fx and (v - cy)/fy."""
+    u = (np.arange(intrinsics.width, dtype=np.float64) - intrinsics.cx) / intrinsics.fx
+    v = (np.arange(intrinsics.height, dtype=np.float64) - intrinsics.cy) / intrinsics.fy
+    xr = np.broadcast_to(u.astype(np.float32)[None, :], (intrinsics.height, intrinsics.width))
+    yr = np.broadcast_to(v.astype(np.float32)[:, None], (intrinsics.height, intrinsics.width))
+    return xr, yr
+
+
+def frame_points_base(frame: RGBDFrame, max_depth: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Deproject every pixel of ``frame`` into the base frame.
+
+    Returns ``(points, valid)``: points (H, W, 3) float32 metres, base frame (NaN where invalid);
+    valid (H, W) bool, depth finite and in (0, max_depth].
+    Same result as :func:`nvp_hri.geometry.deproject` + ``transform_points``, kept on the image grid.
+    """
+    valid = frame.valid_depth(max_depth)
+    z = np.where(valid, frame.depth, np.float32(np.nan))
+    xr, yr = _pixel_rays(frame.intrinsics)
+    R = frame.T_base_cam[:3, :3].astype(np.float32)
+    t = frame.T_base_cam[:3, 3].astype(np.float32)
+    points = np.empty((*z.shape, 3), dtype=np.float32)
+    for i in range(3):
+        # P_base = R @ (z * [xr, yr, 1]) + t, one output axis at a time to stay on (H, W) planes.
+        ray = R[i, 0] * xr + R[i, 1] * yr + R[i, 2]
+        np.multiply(ray, z, out=points[..., i])
+        points[..., i] += t[i]
+    return points, valid
+
+
+def validate_boxes(exclude_boxes: Sequence[Box]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Check ``exclude_boxes`` (a sequence of (min, max) corners, base frame) and return float arrays."""
+    out = []
+    for i, box in enumerate(exclude_boxes):
+        try:
+            lo, hi = (np.asarray(c, dtype=float) for c in box)
+        except (TypeError, ValueError):
+            raise ConfigError(f"exclude_boxes[{i}]: expected a (min, max) pair of 3-vectors (metres)") from None
+        if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ConfigError(f"exclude_boxes[{i}]: expected a (min, max) pair of finite 3-vectors (metres)")
+        if np.any(lo > hi):
+            raise ConfigError(f"exclude_boxes[{i}]: min corner {lo.tolist()} exceeds max corner {hi.tolist()}")
+        out.append((lo, hi))
+    return out
+
+
+def _in_box(points: np.ndarray, lo, hi) -> np.ndarray:
+    x, y, z = points[..., 0], points[..., 1], points[..., 2]
+    with np.errstate(invalid="ignore"):
+        return ((x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]) & (z >= lo[2]) & (z <= hi[2]))
+
+
+def workspace_mask(points: np.ndarray, valid: np.ndarray, config: SegmenterConfig,
+                   exclude_boxes: Sequence[Box] = ()) -> np.ndarray:
+    """(H, W) bool: valid pixels whose base-frame point is inside the ROI and outside every exclude box."""
+    keep = valid & _in_box(points, config.roi_min, config.roi_max)
+    for lo, hi in validate_boxes(exclude_boxes):
+        keep &= ~_in_box(points, lo, hi)
+    return keep
+
+
+class Segmenter(ABC):
+    """Class-agnostic instance segmentation of the objects on the table.
+
+    Subclasses take a :class:`SegmenterConfig` and implement :meth:`segment`.
+    """
+
+    #: The registry name of the backend.
+    name: str = ""
+
+    def __init__(self, config: SegmenterConfig | None = None):
+        if config is not None and not isinstance(config, SegmenterConfig):
+            raise ConfigError(f"{type(self).__name__}: config must be a SegmenterConfig, "
+                              f"got {type(config).__name__}")
+        self.config = config or SegmenterConfig()
+
+    @abstractmethod
+    def segment(self, frame: RGBDFrame, exclude_boxes: Sequence[Box] = ()) -> list[np.ndarray]:
+        """One (H, W) bool mask per object in the workspace, disjoint, in no particular order.
+
+        exclude_boxes: axis-aligned (min, max) boxes in the base frame whose points are removed
+            before anything else (robot self-filter: the gripper and what it holds).
+        Raises PerceptionError when the frame cannot be segmented (e.g. no table plane).
+        """
+
+
+#: Backend name -> "module:Class". Modules are imported only when built.
+SEGMENTERS: dict[str, str] = {
+    "geometric": "nvp_hri.perception.segmentation.geometric:GeometricSegmenter",
+}
+
+
+def build_segmenter(name: str, config: SegmenterConfig | None = None) -> Segmenter:
+    """Instantiate the segmenter registered as ``name``; ConfigError lists the known names otherwise."""
+    target = SEGMENTERS.get(name) if isinstance(name, str) else None
+    if target is None:
+        raise ConfigError(f"segmenter {name!r} is unknown; known backends: {', '.join(sorted(SEGMENTERS))}")
+    module_name, _, class_name = target.partition(":")
+    cls = getattr(importlib.import_module(module_name), class_name)
+    return cls(config)

@@ -1,0 +1,120 @@
+"""Planner interface, the request it answers, and the plan → cross-check → re-plan loop."""
+
+from __future__ import annotations
+
+import importlib
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigError, PlanningError, PlanRejected
+from ..intent import Intent
+from ..safety.crosscheck import CheckedPlan, CrossCheckConfig, Verdict, approve, cross_check
+from ..scene import Scene
+from .language import Plan
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Trajectory constraints shared by planners (metres, m/s, base frame)."""
+
+    travel_margin: float = 0.05  # safe height above the tallest obstacle (plus what hangs below the TCP)
+    grasp_depth: float = 0.035  # how far below an object's top the TCP closes (at most half its height)
+    fingertip_below_tcp: float = 0.025  # fingertips reach this far below the TCP
+    grasp_clearance: float = 0.02  # opening beyond the object's width before closing
+    place_drop: float = 0.012  # carried object's bottom above the support when released
+    pour_clearance: float = 0.05  # lowest point of the tilted object above the container's top
+    handover_tcp: tuple[float, float, float] = (0.72, 0.30, 0.30)  # in front of the operator
+    drop_zone: tuple[float, float] = (0.12, -0.50)  # where "drop"/"throw" lets go (a bin's place)
+    speeds: dict = field(default_factory=lambda: {"slow": 0.10, "normal": 0.25, "fast": 0.25})
+
+    def __post_init__(self) -> None:
+        for name in ("travel_margin", "grasp_depth", "fingertip_below_tcp", "grasp_clearance",
+                     "place_drop", "pour_clearance"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"PlannerConfig.{name} must be >= 0 m")
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """Where the arm is when the plan starts: TCP (metres, base frame), gripper yaw (deg), held Γ index."""
+
+    tcp: tuple[float, float, float]
+    yaw_deg: float = 0.0
+    held: int | None = None
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    intent: Intent
+    scene: Scene
+    state: RobotState
+
+
+class Planner(ABC):
+    """Turns an intent into a plan in the action language; ``feedback`` holds the verdicts of the
+    previous attempts for this request (empty on the first try), so a planner can repair its plan."""
+
+    name: str = "planner"
+
+    @abstractmethod
+    def plan(self, request: PlanRequest, feedback: list[Verdict]) -> Plan: ...
+
+
+PLANNERS: dict[str, str] = {"grammar": "nvp_hri.planning.grammar:GrammarPlanner"}
+
+
+def build_planner(name: str, **kwargs) -> Planner:
+    """Build a planner by registered name; the backend module is imported only here."""
+    if name not in PLANNERS:
+        raise ConfigError(f"unknown planner {name!r}; known: {', '.join(sorted(PLANNERS))}")
+    module, cls = PLANNERS[name].split(":")
+    return getattr(importlib.import_module(module), cls)(**kwargs)
+
+
+@dataclass
+class Attempt:
+    plan: Plan | None
+    verdict: Verdict | None
+    error: str | None
+    seconds: float
+
+    def to_dict(self) -> dict:
+        return {"plan": self.plan.to_dict() if self.plan else None,
+                "verdict": self.verdict.to_dict() if self.verdict else None,
+                "error": self.error, "seconds": round(self.seconds, 6)}
+
+
+@dataclass
+class PlanOutcome:
+    checked: CheckedPlan
+    attempts: list[Attempt]
+
+
+def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConfig,
+                   max_attempts: int = 4) -> PlanOutcome:
+    """Plan, cross-check, and feed failures back until a plan passes or the budget is spent.
+
+    Raises PlanRejected (with every attempt's verdict) when no attempt passes: nothing moves then.
+    """
+    attempts: list[Attempt] = []
+    verdicts: list[Verdict] = []
+    for _ in range(max_attempts):
+        t0 = time.perf_counter()
+        try:
+            plan = planner.plan(request, verdicts)
+        except PlanningError as exc:
+            attempts.append(Attempt(None, None, str(exc), time.perf_counter() - t0))
+            break  # the planner itself says it cannot do this intent: retrying changes nothing
+        verdict = cross_check(plan, request.scene, np.asarray(request.state.tcp), check,
+                              start_yaw_deg=request.state.yaw_deg)
+        attempts.append(Attempt(plan, verdict, None, time.perf_counter() - t0))
+        if verdict.ok:
+            return PlanOutcome(approve(plan, verdict), attempts)
+        verdicts.append(verdict)
+    reasons = attempts[-1].error or "; ".join(attempts[-1].verdict.reasons()[:4])
+    err = PlanRejected(f"no safe plan after {len(attempts)} attempt(s): {reasons}", verdicts)
+    err.attempts = attempts  # type: ignore[attr-defined]
+    raise err

@@ -1,0 +1,84 @@
+"""Robot interface: every arm has the same life (connect, execute a *checked* plan, stop, disconnect)."""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+from ..errors import ConfigError, DeviceNotConnected, ExecutionError
+from ..planning.base import RobotState
+from ..safety.crosscheck import CheckedPlan
+
+
+@dataclass
+class ExecutionResult:
+    """What the robot actually did. ``events`` are dicts with a ``type`` (grasp, release, pour,
+    contact, ...); ``duration_s`` is robot time (simulated time in simulation)."""
+
+    ok: bool
+    steps_done: int
+    events: list[dict] = field(default_factory=list)
+    failure: str | None = None
+    duration_s: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {"ok": self.ok, "steps_done": self.steps_done, "failure": self.failure,
+                "duration_s": round(self.duration_s, 3), "events": self.events}
+
+
+class Robot(ABC):
+    name = "robot"
+
+    def __init__(self) -> None:
+        self._connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
+
+    def connect(self) -> None:
+        self._connected = True
+
+    def disconnect(self) -> None:
+        self._connected = False
+
+    def __enter__(self) -> "Robot":
+        self.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.disconnect()
+
+    def _require(self) -> None:
+        if not self._connected:
+            raise DeviceNotConnected(f"{self.name}: call connect() (or use it as a context manager) first")
+
+    def execute(self, checked: CheckedPlan) -> ExecutionResult:
+        """Run a plan that passed the cross-check. Anything else is refused before a joint moves."""
+        self._require()
+        if not isinstance(checked, CheckedPlan) or not checked.is_authentic():
+            raise ExecutionError("refusing to execute: the plan did not pass the cross-check "
+                                 "(pass the CheckedPlan that safety.approve returned)")
+        return self._execute(checked)
+
+    @abstractmethod
+    def _execute(self, checked: CheckedPlan) -> ExecutionResult: ...
+
+    @abstractmethod
+    def state(self) -> RobotState:
+        """TCP position (metres, base frame), gripper yaw (degrees) and held object now."""
+
+    @abstractmethod
+    def stop(self) -> None:
+        """Halt motion now (the stop word, Ctrl-C, a lost operator)."""
+
+
+ROBOTS: dict[str, str] = {"sim": "nvp_hri.robots.sim:SimRobot"}
+
+
+def build_robot(name: str, **kwargs) -> Robot:
+    if name not in ROBOTS:
+        raise ConfigError(f"unknown robot {name!r}; known: {', '.join(sorted(ROBOTS))}")
+    module, cls = ROBOTS[name].split(":")
+    return getattr(importlib.import_module(module), cls)(**kwargs)

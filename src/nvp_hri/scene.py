@@ -1,0 +1,153 @@
+"""The scene representation Γ that flows from perception to pointing, planning and the cross-check.
+
+Paper: Γ^k = (i, h, w, d, γ) with w = max x − min x, h = max y − min y, d = max z − min z over the
+cluster's points and γ their mean. Here ``size`` = [w, h, d] is measured along the **robot base**
+axes, so ``size[0]`` (w) is the extent along base x, ``size[1]`` (h) along base y and ``size[2]`` (d)
+along base z — i.e. d is the object's vertical height above the table.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputFileError
+
+
+@dataclass(frozen=True, eq=False)
+class SceneObject:
+    """One segmented object, base frame, metres.
+
+    centroid: (3,) γ, mean of the cluster's points (the paper's definition).
+    center: (3,) centre of the axis-aligned box [min, max] of the points (what boxes are built on).
+    size: (3,) [w, h, d] extents along base x, y, z.
+    graspable: False when the object is wider than the gripper opens (kept as an obstacle).
+    mask: optional (H, W) bool pixel mask in the camera image; points: optional (N, 3) base frame.
+    """
+
+    index: int
+    centroid: np.ndarray
+    size: np.ndarray
+    graspable: bool
+    center: np.ndarray | None = None
+    mask: np.ndarray | None = field(default=None, repr=False)
+    points: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def box_center(self) -> np.ndarray:
+        return self.centroid if self.center is None else self.center
+
+    @property
+    def box_min(self) -> np.ndarray:
+        return self.box_center - self.size / 2
+
+    @property
+    def box_max(self) -> np.ndarray:
+        return self.box_center + self.size / 2
+
+    @property
+    def top(self) -> float:
+        return float(self.box_max[2])
+
+    def to_dict(self) -> dict:
+        d = {"index": self.index, "centroid": _r(self.centroid), "size": _r(self.size),
+             "graspable": bool(self.graspable)}
+        if self.center is not None:
+            d["center"] = _r(self.center)
+        return d
+
+
+def _r(v) -> list[float]:
+    return [round(float(x), 5) for x in v]
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Every object in view, the gripper's opening, and the table height (z of the support plane)."""
+
+    objects: tuple[SceneObject, ...]
+    gripper_max_opening: float
+    table_height: float = 0.0
+    frame: str = "base"
+
+    def get(self, index: int) -> SceneObject:
+        for o in self.objects:
+            if o.index == index:
+                return o
+        raise KeyError(f"no object with index {index} in the scene (indices: {[o.index for o in self.objects]})")
+
+    def __contains__(self, index: int) -> bool:
+        return any(o.index == index for o in self.objects)
+
+    def to_dict(self) -> dict:
+        return {"frame": self.frame, "gripper_max_opening": self.gripper_max_opening,
+                "table_height": self.table_height, "objects": [o.to_dict() for o in self.objects]}
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "scene") -> "Scene":
+        def bad(msg: str) -> InputFileError:
+            return InputFileError(f"{source}: {msg}")
+
+        if not isinstance(data, dict):
+            raise bad("expected a JSON object with 'objects' and 'gripper_max_opening'")
+        if data.get("frame", "base") != "base":
+            raise bad(f"frame: only 'base' scenes are accepted, got {data.get('frame')!r}")
+        opening = data.get("gripper_max_opening")
+        if isinstance(opening, bool) or not isinstance(opening, (int, float)) or not 0 < opening < 1:
+            raise bad("gripper_max_opening: expected metres in (0, 1)")
+        objs_in = data.get("objects")
+        if not isinstance(objs_in, list):
+            raise bad("objects: expected a list")
+        objects, seen = [], set()
+        for i, o in enumerate(objs_in):
+            where = f"objects[{i}]"
+            if not isinstance(o, dict):
+                raise bad(f"{where}: expected an object")
+            idx = o.get("index")
+            if isinstance(idx, bool) or not isinstance(idx, int) or idx < 0:
+                raise bad(f"{where}.index: expected an integer >= 0")
+            if idx in seen:
+                raise bad(f"{where}.index: duplicate index {idx}")
+            seen.add(idx)
+            vecs = {}
+            for key in ("centroid", "size", "center"):
+                if key == "center" and key not in o:
+                    continue
+                v = o.get(key)
+                try:
+                    arr = np.asarray(v, dtype=float)
+                except (TypeError, ValueError):
+                    raise bad(f"{where}.{key}: expected [x, y, z] numbers") from None
+                if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+                    raise bad(f"{where}.{key}: expected 3 finite numbers (metres)")
+                vecs[key] = arr
+            if np.any(vecs["size"] < 0):
+                raise bad(f"{where}.size: extents must be >= 0")
+            graspable = o.get("graspable")
+            if graspable is None:
+                graspable = bool(min(vecs["size"][:2]) <= opening)
+            elif not isinstance(graspable, bool):
+                raise bad(f"{where}.graspable: expected true/false")
+            objects.append(SceneObject(idx, vecs["centroid"], vecs["size"], graspable, vecs.get("center")))
+        table = data.get("table_height", 0.0)
+        if isinstance(table, bool) or not isinstance(table, (int, float)):
+            raise bad("table_height: expected metres")
+        return cls(tuple(objects), float(opening), float(table))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Scene":
+        return cls.from_dict(read_json(path), str(path))
+
+
+def read_json(path: str | Path) -> Any:
+    """Read a JSON file, turning I/O and syntax errors into InputFileError with the file name."""
+    try:
+        return json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: file not found") from None
+    except json.JSONDecodeError as exc:
+        raise InputFileError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None

@@ -1,0 +1,244 @@
+"""The simulated cell: a table, a UR5 with a parallel gripper, an RGB-D camera and the table-top
+objects, in a headless PyBullet world (TinyRenderer, no GPU, no display).
+
+Frames: the world frame *is* the robot base frame (see :mod:`nvp_hri.geometry`); the table top is
+the plane z = 0 on which the UR5 base stands.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigError, PerceptionError
+from ..geometry import CameraIntrinsics, invert_transform, look_at
+from . import objects as obj
+from .assets import build_ur5_urdf
+
+
+#: A folded, elbow-up arm pose (rad) held while objects settle; the robot solves its home from here.
+REST_JOINTS = (0.0, -1.9, 1.9, -1.57, -1.57, 0.0)
+
+
+@contextlib.contextmanager
+def _quiet_c_stdout():
+    """Silence PyBullet's C-level warnings (missing inertials on frame links) during loading."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    with open(os.devnull, "w") as devnull:
+        os.dup2(devnull.fileno(), fd)
+        try:
+            yield
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    """Geometry of the simulated cell (metres, degrees, base frame)."""
+
+    image_width: int = 640
+    image_height: int = 480
+    vertical_fov_deg: float = 45.0
+    camera_eye: tuple[float, float, float] = (1.20, -0.62, 0.72)
+    camera_target: tuple[float, float, float] = (0.50, 0.0, 0.0)
+    depth_noise_m: float = 0.0015  # 1-sigma at 1 m, grows with depth^2 like a stereo camera
+    near: float = 0.10
+    far: float = 3.0
+    gripper_max_opening: float = 0.085
+    #: Placement region for objects: x range, |y| bound, and max horizontal distance from the base.
+    region_x: tuple[float, float] = (0.32, 0.74)
+    region_y: float = 0.42
+    region_radius: float = 0.76
+    min_gap: float = 0.035
+    n_unknown: int = 4
+    home_tcp: tuple[float, float, float] = (0.22, 0.0, 0.48)
+    home_joints: tuple[float, ...] = field(default=())  # empty: solved by IK for home_tcp at start
+
+    def __post_init__(self) -> None:
+        if not 0.02 <= self.gripper_max_opening <= 0.2:
+            raise ConfigError("CellConfig.gripper_max_opening must be within 0.02..0.2 m")
+        if self.region_x[0] >= self.region_x[1]:
+            raise ConfigError("CellConfig.region_x must be (min, max) with min < max")
+        if not 10 <= self.vertical_fov_deg <= 120:
+            raise ConfigError("CellConfig.vertical_fov_deg must be within 10..120 degrees")
+        if not 0 <= self.n_unknown <= len(obj.UNKNOWN_POOL):
+            raise ConfigError(f"CellConfig.n_unknown must be within 0..{len(obj.UNKNOWN_POOL)}")
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return CameraIntrinsics.from_fov(self.image_width, self.image_height, self.vertical_fov_deg)
+
+    @property
+    def T_base_cam(self) -> np.ndarray:
+        return look_at(self.camera_eye, self.camera_target)
+
+
+@dataclass
+class SimObject:
+    """Ground truth of one spawned object. For scoring only: perception never reads it."""
+
+    body: int
+    spec: obj.ObjectSpec
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def kind(self) -> str:
+        return self.spec.kind
+
+
+class SimCell:
+    """Owns one PyBullet client with the cell in it. Use as a context manager or call ``close()``."""
+
+    def __init__(self, config: CellConfig | None = None, seed: int = 0):
+        import pybullet as p
+        import pybullet_data
+
+        self.p = p
+        self.config = config or CellConfig()
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.client = p.connect(p.DIRECT)
+        self._data = pybullet_data.getDataPath()
+        p.setGravity(0, 0, -9.81, physicsClientId=self.client)
+        p.setTimeStep(1.0 / 240.0, physicsClientId=self.client)
+        self.objects: list[SimObject] = []
+        with _quiet_c_stdout():
+            self._build_table()
+            self.robot = p.loadURDF(str(build_ur5_urdf(self.config.gripper_max_opening)), [0, 0, 0],
+                                    useFixedBase=True, physicsClientId=self.client)
+        self._index_robot()
+        # Fold the arm up before anything is placed: its zero pose lies across the table.
+        for j, q in zip(self.arm_joints, REST_JOINTS):
+            p.resetJointState(self.robot, j, q, physicsClientId=self.client)
+        self._place_objects()
+        self.settle(0.6)
+
+    # -- construction -------------------------------------------------------------------------
+    def _build_table(self) -> None:
+        p, c = self.p, self.client
+        p.loadURDF(f"{self._data}/plane.urdf", [0, 0, -0.74], physicsClientId=c)
+        half = [0.72, 0.80, 0.02]
+        centre = [0.35, 0.0, -0.02]
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.62, 0.47, 0.33, 1],
+                                  physicsClientId=c)
+        self.table = p.createMultiBody(0, col, vis, centre, physicsClientId=c)
+        p.changeDynamics(self.table, -1, lateralFriction=1.0, physicsClientId=c)
+
+    def _index_robot(self) -> None:
+        p = self.p
+        self.arm_joints: list[int] = []
+        self.finger_joints: list[int] = []
+        self.link_index: dict[str, int] = {}
+        for j in range(p.getNumJoints(self.robot, physicsClientId=self.client)):
+            info = p.getJointInfo(self.robot, j, physicsClientId=self.client)
+            name, jtype, link = info[1].decode(), info[2], info[12].decode()
+            self.link_index[link] = j
+            if jtype == p.JOINT_REVOLUTE:
+                self.arm_joints.append(j)
+            elif jtype == p.JOINT_PRISMATIC:
+                self.finger_joints.append(j)
+        self.tcp_link = self.link_index["tcp"]
+        lower, upper = [], []
+        for j in self.arm_joints:
+            info = p.getJointInfo(self.robot, j, physicsClientId=self.client)
+            lower.append(info[8])
+            upper.append(info[9])
+        self.joint_lower = np.array(lower)
+        self.joint_upper = np.array(upper)
+
+    def _place_objects(self) -> None:
+        """Rejection-sample non-overlapping positions; the seed fixes the whole layout."""
+        cfg, p, rng = self.config, self.p, self.rng
+        pool = list(obj.UNKNOWN_POOL)
+        picks = rng.choice(len(pool), size=cfg.n_unknown, replace=False)
+        specs = [obj.PLATE_SPEC, *obj.BOWLS, *obj.CUPS, *(pool[i] for i in sorted(picks))]
+        placed: list[tuple[np.ndarray, np.ndarray]] = []  # (centre xy, half extents xy)
+        for spec in specs:
+            yaw = float(rng.choice(spec.yaw_choices)) + float(rng.uniform(-10, 10))
+            body = obj.spawn(p, spec, [0, 0, 0], yaw, self._data)
+            lo, hi = obj.body_aabb(p, body)
+            half = (hi[:2] - lo[:2]) / 2
+            for _ in range(4000):
+                xy = np.array([rng.uniform(*cfg.region_x), rng.uniform(-cfg.region_y, cfg.region_y)])
+                if np.linalg.norm(xy) + np.linalg.norm(half) > cfg.region_radius:
+                    continue
+                # Footprints (axis-aligned boxes) must stay min_gap apart along x or along y.
+                if all(np.any(np.abs(xy - q) >= half + h + cfg.min_gap) for q, h in placed):
+                    break
+            else:
+                p.removeBody(body)  # the table is full: leave this unknown object out
+                if spec.kind != obj.UNKNOWN:
+                    raise PerceptionError(f"seed {self.seed}: could not place the {spec.name}")
+                continue
+            placed.append((xy, half))
+            pos, orn = p.getBasePositionAndOrientation(body)
+            lo, hi = obj.body_aabb(p, body)
+            centre = (np.asarray(lo) + np.asarray(hi)) / 2
+            new = np.asarray(pos) + np.array([xy[0] - centre[0], xy[1] - centre[1], 0.0])
+            p.resetBasePositionAndOrientation(body, new.tolist(), orn)
+            self.objects.append(SimObject(body, spec))
+
+    # -- simulation ---------------------------------------------------------------------------
+    def settle(self, seconds: float) -> None:
+        """Step the physics for ``seconds`` of simulated time (240 Hz)."""
+        for _ in range(int(seconds * 240)):
+            self.p.stepSimulation(physicsClientId=self.client)
+
+    def aabb(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        return obj.body_aabb(self.p, body, self.client)
+
+    def object_by_body(self, body: int) -> SimObject | None:
+        return next((o for o in self.objects if o.body == body), None)
+
+    # -- camera -------------------------------------------------------------------------------
+    def render(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Render the camera: RGB (H, W, 3) uint8, depth (H, W) float32 metres along the optical axis
+        (0 where nothing was hit), ground-truth body id per pixel (H, W) int32 (-1 background).
+
+        Depth gets stereo-like noise (sigma = depth_noise_m * z^2) drawn from the cell's RNG.
+        """
+        cfg, p = self.config, self.p
+        K = cfg.intrinsics
+        # OpenGL camera looks along -z with +y up; the optical frame looks along +z with +y down.
+        T_cam_gl = np.diag([1.0, -1.0, -1.0, 1.0])
+        view = invert_transform(cfg.T_base_cam @ T_cam_gl)
+        proj = p.computeProjectionMatrixFOV(cfg.vertical_fov_deg, K.width / K.height, cfg.near, cfg.far)
+        _, _, rgba, zbuf, seg = p.getCameraImage(
+            K.width, K.height, view.T.ravel().tolist(), proj, renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_NO_SEGMENTATION_MASK * 0, physicsClientId=self.client)
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(K.height, K.width, 4)[:, :, :3].copy()
+        zbuf = np.asarray(zbuf, dtype=np.float64).reshape(K.height, K.width)
+        depth = cfg.far * cfg.near / (cfg.far - (cfg.far - cfg.near) * zbuf)
+        depth[zbuf >= 1.0 - 1e-7] = 0.0
+        if cfg.depth_noise_m > 0:
+            depth = depth + self.rng.normal(0.0, 1.0, depth.shape) * cfg.depth_noise_m * depth**2
+            depth[zbuf >= 1.0 - 1e-7] = 0.0
+        seg = np.asarray(seg, dtype=np.int64).reshape(K.height, K.width)
+        body_ids = np.where(seg >= 0, seg & ((1 << 24) - 1), -1).astype(np.int32)
+        return rgb, depth.astype(np.float32), body_ids
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.p.disconnect(physicsClientId=self.client)
+            self.client = None
+
+    def __enter__(self) -> "SimCell":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

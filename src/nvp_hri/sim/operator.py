@@ -1,0 +1,83 @@
+"""The simulated operator: a seated person across the table who points and speaks.
+
+No pose model sees a rendered stick figure, so the operator hands over a 3D upper-body skeleton in
+the *camera* frame (as a pose model + aligned depth would), pointing at the intended object with a
+human error: the forearm direction is perturbed by σ = ``sigma_deg`` once per gesture (the aim
+error), plus ``tremor_deg`` per frame, and every joint gets ``joint_noise_m`` of noise per frame.
+Speech arrives as timed text utterances (the speech stage feeds audio into the same seam).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import invert_transform, perturb_direction, transform_points
+from ..posture.skeleton import Skeleton
+
+
+@dataclass(frozen=True)
+class OperatorConfig:
+    """Where the operator sits (base frame, metres) and how well they point."""
+
+    seat: tuple[float, float] = (1.08, 0.18)  # pelvis under the sternum, across the table from the robot
+    shoulder_height: float = 0.32  # above the table top
+    shoulder_width: float = 0.38
+    upper_arm: float = 0.29
+    forearm: float = 0.26
+    sigma_deg: float = 5.0
+    tremor_deg: float = 0.7
+    joint_noise_m: float = 0.01
+    reach_time_s: float = 0.35  # time to move the arm onto a new target
+
+
+class SimulatedOperator:
+    def __init__(self, T_base_cam: np.ndarray, rng: np.random.Generator, config: OperatorConfig | None = None):
+        self.cfg = config or OperatorConfig()
+        self.T_cam_base = invert_transform(T_base_cam)
+        self.rng = rng
+        self._aim: tuple | None = None  # (target point, biased direction perturbation seed)
+
+    def _rest(self) -> dict:
+        c = self.cfg
+        x, y = c.seat
+        z = c.shoulder_height
+        # Facing -x (towards the robot): the operator's right is base +y.
+        rs = np.array([x, y + c.shoulder_width / 2, z])
+        ls = np.array([x, y - c.shoulder_width / 2, z])
+        return {
+            "nose": np.array([x - 0.10, y, z + 0.22]), "right_eye": np.array([x - 0.08, y + 0.03, z + 0.26]),
+            "left_eye": np.array([x - 0.08, y - 0.03, z + 0.26]), "right_shoulder": rs, "left_shoulder": ls,
+            "left_elbow": ls + [-0.05, 0.0, -0.28], "left_wrist": ls + [-0.30, 0.02, -0.28],
+            "left_index": ls + [-0.38, 0.02, -0.28],
+        }
+
+    def skeleton(self, t: float, target: np.ndarray | None, new_gesture: bool) -> Skeleton:
+        """The skeleton at time ``t`` (s) pointing at ``target`` (base frame) or resting (None)."""
+        c = self.cfg
+        j = self._rest()
+        rs = j["right_shoulder"]
+        if target is None:
+            j["right_elbow"] = rs + [-0.05, 0.0, -0.28]
+            j["right_wrist"] = rs + [-0.30, -0.02, -0.28]
+            j["right_index"] = rs + [-0.38, -0.02, -0.28]
+        else:
+            if new_gesture or self._aim is None:
+                self._aim = (np.asarray(target, float), self.rng.normal(size=3))
+            to_target = np.asarray(target, float) - rs
+            to_target /= np.linalg.norm(to_target)
+            upper = to_target * 0.8 + np.array([0.0, 0.0, -0.6])
+            elbow = rs + c.upper_arm * upper / np.linalg.norm(upper)
+            aim = np.asarray(target, float) - elbow
+            # The aim error is fixed for a gesture; the tremor changes every frame.
+            gesture_rng = np.random.default_rng(np.abs(self._aim[1] * 1e6).astype(np.int64))
+            d = perturb_direction(aim, c.sigma_deg, gesture_rng)
+            d = perturb_direction(d, c.tremor_deg, self.rng)
+            j["right_elbow"] = elbow
+            j["right_wrist"] = elbow + c.forearm * d
+            j["right_index"] = elbow + (c.forearm + 0.09) * d
+        names = list(j)
+        pts = np.array([j[n] for n in names]) + self.rng.normal(0.0, c.joint_noise_m, (len(names), 3))
+        cam = transform_points(self.T_cam_base, pts)
+        return Skeleton(dict(zip(names, cam)), "camera", t)
