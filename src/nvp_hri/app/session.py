@@ -88,14 +88,18 @@ class DemoSession:
     def _roles(self, scenario: Scenario, cell: SimCell, rng: np.random.Generator) -> dict:
         chosen: dict = {}
         opening = cell.config.gripper_max_opening
+        _, _, gt = cell.render()
+        ids, counts = np.unique(gt, return_counts=True)
+        visible = {int(i) for i, n in zip(ids, counts) if n >= 600}  # the operator points at what the camera sees
+        objects = [o for o in cell.objects if o.body in visible]
         for role, kind in scenario.roles.items():
             if kind == "unknown":
-                pool = [o for o in cell.objects if o.kind == "unknown"
+                pool = [o for o in objects if o.kind == "unknown"
                         and min((cell.aabb(o.body)[1] - cell.aabb(o.body)[0])[:2]) <= opening - 0.012]
             elif kind == "other cup":
-                pool = [o for o in cell.objects if o.kind == "cup" and o not in chosen.values()]
+                pool = [o for o in objects if o.kind == "cup" and o not in chosen.values()]
             else:
-                pool = [o for o in cell.objects if o.kind == kind and o not in chosen.values()]
+                pool = [o for o in objects if o.kind == kind and o not in chosen.values()]
             if not pool:
                 raise NvpHriError(f"seed {cell.seed}: no {kind} on the table for role {role}")
             chosen[role] = pool[int(rng.integers(len(pool)))]
@@ -107,7 +111,8 @@ class DemoSession:
         frame = RGBDFrame(rgb, depth, cell.config.intrinsics, cell.config.T_base_cam, t)
         exclude = []
         tcp = robot.tcp_position()
-        exclude.append((tcp - [0.07, 0.08, 0.03], tcp + [0.07, 0.08, 0.25]))  # robot self-filter: the gripper
+        # Robot self-filter: the gripper and whatever hangs below it are the robot's, not the scene's.
+        exclude.append((tcp - [0.12, 0.12, 0.16], tcp + [0.12, 0.12, 0.30]))
         if carried is not None:
             exclude.append((carried.box_min - 0.02, carried.box_max + 0.02))
         t0 = time.perf_counter()
@@ -125,7 +130,7 @@ class DemoSession:
             bodies = {o.body: o.name for o in cell.objects}
             score = score_segmentation(masks, gt, bodies)
             rec.perception = {"objects": len(scene.objects), "mean_iou": score.get("mean_iou"),
-                              "missed": score.get("missed"), "spurious": score.get("spurious")}
+                              "missed": score.get("misses"), "spurious": score.get("spurious")}
         return scene, frame, masks
 
     @staticmethod
@@ -237,7 +242,6 @@ class DemoSession:
                 rec.targets.append({"segment": seg_i, "action": slot.action, "chosen": slot.target,
                                     "intended": intended.get(role), "role": role,
                                     "correct": slot.target is not None and slot.target == intended.get(role)})
-            self._save_image(cell, seg_i, frame, scene, masks, last_skel, intent, rec)
             state = robot.state()
             if carried is not None:
                 state = type(state)(state.tcp, state.yaw_deg, scene.objects[-1].index)
@@ -256,6 +260,7 @@ class DemoSession:
             rec.latency_ms.setdefault("finish_to_first_command", []).append(
                 _ms(result.first_command_wall - t_finish_wall))
             rec.executions.append(result.to_dict())
+            self._save_image(cell, seg_i, frame, scene, masks, last_skel, intent, rec)
             self._events.extend(result.events)
             clock += end + result.duration_s
             if not result.ok:

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import PerceptionError
+from ..errors import ConfigError, PerceptionError
 from ..geometry import deproject, transform_points
 from ..scene import Scene, SceneObject
 from .frame import RGBDFrame
@@ -50,25 +50,27 @@ def build_scene(frame: RGBDFrame, masks: Sequence[np.ndarray], gripper_max_openi
     :func:`consistent_points`, centroid = mean of the points, box = per-axis [min, max] (bottom
     extended to the table), size = max - min, center = box centre. Masks with fewer than 30 valid
     points are dropped. Objects are sorted by centroid x, then y, and indexed 0..N-1.
-    Returns a Scene (possibly with no objects).
+    Returns a Scene (possibly with no objects). ConfigError for a bad gripper_max_opening, margin
+    or table_height; PerceptionError for a mask that is not (H, W) bool.
     """
     if isinstance(gripper_max_opening, bool) or not isinstance(gripper_max_opening, (int, float)) \
             or not 0 < gripper_max_opening < 1:
-        raise PerceptionError(f"build_scene: gripper_max_opening must be metres in (0, 1), got {gripper_max_opening!r}")
-    if not 0 <= margin < gripper_max_opening:
-        raise PerceptionError(f"build_scene: margin must be metres in [0, gripper_max_opening), got {margin!r}")
+        raise ConfigError(f"build_scene: gripper_max_opening must be metres in (0, 1), got {gripper_max_opening!r}")
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 0 <= margin < gripper_max_opening:
+        raise ConfigError(f"build_scene: margin must be metres in [0, gripper_max_opening), got {margin!r}")
     table = 0.0 if table_height is None else float(table_height)
     if not np.isfinite(table):
-        raise PerceptionError("build_scene: table_height must be finite")
+        raise ConfigError(f"build_scene: table_height must be finite metres, got {table_height!r}")
 
-    valid = frame.valid_depth()
-    found = []
     for i, mask in enumerate(masks):
-        mask = np.asarray(mask)
-        if mask.shape != frame.shape or mask.dtype != bool:
-            raise PerceptionError(f"build_scene: masks[{i}] must be a bool array of shape {frame.shape}, "
-                                  f"got {mask.dtype} {mask.shape}")
-        v, u = np.nonzero(mask & valid)
+        if not isinstance(mask, np.ndarray) or mask.shape != frame.shape or mask.dtype != bool:
+            raise PerceptionError(f"build_scene: masks[{i}] must be a bool array of shape {frame.shape}, got "
+                                  f"{getattr(mask, 'dtype', type(mask).__name__)} {getattr(mask, 'shape', '')}")
+    found = []
+    valid = frame.valid_depth()
+    width = frame.shape[1]
+    for mask in masks:
+        v, u = np.divmod(np.flatnonzero(mask & valid), width)
         if v.size < MIN_POINTS:
             continue
         pts = transform_points(frame.T_base_cam, deproject(frame.depth, frame.intrinsics, np.column_stack([u, v])))

@@ -66,10 +66,11 @@ class _Builder:
         # Below the cruise height the caller descends from here, with a role of its own.
 
 
-def grasp_yaw(o: SceneObject, flipped: bool) -> tuple[float, int]:
-    """Yaw (deg) closing the fingers across the narrower horizontal extent, and that axis (0=x, 1=y)."""
+def grasp_yaw(o: SceneObject, flipped: bool, max_opening: float) -> tuple[float, int]:
+    """Yaw (deg) closing the fingers across the narrower horizontal extent, and that axis (0=x, 1=y);
+    ``flipped`` closes across the other extent instead, when the object fits that way too."""
     axis = 0 if o.size[0] <= o.size[1] else 1
-    if flipped:
+    if flipped and o.size[1 - axis] <= max_opening:
         axis = 1 - axis
     return (90.0 if axis == 0 else 0.0), axis
 
@@ -147,7 +148,7 @@ class GrammarPlanner(Planner):
         if not o.graspable:
             raise PlanningError(f"object {o.index} is {min(o.size[:2]) * 100:.1f} cm wide: wider than the "
                                 f"gripper's {b.scene.gripper_max_opening * 100:.1f} cm, so it stays an obstacle")
-        yaw, axis = grasp_yaw(o, o.index in b.adj.flipped)
+        yaw, axis = grasp_yaw(o, o.index in b.adj.flipped, b.scene.gripper_max_opening)
         width = min(o.size[axis] + self.config.grasp_clearance, b.scene.gripper_max_opening)
         if o.size[axis] > b.scene.gripper_max_opening:
             raise PlanningError(f"object {o.index} does not fit the gripper across base {'xy'[axis]}")
@@ -182,7 +183,9 @@ class GrammarPlanner(Planner):
         if b.held is None:
             raise PlanningError("nothing is held to pour from")
         bowl = self._object(b.scene, step.target, "container")
-        angle = float(intent.metrics.angle_deg or 90.0)
+        # Tilt so the tool points back towards the robot's centre line: the UR wrist then stays on the
+        # outside and above, instead of swinging down into what stands beside the container.
+        angle = float(intent.metrics.angle_deg or 90.0) * (-1.0 if bowl.box_center[1] > 0 else 1.0)
         body = MovingBody(self.check)
         zero = np.zeros(3)
         body.grasp(b.rel_lo, b.rel_hi, zero, b.yaw, 0.0)

@@ -12,7 +12,8 @@ action      meaning
 ``grasp``   close the gripper to hold scene object ``target`` (its Γ index); ``width`` is the opening
             (metres) the fingers take *before* closing: it must exceed the object's width.
 ``release`` open the gripper and let go of the held object.
-``pour``    tilt the held object to ``angle_deg`` about base x over object ``target`` and back.
+``pour``    tilt the held object by ``angle_deg`` about base x over object ``target`` and back; the
+            sign picks the direction (right-hand rule about +x), the magnitude is the pour angle.
 ``home``    straight-line TCP motion to the home position, gripper down, no tilt.
 ==========  ==========================================================================================
 
@@ -158,8 +159,8 @@ class Plan:
             elif action == "pour":
                 step = Pour(_index(raw.get("target"), f"{where}.target"),
                             _finite(raw.get("angle_deg"), f"{where}.angle_deg"))
-                if not 0.0 < step.angle_deg <= 180.0:
-                    raise PlanValidationError(f"{where}.angle_deg: {step.angle_deg} outside (0, 180]")
+                if not 0.0 < abs(step.angle_deg) <= 180.0:
+                    raise PlanValidationError(f"{where}.angle_deg: |{step.angle_deg}| outside (0, 180]")
             elif action == "release":
                 step = Release()
             else:

@@ -19,7 +19,7 @@ from ..errors import ExecutionError
 from ..planning.base import RobotState
 from ..planning.language import Grasp, Home, Move, Pour, Release
 from ..safety.crosscheck import CheckedPlan, tool_rotation
-from ..sim.cell import REST_JOINTS
+from ..sim.cell import REST_JOINTS, _quiet_c_stdout
 from .base import ExecutionResult, Robot
 
 
@@ -187,7 +187,8 @@ class SimRobot(Robot):
                 if body == self.cell.robot and cp[3] == self.cell.link_index["base_link"]:
                     continue  # the base is bolted to the table
                 name = "table" if other == self.cell.table else getattr(self.cell.object_by_body(other), "name", str(other))
-                who = "held object" if body == self.held_body else "arm"
+                links = {v: k for k, v in self.cell.link_index.items()}
+                who = "held object" if body == self.held_body else links.get(cp[3], "arm")
                 event = {"type": "contact", "step": i, "who": who, "with": name, "body": int(other),
                          "point": [round(v, 4) for v in cp[6]]}
                 result.events.append(event)
@@ -234,7 +235,8 @@ class SimRobot(Robot):
         pads by a collision margin) only where the shape is not a mesh."""
         p, c = self.p, self.cell.client
         try:
-            n, verts = p.getMeshData(body, -1, physicsClientId=c)
+            with _quiet_c_stdout():  # PyBullet prints to C stdout for shapes without a mesh
+                n, verts = p.getMeshData(body, -1, physicsClientId=c)
         except Exception:  # primitives have no mesh data
             return fallback
         if n <= 0:
@@ -273,7 +275,7 @@ class SimRobot(Robot):
             lo, hi = self.cell.aabb(o.body)
             if lo[0] <= mouth[0] <= hi[0] and lo[1] <= mouth[1] <= hi[1] and mouth[2] >= hi[2]:
                 under = o.body
-        result.events.append({"type": "pour", "step": i, "body": self.held_body, "tilt_deg": round(tilt, 2), "commanded_deg": step.angle_deg,
+        result.events.append({"type": "pour", "step": i, "body": self.held_body, "tilt_deg": round(tilt, 2), "commanded_deg": abs(step.angle_deg),
                               "mouth": np.round(mouth, 4).tolist(), "over_body": under})
         result.duration_s += 0.5  # hold the pour
         self._move(i, pos, self.yaw, tilt0, None, result)

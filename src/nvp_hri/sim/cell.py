@@ -27,12 +27,11 @@ REST_JOINTS = (0.0, -1.9, 1.9, -1.57, -1.57, 0.0)
 @contextlib.contextmanager
 def _quiet_c_stdout():
     """Silence PyBullet's C-level warnings (missing inertials on frame links) during loading."""
+    fd = 1  # the C library writes to the process's fd 1 whatever sys.stdout is (pytest swaps it)
     try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):
-        yield
-        return
-    sys.stdout.flush()
+        sys.stdout.flush()
+    except (AttributeError, ValueError):
+        pass
     saved = os.dup(fd)
     with open(os.devnull, "w") as devnull:
         os.dup2(devnull.fileno(), fd)
@@ -164,9 +163,14 @@ class SimCell:
     def _place_objects(self) -> None:
         """Rejection-sample non-overlapping positions; the seed fixes the whole layout."""
         cfg, p, rng = self.config, self.p, self.rng
-        pool = list(obj.UNKNOWN_POOL)
-        picks = rng.choice(len(pool), size=cfg.n_unknown, replace=False)
-        specs = [obj.PLATE_SPEC, *obj.BOWLS, *obj.CUPS, *(pool[i] for i in sorted(picks))]
+        # Half the unknown objects fit the gripper, half are too wide (obstacles); small ones are
+        # placed first so that a crowded table drops a wide one rather than a pickable one.
+        n_small = (cfg.n_unknown + 1) // 2
+        small = rng.choice(len(obj.SMALL_UNKNOWNS), size=min(n_small, len(obj.SMALL_UNKNOWNS)), replace=False)
+        wide = rng.choice(len(obj.WIDE_UNKNOWNS), size=min(cfg.n_unknown - len(small), len(obj.WIDE_UNKNOWNS)),
+                          replace=False)
+        specs = [obj.PLATE_SPEC, *obj.BOWLS, *obj.CUPS, *(obj.SMALL_UNKNOWNS[i] for i in sorted(small)),
+                 *(obj.WIDE_UNKNOWNS[i] for i in sorted(wide))]
         placed: list[tuple[np.ndarray, np.ndarray]] = []  # (centre xy, half extents xy)
         for spec in specs:
             yaw = float(rng.choice(spec.yaw_choices)) + float(rng.uniform(-10, 10))

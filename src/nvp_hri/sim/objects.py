@@ -41,17 +41,21 @@ BOWLS = (
 )
 PLATE_SPEC = ObjectSpec("plate", PLATE, (0.92, 0.92, 0.90, 1.0), shape="plate", dims=(0.10, 0.014))
 
-#: Objects no detector knows. Some fit the 85 mm gripper, some are too wide and stay obstacles.
-UNKNOWN_POOL = (
+#: Objects no detector knows that fit the 85 mm gripper ...
+SMALL_UNKNOWNS = (
     ObjectSpec("duck", UNKNOWN, None, urdf="duck_vhacd.urdf", scale=0.8),
     ObjectSpec("teddy", UNKNOWN, None, urdf="teddy_vhacd.urdf", scale=0.75),
     ObjectSpec("jenga block", UNKNOWN, None, urdf="jenga/jenga.urdf", scale=1.0),
     ObjectSpec("lego brick", UNKNOWN, None, urdf="lego/lego.urdf", scale=1.6),
+)
+#: ... and ones too wide for it, which stay obstacles.
+WIDE_UNKNOWNS = (
     ObjectSpec("odd shape 000", UNKNOWN, (0.6, 0.4, 0.7, 1.0), urdf="random_urdfs/000/000.urdf", scale=1.0),
     ObjectSpec("odd shape 004", UNKNOWN, (0.4, 0.6, 0.6, 1.0), urdf="random_urdfs/004/004.urdf", scale=1.0),
     ObjectSpec("cereal box", UNKNOWN, (0.80, 0.45, 0.15, 1.0), shape="box", dims=(0.11, 0.17, 0.21)),
     ObjectSpec("tray", UNKNOWN, None, urdf="tray/traybox.urdf", scale=0.33),
 )
+UNKNOWN_POOL = SMALL_UNKNOWNS + WIDE_UNKNOWNS
 
 
 def _bowl_body(p, radius: float, height: float, rgba, orientation) -> int:

@@ -17,7 +17,7 @@ from functools import lru_cache
 import numpy as np
 
 from ...errors import ConfigError
-from ...geometry import CameraIntrinsics
+from ...geometry import CameraIntrinsics, invert_transform, project, transform_points
 from ..frame import RGBDFrame
 
 #: An axis-aligned box in the base frame: ((3,) min corner, (3,) max corner), metres.
@@ -45,8 +45,8 @@ class SegmenterConfig:
     depth_edge_threshold: two neighbouring pixels whose 3D points are further apart than
         ``depth_edge_threshold * depth`` (metres, i.e. this value at 1 m, growing linearly with depth)
         belong to different surfaces.
-    merge_gap: a component that does not reach the table joins an image-adjacent one whose points
-        come this close in 3D (metres): the parts of one object split by self-occlusion.
+    merge_gap: image-adjacent components whose points come this close in 3D (metres) are merged:
+        the parts of one object split by self-occlusion. Objects closer than this become one mask.
     min_pixels: masks with fewer pixels are dropped as specks.
     max_depth: readings beyond this are discarded (metres along the optical axis).
     plane_inlier_threshold: RANSAC residual (vertical metres) for a table point.
@@ -109,23 +109,24 @@ def _pixel_rays(intrinsics: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
 
 
 def frame_points_base(frame: RGBDFrame, max_depth: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
-    """Deproject every pixel of ``frame`` into the base frame.
+    """Deproject every pixel of ``frame`` into the base frame, kept on the image grid.
 
-    Returns ``(points, valid)``: points (H, W, 3) float32 metres, base frame (NaN where invalid);
+    Returns ``(points, valid)``: points (3, H, W) float32 metres, base frame, *planar* (``points[0]``
+    is x, ``points[1]`` y, ``points[2]`` z; NaN where invalid) so each axis is one contiguous image;
     valid (H, W) bool, depth finite and in (0, max_depth].
-    Same result as :func:`nvp_hri.geometry.deproject` + ``transform_points``, kept on the image grid.
+    Same values as :func:`nvp_hri.geometry.deproject` + ``transform_points`` (float32).
     """
     valid = frame.valid_depth(max_depth)
     z = np.where(valid, frame.depth, np.float32(np.nan))
     xr, yr = _pixel_rays(frame.intrinsics)
     R = frame.T_base_cam[:3, :3].astype(np.float32)
     t = frame.T_base_cam[:3, 3].astype(np.float32)
-    points = np.empty((*z.shape, 3), dtype=np.float32)
+    points = np.empty((3, *z.shape), dtype=np.float32)
     for i in range(3):
-        # P_base = R @ (z * [xr, yr, 1]) + t, one output axis at a time to stay on (H, W) planes.
+        # P_base = R @ (z * [xr, yr, 1]) + t, one output axis at a time.
         ray = R[i, 0] * xr + R[i, 1] * yr + R[i, 2]
-        np.multiply(ray, z, out=points[..., i])
-        points[..., i] += t[i]
+        np.multiply(ray, z, out=points[i])
+        points[i] += t[i]
     return points, valid
 
 
@@ -146,17 +147,40 @@ def validate_boxes(exclude_boxes: Sequence[Box]) -> list[tuple[np.ndarray, np.nd
 
 
 def _in_box(points: np.ndarray, lo, hi) -> np.ndarray:
-    x, y, z = points[..., 0], points[..., 1], points[..., 2]
+    x, y, z = points
     with np.errstate(invalid="ignore"):
-        return ((x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]) & (z >= lo[2]) & (z <= hi[2]))
+        return (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]) & (z >= lo[2]) & (z <= hi[2])
+
+
+def _box_window(lo: np.ndarray, hi: np.ndarray, frame: RGBDFrame) -> tuple[slice, slice] | None:
+    """Image rows/columns that can see base-frame box [lo, hi]; None when the box reaches behind the camera."""
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    cam = transform_points(invert_transform(frame.T_base_cam), corners)
+    if np.any(cam[:, 2] <= 1e-6):
+        return None
+    uv = project(cam, frame.intrinsics)
+    h, w = frame.shape
+    c0, r0 = np.floor(uv.min(axis=0)).astype(int) - 1
+    c1, r1 = np.ceil(uv.max(axis=0)).astype(int) + 2
+    return slice(min(max(r0, 0), h), min(max(r1, 0), h)), slice(min(max(c0, 0), w), min(max(c1, 0), w))
 
 
 def workspace_mask(points: np.ndarray, valid: np.ndarray, config: SegmenterConfig,
-                   exclude_boxes: Sequence[Box] = ()) -> np.ndarray:
-    """(H, W) bool: valid pixels whose base-frame point is inside the ROI and outside every exclude box."""
-    keep = valid & _in_box(points, config.roi_min, config.roi_max)
+                   exclude_boxes: Sequence[Box] = (), frame: RGBDFrame | None = None) -> np.ndarray:
+    """(H, W) bool: valid pixels whose point is inside the ROI and outside every exclude box.
+
+    points: (3, H, W) planar base-frame points as :func:`frame_points_base` returns them.
+    frame: the frame they came from; with it, each box is tested only where it projects in the image.
+    """
+    roi_lo, roi_hi = np.asarray(config.roi_min), np.asarray(config.roi_max)
+    keep = valid & _in_box(points, roi_lo, roi_hi)
     for lo, hi in validate_boxes(exclude_boxes):
-        keep &= ~_in_box(points, lo, hi)
+        if np.any(lo > roi_hi) or np.any(hi < roi_lo):
+            continue  # disjoint from the ROI: its points are out already
+        win = (slice(None), slice(None)) if frame is None else _box_window(lo, hi, frame)
+        if win is None:
+            win = (slice(None), slice(None))
+        keep[win] &= ~_in_box(points[(slice(None), *win)], lo, hi)
     return keep
 
 
@@ -181,7 +205,8 @@ class Segmenter(ABC):
 
         exclude_boxes: axis-aligned (min, max) boxes in the base frame whose points are removed
             before anything else (robot self-filter: the gripper and what it holds).
-        Raises PerceptionError when the frame cannot be segmented (e.g. no table plane).
+        Raises PerceptionError when the frame cannot be segmented (e.g. no table plane) and
+        ConfigError for a malformed exclude box.
         """
 
 

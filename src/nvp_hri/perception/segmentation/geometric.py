@@ -15,7 +15,7 @@ from scipy import ndimage
 
 from ...errors import PerceptionError
 from ..frame import RGBDFrame
-from .base import Box, Segmenter, SegmenterConfig, frame_points_base, workspace_mask
+from .base import Box, Segmenter, SegmenterConfig, frame_points_base, validate_boxes, workspace_mask
 
 #: RANSAC needs at least this many workspace points to call something a table.
 _MIN_PLANE_POINTS = 200
@@ -23,8 +23,6 @@ _MIN_PLANE_POINTS = 200
 _MIN_INLIER_FRACTION = 0.3
 #: How many rounds edge pixels are handed to a neighbouring component (the edge band's width).
 _REASSIGN_ROUNDS = 8
-#: A component whose lowest point is this far above the foreground cut does not reach the table.
-_FLOAT_MARGIN = 0.004
 
 
 @dataclass(frozen=True)
@@ -69,9 +67,9 @@ class GeometricSegmenter(Segmenter):
        ``depth_edge_threshold * depth`` are edge pixels; the rest is labelled into 4-connected
        components on the image grid, and edge pixels then join the neighbouring component they are
        continuous with (so masks are not eroded at occlusion boundaries);
-    5. a component that does not reach down to the table (its lowest point is more than 4 mm above
-       the foreground cut) and comes within ``merge_gap`` in 3D of an image-adjacent component is a
-       self-occluded part (a duck's head over its body, a mug handle behind the mug) and joins it;
+    5. image-adjacent components whose 3D points come within ``merge_gap`` of each other are one
+       object split by self-occlusion (a duck's head over its body, a mug handle behind the mug)
+       and are merged; objects closer together than that merge too;
     6. holes a component encloses in the image are filled where they are unreadable or are
        table-level points inside its horizontal footprint (a bowl's floor), then components smaller
        than ``min_pixels`` are dropped.
@@ -96,31 +94,37 @@ class GeometricSegmenter(Segmenter):
         if not isinstance(frame, RGBDFrame):
             raise PerceptionError(f"GeometricSegmenter.segment: expected an RGBDFrame, got {type(frame).__name__}")
         cfg = self.config
+        boxes = validate_boxes(exclude_boxes)
         points, valid = frame_points_base(frame, cfg.max_depth)
-        workspace = workspace_mask(points, valid, cfg, exclude_boxes)
+        workspace = workspace_mask(points, valid, cfg, boxes, frame)
         plane = self.fit_table_plane(points, workspace)
         self.last_plane = plane
 
-        rows = np.flatnonzero(workspace.any(axis=1))
-        cols = np.flatnonzero(workspace.any(axis=0))
-        crop = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-        P = points[crop]
         with np.errstate(invalid="ignore"):
-            height = P[..., 2] - plane.height_at(P[..., 0], P[..., 1]).astype(np.float32)
-            fg = workspace[crop] & (height > cfg.min_height_above_table)
-        if not fg.any():
+            height = points[2] - plane.height_at(points[0], points[1]).astype(np.float32)
+            fg = workspace & (height > cfg.min_height_above_table)
+        rows = np.flatnonzero(fg.any(axis=1))
+        if rows.size == 0:
             return []
-        labels = self._label(P, frame.depth[crop], fg)
-        labels = self._merge_parts(P, height, labels)
+        cols = np.flatnonzero(fg.any(axis=0))
+        crop = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        P = np.ascontiguousarray(points[(slice(None), *crop)])
+        depth = frame.depth[crop]
+        labels = self._label(P, depth, fg[crop])
+        labels = self._merge_parts(P, labels, depth, max(frame.intrinsics.fx, frame.intrinsics.fy))
 
-        counts = np.bincount(labels.ravel())
+        keep = np.bincount(labels.ravel()) >= cfg.min_pixels
+        keep[0] = False
+        free = ~keep[labels]  # background and specks: what hole filling may hand to a component
         masks = []
         for lab, sl in enumerate(ndimage.find_objects(labels), start=1):
-            if sl is None or counts[lab] < cfg.min_pixels:
+            if sl is None or not keep[lab]:
                 continue
             comp = labels[sl] == lab
+            extra = self._enclosed_table_level(comp, P[(slice(None), *sl)], free[sl])
+            free[sl] &= ~extra  # a pixel enclosed by two nested components goes to the first only
             mask = np.zeros(frame.shape, dtype=bool)
-            mask[crop][sl] = comp | self._enclosed_table_level(comp, P[sl], labels[sl])
+            mask[crop][sl] = comp | extra
             masks.append(mask)
         return masks
 
@@ -128,10 +132,11 @@ class GeometricSegmenter(Segmenter):
     def fit_table_plane(self, points: np.ndarray, workspace: np.ndarray) -> TablePlane:
         """RANSAC plane z = a x + b y + c through the low workspace points.
 
-        points: (H, W, 3) base-frame points; workspace: (H, W) bool pixels to use.
+        points: (3, H, W) planar base-frame points; workspace: (H, W) bool pixels to use.
         Raises PerceptionError("no table plane ...") when there are too few points, no consensus,
         or the best plane is tilted more than ``max_table_tilt_deg``.
         """
+        import sklearn
         from sklearn.linear_model import LinearRegression, RANSACRegressor
 
         cfg = self.config
@@ -141,16 +146,19 @@ class GeometricSegmenter(Segmenter):
                 f"no table plane: only {idx.size} valid depth points inside the workspace ROI "
                 f"{cfg.roi_min}..{cfg.roi_max} (base frame); check T_base_cam and that the table is in view")
         rng = np.random.default_rng(cfg.seed)
-        flat = points.reshape(-1, 3)
+        pick = rng.choice(idx, size=min(idx.size, 2 * cfg.plane_samples), replace=False)
+        sample = points.reshape(3, -1)[:, pick].T.astype(np.float64)
         # Twice the sample, lowest half kept: objects stand on the table, so the low points are table.
-        sample = flat[rng.choice(idx, size=min(idx.size, 2 * cfg.plane_samples), replace=False)].astype(np.float64)
         low = sample[sample[:, 2] <= np.median(sample[:, 2])]
         ransac = RANSACRegressor(LinearRegression(), min_samples=3, residual_threshold=cfg.plane_inlier_threshold,
                                  max_trials=200, stop_probability=0.995, random_state=cfg.seed)
         try:
-            ransac.fit(low[:, :2], low[:, 2])
+            # The sample is finite by construction: skip sklearn's per-trial input checks (~30% of the fit).
+            with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+                ransac.fit(low[:, :2], low[:, 2])
         except ValueError as exc:
-            raise PerceptionError(f"no table plane: RANSAC found no consensus among the workspace points ({exc})") from None
+            raise PerceptionError(
+                f"no table plane: RANSAC found no consensus among the workspace points ({exc})") from None
         inlier_fraction = float(np.mean(ransac.inlier_mask_))
         if inlier_fraction < _MIN_INLIER_FRACTION:
             raise PerceptionError(
@@ -171,17 +179,20 @@ class GeometricSegmenter(Segmenter):
         return plane
 
     def _label(self, P: np.ndarray, depth: np.ndarray, fg: np.ndarray) -> np.ndarray:
-        """(h, w) int32 component labels (0 = none) of the foreground ``fg`` of the cropped points ``P``."""
+        """(h, w) int32 component labels (0 = none) of the foreground ``fg``; P is (3, h, w) planar."""
         k = np.float32(self.config.depth_edge_threshold)
         z = depth.astype(np.float32, copy=False)
-        # Squared 3D distance between horizontal (v, u)-(v, u+1) and vertical (v, u)-(v+1, u) neighbours,
-        # +inf where either pixel is not foreground.
-        d_h = np.sum((P[:, 1:] - P[:, :-1]) ** 2, axis=-1)
-        d_v = np.sum((P[1:] - P[:-1]) ** 2, axis=-1)
+        # Squared 3D distances between horizontal (v, u)-(v, u+1) and vertical (v, u)-(v+1, u)
+        # neighbours, +inf unless both pixels are foreground.
+        d_h = np.zeros((fg.shape[0], fg.shape[1] - 1), dtype=np.float32)
+        d_v = np.zeros((fg.shape[0] - 1, fg.shape[1]), dtype=np.float32)
+        for axis in P:
+            d_h += np.square(axis[:, 1:] - axis[:, :-1])
+            d_v += np.square(axis[1:] - axis[:-1])
         d_h[~(fg[:, 1:] & fg[:, :-1])] = np.inf
         d_v[~(fg[1:] & fg[:-1])] = np.inf
-        thr_h = (k * np.minimum(z[:, 1:], z[:, :-1])) ** 2
-        thr_v = (k * np.minimum(z[1:], z[:-1])) ** 2
+        thr_h = np.square(k * np.minimum(z[:, 1:], z[:, :-1]))
+        thr_v = np.square(k * np.minimum(z[1:], z[:-1]))
         jump_h = np.isfinite(d_h) & (d_h > thr_h)
         jump_v = np.isfinite(d_v) & (d_v > thr_v)
 
@@ -192,56 +203,76 @@ class GeometricSegmenter(Segmenter):
         edge[:-1] |= jump_v
         labels, _ = ndimage.label(fg & ~edge)
 
-        # Links an edge pixel may follow: continuous ones only, so it never joins the surface it jumps to.
+        # Edge pixels follow continuous links only, so one never joins the surface it jumps to.
+        # Sparse over the pending pixels: there are few of them.
+        pv, pu = np.nonzero(edge & fg)
+        if pv.size == 0:
+            return labels
+        h, w = fg.shape
         link_h = np.where(d_h <= thr_h, d_h, np.inf)
         link_v = np.where(d_v <= thr_v, d_v, np.inf)
-        pending = fg & (labels == 0)
-        h, w = fg.shape
         for _ in range(_REASSIGN_ROUNDS):
-            if not pending.any():
-                break
-            best_d = np.full((h, w), np.inf, dtype=np.float32)
-            best_l = np.zeros((h, w), dtype=labels.dtype)
-            # (target slice, neighbour slice, link distances) for right, left, down and up neighbours.
-            for tgt, src, dist in (
-                ((slice(None), slice(0, w - 1)), (slice(None), slice(1, w)), link_h),
-                ((slice(None), slice(1, w)), (slice(None), slice(0, w - 1)), link_h),
-                ((slice(0, h - 1), slice(None)), (slice(1, h), slice(None)), link_v),
-                ((slice(1, h), slice(None)), (slice(0, h - 1), slice(None)), link_v),
+            best_d = np.full(pv.size, np.inf, dtype=np.float32)
+            best_l = np.zeros(pv.size, dtype=labels.dtype)
+            for ok, nv, nu, lv, lu, link in (
+                (pu < w - 1, pv, pu + 1, pv, pu, link_h),  # right neighbour, link (v, u)
+                (pu > 0, pv, pu - 1, pv, pu - 1, link_h),  # left, link (v, u-1)
+                (pv < h - 1, pv + 1, pu, pv, pu, link_v),  # down, link (v, u)
+                (pv > 0, pv - 1, pu, pv - 1, pu, link_v),  # up, link (v-1, u)
             ):
-                nl = labels[src]
-                better = pending[tgt] & (nl > 0) & (dist < best_d[tgt])
-                best_d[tgt][better] = dist[better]
-                best_l[tgt][better] = nl[better]
-            assign = pending & (best_l > 0)
-            if not assign.any():
+                i = np.flatnonzero(ok)
+                nl = labels[nv[i], nu[i]]
+                d = link[lv[i], lu[i]]
+                better = (nl > 0) & (d < best_d[i])
+                best_d[i[better]] = d[better]
+                best_l[i[better]] = nl[better]
+            done = best_l > 0
+            if not done.any():
                 break
-            labels[assign] = best_l[assign]
-            pending &= ~assign
+            labels[pv[done], pu[done]] = best_l[done]
+            pv, pu = pv[~done], pu[~done]
+            if pv.size == 0:
+                break
         return labels
 
-    def _merge_parts(self, P: np.ndarray, height: np.ndarray, labels: np.ndarray) -> np.ndarray:
-        """Merge components that do not reach the table into the touching neighbour they are part of.
+    def _merge_parts(self, P: np.ndarray, labels: np.ndarray, depth: np.ndarray, focal: float) -> np.ndarray:
+        """Merge image-adjacent components whose surfaces come within ``merge_gap`` in 3D.
 
-        P: (h, w, 3) points, height: (h, w) metres above the table, labels: (h, w) int components.
-        Returns relabelled components (consecutive labels from 1).
+        Self-occlusion splits one object into components (a duck's head over its body, a mug
+        handle behind the mug, the arms of a cross-shaped part); they still touch in 3D, while
+        separate objects that only overlap in the image are far apart.
+        P: (3, h, w) planar points, labels: (h, w) int components, depth: (h, w) metres, focal: the
+        larger focal length (pixels). Returns relabelled components (consecutive labels from 1).
         """
         from scipy.spatial import cKDTree
 
         n = int(labels.max())
         if n < 2:
             return labels
-        index = np.arange(1, n + 1)
-        lowest = np.asarray(ndimage.minimum(height, labels, index))
-        floating = lowest > self.config.min_height_above_table + _FLOAT_MARGIN
-        if not floating.any():
-            return labels
-        # Image-adjacent component pairs (4-neighbours with different labels).
-        pairs = set()
+        counts = np.bincount(labels.ravel(), minlength=n + 1)
+        codes = []
         for a, b in ((labels[:, :-1], labels[:, 1:]), (labels[:-1], labels[1:])):
-            sel = (a > 0) & (b > 0) & (a != b)
-            if sel.any():
-                pairs.update(map(tuple, np.unique(np.stack([a[sel], b[sel]], axis=1), axis=0).tolist()))
+            sel = (a != b) & (a > 0) & (b > 0)
+            a, b = a[sel].astype(np.int64), b[sel].astype(np.int64)
+            # Key each unordered pair by (larger component, smaller one): the larger one gets the tree.
+            big = np.where(counts[a] >= counts[b], a, b)
+            codes.append(big * (n + 1) + (a + b - big))
+        codes = np.unique(np.concatenate(codes))
+        if codes.size == 0:
+            return labels
+        hosts: dict[int, list[int]] = {}
+        for big, small in zip((codes // (n + 1)).tolist(), (codes % (n + 1)).tolist()):
+            hosts.setdefault(big, []).append(small)
+
+        slices = ndimage.find_objects(labels)
+        cache: dict[int, np.ndarray] = {}
+
+        def points_of(lab: int) -> np.ndarray:
+            if lab not in cache:
+                sl = slices[lab - 1]
+                cache[lab] = P[(slice(None), *sl)][:, labels[sl] == lab].T
+            return cache[lab]
+
         parent = list(range(n + 1))
 
         def root(i: int) -> int:
@@ -250,47 +281,48 @@ class GeometricSegmenter(Segmenter):
                 i = parent[i]
             return i
 
-        trees: dict[int, cKDTree] = {}
+        gap_max = self.config.merge_gap
+        # A point within gap_max of another projects within this many pixels of it (nearest depth).
+        near = max(float(np.min(depth[labels > 0])), 1e-3)
+        pad = int(np.ceil(gap_max * focal / near)) + 2
+        h, w = labels.shape
+        for host, parts in hosts.items():
+            # Only the host's points near its smaller neighbours can be within gap_max of them.
+            r0 = max(min(slices[p - 1][0].start for p in parts) - pad, 0)
+            r1 = min(max(slices[p - 1][0].stop for p in parts) + pad, h)
+            c0 = max(min(slices[p - 1][1].start for p in parts) - pad, 0)
+            c1 = min(max(slices[p - 1][1].stop for p in parts) + pad, w)
+            win = (slice(r0, r1), slice(c0, c1))
+            host_points = P[(slice(None), *win)][:, labels[win] == host].T
+            if len(host_points) == 0:
+                continue
+            tree = cKDTree(host_points)
+            pts = [points_of(part) for part in parts]
+            owner = np.repeat(np.arange(len(parts)), [len(q) for q in pts])
+            dist = tree.query(np.concatenate(pts), k=1, distance_upper_bound=gap_max)[0]
+            gaps = np.full(len(parts), np.inf)
+            np.minimum.at(gaps, owner, dist)
+            for part in np.asarray(parts)[gaps <= gap_max].tolist():
+                ra, rb = root(part), root(host)
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
+        roots = np.array([root(i) for i in range(n + 1)])
+        _, relabel = np.unique(roots, return_inverse=True)  # root 0 (background) stays 0
+        return relabel.astype(labels.dtype)[labels]
 
-        def tree(lab: int) -> cKDTree:
-            if lab not in trees:
-                trees[lab] = cKDTree(P[labels == lab])
-            return trees[lab]
+    def _enclosed_table_level(self, comp: np.ndarray, P: np.ndarray, free: np.ndarray) -> np.ndarray:
+        """Pixels enclosed by ``comp`` in the image that belong to it although it did not get them.
 
-        best: dict[int, tuple[float, int]] = {}
-        for a, b in pairs:
-            for part, other in ((a, b), (b, a)):
-                if floating[part - 1]:
-                    # The smaller set queries the larger one's tree: the gap is symmetric.
-                    gap = float(tree(other).query(P[labels == part], k=1, distance_upper_bound=self.config.merge_gap)[0].min())
-                    if gap <= self.config.merge_gap and gap < best.get(part, (np.inf, 0))[0]:
-                        best[part] = (gap, other)
-        if not best:
-            return labels
-        for part, (_, other) in best.items():
-            ra, rb = root(part), root(other)
-            if ra != rb:
-                parent[ra] = rb
-        lut = np.zeros(n + 1, dtype=labels.dtype)
-        roots = {}
-        for lab in index:
-            lut[lab] = roots.setdefault(root(int(lab)), len(roots) + 1)
-        return lut[labels]
-
-    def _enclosed_table_level(self, comp: np.ndarray, P: np.ndarray, labels: np.ndarray) -> np.ndarray:
-        """Pixels enclosed by ``comp`` in the image that belong to it although they are not foreground.
-
-        comp: (h, w) bool component inside its bounding slice; P: (h, w, 3) its points; labels: the
-        slice's labels. A hole pixel joins when no other component owns it and it either has no
+        comp: (h, w) bool component inside its bounding slice; P: (3, h, w) its planar points;
+        free: (h, w) bool pixels no kept component owns. A free hole pixel joins when it has no
         reading or its point lies inside the component's horizontal footprint (a bowl's floor is
         table-level; the table seen through a mug handle lies behind it, outside the footprint).
         """
-        holes = ndimage.binary_fill_holes(comp) & ~comp & (labels == 0)
+        holes = ndimage.binary_fill_holes(comp) & ~comp & free
         if not holes.any():
             return holes
-        xy = P[comp][:, :2]
-        lo, hi = np.nanmin(xy, axis=0), np.nanmax(xy, axis=0)
-        hx, hy = P[..., 0], P[..., 1]
+        x, y = P[0], P[1]
+        cx, cy = x[comp], y[comp]
         with np.errstate(invalid="ignore"):
-            inside = (hx >= lo[0]) & (hx <= hi[0]) & (hy >= lo[1]) & (hy <= hi[1])
-        return holes & (inside | ~np.isfinite(P[..., 2]))
+            inside = (x >= np.nanmin(cx)) & (x <= np.nanmax(cx)) & (y >= np.nanmin(cy)) & (y <= np.nanmax(cy))
+        return holes & (inside | ~np.isfinite(P[2]))

@@ -1,0 +1,1 @@
+"""Stage 7 glue: the demo session, the benchmark and the scenario files."""

@@ -1,0 +1,124 @@
+"""``nvp-hri bench``: per-stage medians over repeated runs in the simulated cell (wall time, this CPU).
+
+Stages: render (simulator, not part of the chain), segmentation, scene (Γ), target selection per
+frame, parse + fusion per utterance, plan + cross-check, cross-check alone, and end to end from
+the finish word to the first robot command.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from ..intent import IntentFuser
+from ..language.grammar import Utterance
+from ..perception.frame import RGBDFrame
+from ..perception.scene_builder import build_scene
+from ..perception.segmentation import SEGMENTERS, build_segmenter
+from ..planning import PlanRequest, build_planner, plan_and_check
+from ..posture.pointing import TargetTracker
+from ..safety.crosscheck import CrossCheckConfig, cross_check
+from ..sim.cell import CellConfig, SimCell
+from ..sim.operator import SimulatedOperator
+
+GOALS_MS = {"target_per_frame": 1.0, "plan_and_check": 10.0, "finish_to_first_command": 250.0}
+
+
+def _median(xs):
+    return round(statistics.median(xs), 3) if xs else None
+
+
+def run_bench(args) -> int:
+    repeat = max(1, args.repeat)
+    cfg = CellConfig()
+    times: dict[str, list[float]] = {k: [] for k in
+                                     ("render", "segmentation", "scene", "target_per_frame", "parse_fuse",
+                                      "plan_and_check", "cross_check", "finish_to_first_command")}
+    per_backend: dict[str, list[float]] = {}
+    print(f"benchmarking {repeat} scenes at {cfg.image_width}x{cfg.image_height} ...", file=sys.stderr)
+    check = CrossCheckConfig(home_tcp=cfg.home_tcp)
+    planner = build_planner("grammar")
+    segmenters = {name: build_segmenter(name) for name in SEGMENTERS if _available(name)}
+    for seed in range(repeat):
+        with SimCell(cfg, seed) as cell:
+            t0 = time.perf_counter()
+            rgb, depth, _ = cell.render()
+            times["render"].append(time.perf_counter() - t0)
+            frame = RGBDFrame(rgb, depth, cfg.intrinsics, cfg.T_base_cam)
+            for name, seg in segmenters.items():
+                t0 = time.perf_counter()
+                masks = seg.segment(frame)
+                per_backend.setdefault(name, []).append(time.perf_counter() - t0)
+            seg = segmenters["geometric"]
+            t0 = time.perf_counter()
+            masks = seg.segment(frame)
+            times["segmentation"].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            scene = build_scene(frame, masks, cfg.gripper_max_opening, seg.table_height)
+            times["scene"].append(time.perf_counter() - t0)
+            if not scene.objects:
+                continue
+            operator = SimulatedOperator(cfg.T_base_cam, np.random.default_rng(seed))
+            tracker = TargetTracker(scene)
+            goal = scene.objects[seed % len(scene.objects)].box_center
+            for k in range(30):
+                skel = operator.skeleton(k / 30.0, goal, new_gesture=k == 0).to_base(cfg.T_base_cam)
+                t0 = time.perf_counter()
+                tracker.update(skel)
+                times["target_per_frame"].append(time.perf_counter() - t0)
+            fuser = IntentFuser(lambda t, a: tracker.target_at(t, a))
+            intent = None
+            for i, text in enumerate(["pick this up", "confirm", "done"]):
+                t0 = time.perf_counter()
+                for u in fuser.feed_utterance(Utterance(text, 0.2 + 0.3 * i, 0.4 + 0.3 * i)):
+                    intent = u.intent or intent
+                times["parse_fuse"].append(time.perf_counter() - t0)
+            if intent is None:
+                continue
+            from ..robots.sim import SimRobot
+            robot = SimRobot(cell)
+            robot.connect()
+            t_finish = time.perf_counter()
+            try:
+                outcome = plan_and_check(planner, PlanRequest(intent, scene, robot.state()), check)
+            except Exception:
+                continue
+            t1 = time.perf_counter()
+            times["plan_and_check"].append(t1 - t_finish)
+            t0 = time.perf_counter()
+            cross_check(outcome.checked.plan, scene, robot.state().tcp, check)
+            times["cross_check"].append(time.perf_counter() - t0)
+            result = robot.execute(outcome.checked)
+            times["finish_to_first_command"].append(result.first_command_wall - t_finish)
+    medians = {k: _median([v * 1000 for v in vs]) for k, vs in times.items()}
+    out = {"cpu_cores": _cores(), "repeat": repeat, "image": [cfg.image_width, cfg.image_height],
+           "median_ms": medians, "goals_ms": GOALS_MS,
+           "segmenters_median_ms": {k: _median([v * 1000 for v in vs]) for k, vs in per_backend.items()}}
+    print(f"\n{'stage':<26} {'median ms':>10} {'goal ms':>8}")
+    print("-" * 46)
+    for k, v in medians.items():
+        goal = GOALS_MS.get(k)
+        print(f"{k:<26} {v if v is not None else float('nan'):>10.3f} {goal if goal else '':>8}")
+    print("\nsegmentation backends (median ms): " +
+          ", ".join(f"{k} {v}" for k, v in out["segmenters_median_ms"].items()))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=2)
+    return 0
+
+
+def _available(name: str) -> bool:
+    try:
+        build_segmenter(name)
+        return True
+    except Exception:
+        return False
+
+
+def _cores() -> int:
+    import os
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1

@@ -1,0 +1,177 @@
+"""Command line: ``nvp-hri demo | bench | parse | target | plan | check``.
+
+Examples::
+
+    nvp-hri demo                                   # every paper scenario, seed 0, images in ./out
+    nvp-hri demo --seeds 20 --scenario S2 S3 --json runs.json
+    nvp-hri parse "pick this up" "confirm" "done"
+    nvp-hri target --scene scene.json --skeleton skeleton.json
+    nvp-hri plan --scene scene.json --intent intent.json
+    nvp-hri check --scene scene.json --plan plan.json
+    nvp-hri bench --repeat 20 --json bench.json
+
+JSON goes to stdout; messages and errors to stderr; exit code 0 on success, 1 on a failed run,
+2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .errors import NvpHriError
+
+
+def _print(obj) -> None:
+    print(json.dumps(obj, indent=2))
+
+
+def cmd_parse(args) -> int:
+    from .intent import IntentFuser
+    from .language.grammar import Utterance
+
+    fuser = IntentFuser(None)
+    prompts, intent = [], None
+    for i, text in enumerate(args.utterances):
+        for update in fuser.feed_utterance(Utterance(text, float(i), float(i) + 0.5)):
+            if update.prompt:
+                prompts.append(update.prompt)
+            if update.stop:
+                _print({"stop": True, "intent": None, "prompts": prompts})
+                return 0
+            if update.intent is not None:
+                intent = update.intent
+    result = (intent or fuser.current()).to_dict()
+    result["prompts"] = prompts
+    _print(result)
+    return 0
+
+
+def cmd_target(args) -> int:
+    from .geometry import look_at
+    from .posture.pointing import pointing_ray, select_target
+    from .posture.skeleton import Skeleton
+    from .scene import Scene
+    from .sim.cell import CellConfig
+
+    scene = Scene.load(args.scene)
+    skel = Skeleton.load(args.skeleton)
+    if skel.frame == "camera":
+        import numpy as np
+        T = np.asarray(json.loads(args.T_base_cam)) if args.T_base_cam else CellConfig().T_base_cam
+        skel = skel.to_base(T)
+    ray = pointing_ray(skel)
+    est = select_target(ray, scene, args.action)
+    out = est.to_dict()
+    out["ray"] = {"origin": [round(float(v), 4) for v in ray.origin], "direction": [round(float(v), 4) for v in ray.direction]}
+    _print(out)
+    return 0
+
+
+def cmd_plan(args) -> int:
+    from .intent import Intent
+    from .planning import PlanRequest, RobotState, build_planner, plan_and_check
+    from .safety.crosscheck import CrossCheckConfig
+    from .scene import Scene, read_json
+
+    scene = Scene.load(args.scene)
+    intent = Intent.from_dict(read_json(args.intent))
+    check = CrossCheckConfig()
+    tcp = tuple(args.start) if args.start else check.home_tcp
+    outcome = plan_and_check(build_planner(args.planner), PlanRequest(intent, scene, RobotState(tcp, 0.0, args.held)),
+                             check, args.attempts)
+    out = outcome.checked.plan.to_dict()
+    out["attempts"] = [a.to_dict()["verdict"] for a in outcome.attempts]
+    _print(out)
+    return 0
+
+
+def cmd_check(args) -> int:
+    from .planning.language import Plan
+    from .safety.crosscheck import CrossCheckConfig, cross_check
+    from .scene import Scene, read_json
+
+    scene = Scene.load(args.scene)
+    plan = Plan.from_dict(read_json(args.plan))
+    check = CrossCheckConfig()
+    verdict = cross_check(plan, scene, tuple(args.start) if args.start else None, check)
+    _print(verdict.to_dict())
+    return 0 if verdict.ok else 1
+
+
+def cmd_demo(args) -> int:
+    from .app.demo import run_demo
+
+    return run_demo(args)
+
+
+def cmd_bench(args) -> int:
+    from .app.bench import run_bench
+
+    return run_bench(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="nvp-hri", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("demo", help="run the paper's scenarios in the simulated cell")
+    p.add_argument("--scenario", nargs="+", default=None, help="scenario names (default: all)")
+    p.add_argument("--seed", type=int, default=0, help="first seed (layout, noise, operator)")
+    p.add_argument("--seeds", type=int, default=1, help="how many consecutive seeds per scenario")
+    p.add_argument("--out", default="out", help="folder for the feedback images ('' for none)")
+    p.add_argument("--json", default=None, help="write every run's record to this file")
+    p.add_argument("--scenarios-file", default=None, help="a scenario TOML instead of the paper's")
+    p.add_argument("--sigma", type=float, default=5.0, help="operator's pointing error, degrees (1-sigma)")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("bench", help="per-stage medians over repeated runs")
+    p.add_argument("--repeat", type=int, default=10)
+    p.add_argument("--json", default=None, help="also write the figures to this file")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("parse", help="utterances → intent (JSON)")
+    p.add_argument("utterances", nargs="+")
+    p.set_defaults(func=cmd_parse)
+
+    p = sub.add_parser("target", help="scene + skeleton → the pointed object (JSON)")
+    p.add_argument("--scene", required=True)
+    p.add_argument("--skeleton", required=True)
+    p.add_argument("--action", default=None, help="restrict to graspable objects for pick/give")
+    p.add_argument("--T-base-cam", dest="T_base_cam", default=None,
+                   help="4x4 JSON matrix for a camera-frame skeleton (default: the simulated cell's)")
+    p.set_defaults(func=cmd_target)
+
+    p = sub.add_parser("plan", help="scene + intent → a plan that passed the cross-check (JSON)")
+    p.add_argument("--scene", required=True)
+    p.add_argument("--intent", required=True)
+    p.add_argument("--planner", default="grammar")
+    p.add_argument("--attempts", type=int, default=4)
+    p.add_argument("--start", type=float, nargs=3, default=None, help="start TCP x y z (m); default home")
+    p.add_argument("--held", type=int, default=None, help="Γ index already in the gripper")
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("check", help="scene + plan → cross-check verdict (JSON)")
+    p.add_argument("--scene", required=True)
+    p.add_argument("--plan", required=True)
+    p.add_argument("--start", type=float, nargs=3, default=None, help="start TCP x y z (m); default home")
+    p.set_defaults(func=cmd_check)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except NvpHriError as exc:
+        print(f"nvp-hri {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2 if isinstance(exc, ValueError) else 1
+    except KeyboardInterrupt:
+        print("nvp-hri: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

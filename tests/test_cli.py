@@ -1,0 +1,65 @@
+import json
+
+import pytest
+
+from nvp_hri.cli import main
+
+SCENE = {"frame": "base", "gripper_max_opening": 0.085, "objects": [
+    {"index": 0, "centroid": [0.45, -0.1, 0.045], "size": [0.07, 0.10, 0.09], "graspable": True},
+    {"index": 1, "centroid": [0.55, 0.25, 0.028], "size": [0.16, 0.16, 0.056], "graspable": False},
+]}
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, (json.loads(out.out) if out.out.strip() else None), out.err
+
+
+def test_parse(capsys):
+    code, out, _ = run(capsys, "parse", "pick this and pour it there", "ninety degrees")
+    assert code == 0 and [s["action"] for s in out["steps"]] == ["pick", "pour"]
+    assert out["metrics"]["angle_deg"] == 90 and out["complete"] is False
+
+
+def test_target_plan_check_chain(tmp_path, capsys):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(SCENE))
+    skel = tmp_path / "skel.json"
+    # The forearm points from (1.0, -0.1, 0.3) at the cup at (0.45, -0.1, 0.045).
+    skel.write_text(json.dumps({"frame": "base", "joints": {"right_elbow": [1.0, -0.1, 0.30],
+                                                            "right_wrist": [0.78, -0.1, 0.198]}}))
+    code, out, _ = run(capsys, "target", "--scene", str(scene), "--skeleton", str(skel))
+    assert code == 0 and out["target"] == 0 and len(out["distances"]) == 2
+
+    intent = tmp_path / "intent.json"
+    intent.write_text(json.dumps({"steps": [{"action": "pick", "target": 0}, {"action": "pour", "target": 1}],
+                                  "metrics": {"angle_deg": 90}, "complete": True}))
+    code, plan, _ = run(capsys, "plan", "--scene", str(scene), "--intent", str(intent))
+    assert code == 0 and plan["steps"][-1]["action"] == "pour"
+    plan_file = tmp_path / "plan.json"
+    plan.pop("attempts")
+    plan_file.write_text(json.dumps(plan))
+    code, verdict, _ = run(capsys, "check", "--scene", str(scene), "--plan", str(plan_file))
+    assert code == 0 and verdict == {"ok": True, "collisions": [], "problems": []}
+
+    plan["steps"] = [{"action": "move", "position": [0.45, -0.1, 0.04]}]  # straight down into the cup
+    plan_file.write_text(json.dumps(plan))
+    code, verdict, _ = run(capsys, "check", "--scene", str(scene), "--plan", str(plan_file))
+    assert code == 1 and verdict["collisions"][0]["obstacle"] == 0 and verdict["collisions"][0]["step"] == 0
+
+
+@pytest.mark.parametrize("mutate, field", [
+    (lambda s: s["objects"][0].pop("size"), "objects[0].size"),
+    (lambda s: s.update(gripper_max_opening="wide"), "gripper_max_opening"),
+    (lambda s: s["objects"][1].update(index=0), "duplicate index"),
+])
+def test_bad_scene_file_names_the_field(tmp_path, capsys, mutate, field):
+    bad = json.loads(json.dumps(SCENE))
+    mutate(bad)
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(bad))
+    skel = tmp_path / "skel.json"
+    skel.write_text(json.dumps({"frame": "base", "joints": {"right_elbow": [1, 0, 0.3], "right_wrist": [0.8, 0, 0.2]}}))
+    code, _, err = run(capsys, "target", "--scene", str(path), "--skeleton", str(skel))
+    assert code == 2 and field in err
