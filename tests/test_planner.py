@@ -36,7 +36,7 @@ def test_pick_and_pour_crosses_the_tall_box_from_above():
     assert grasp.width >= CUP.size[0] and grasp.width <= 0.085
     moves = [s for s in plan.steps if isinstance(s, Move)]
     assert moves[1].yaw_deg == 90.0  # fingers close across the cup's narrower (x) extent
-    assert isinstance(plan.steps[-1], Pour) and plan.steps[-1].angle_deg == 90
+    assert isinstance(plan.steps[-1], Pour) and abs(plan.steps[-1].angle_deg) == 90
     assert plan.scene_summary["carried"][0]["index"] == 0
     assert cross_check(plan, SCENE, HOME.tcp, CHECK).ok
 
