@@ -51,11 +51,13 @@ class PlanValidationError(PlanningError, ValueError):
 
 
 class PlanRejected(PlanningError):
-    """Every planning attempt failed the cross-check; ``verdicts`` holds the reasons per attempt."""
+    """Every planning attempt failed the cross-check; ``verdicts`` holds the reasons per attempt and
+    ``attempts`` every attempt (plan, verdict, error, seconds)."""
 
-    def __init__(self, message: str, verdicts: list | None = None):
+    def __init__(self, message: str, verdicts: list | None = None, attempts: list | None = None):
         super().__init__(message)
         self.verdicts = list(verdicts or [])
+        self.attempts = list(attempts or [])
 
 
 class ExecutionError(NvpHriError, RuntimeError):

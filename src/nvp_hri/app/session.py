@@ -11,14 +11,14 @@ intends and to score the run; no stage of the chain sees it.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import NvpHriError, PlanRejected
 from ..intent import IntentFuser
-from ..language.grammar import Utterance
+from ..language.grammar import Utterance, parse_utterance
 from ..perception.frame import RGBDFrame
 from ..perception.scene_builder import build_scene
 from ..perception.scoring import score_segmentation
@@ -171,103 +171,47 @@ class DemoSession:
         carried_tcp = None
         clock = 0.0
         self._events: list = []
-        self._first_frame = None
         for seg_i, cues in enumerate(scenario.segments):
             scene, frame, masks = self._perceive(cell, robot, carried, rec, clock)
-            intended = {role: self._intended_index(scene, cell, o) for role, o in roles.items()}
-            if carried is not None:
-                held_role = next((r for r, o in roles.items() if o.body == robot.held_body), None)
-                if held_role:
-                    intended[held_role] = scene.objects[-1].index
-            tracker = TargetTracker(scene)
-            fuser = IntentFuser(None, holding=robot.held_index is not None)
             carried_index = scene.objects[-1].index if carried is not None else None
-
-            def target_at(when: float, action: str, fuser=fuser, tracker=tracker, carried_index=carried_index):
-                # What is (or will be) in the hand cannot also be where it goes.
-                taken = {s.target for s in fuser.current().steps if s.action in ("pick", "give")}
-                taken.add(carried_index)
-                return tracker.target_at(when, action, frozenset(taken - {None}))
-
-            fuser.target_at = target_at
-            intent, t_finish_wall, last_skel = None, None, None
-            utterances = [c for c in cues if c.say]
-            pending = list(utterances)
-            end = max(c.at + (c.dur if c.say else 0.0) for c in cues) + 0.2
-            point_role, point_since, prev_point = None, 0.0, None
-            pointing_slots = []  # the role pointed at when each approval word was said
-
-            def role_at(when: float):
-                marks = [c for c in cues if c.point is not None and c.at <= when]
-                return None if not marks or marks[-1].point == "none" else marks[-1].point
-
-            target_times = []
-            t = 0.0
-            while t <= end and intent is None:
-                for c in cues:
-                    if c.point is not None and c.at <= t < c.at + 1.0 / CAMERA_FPS:
-                        prev_point = self._role_point(cell, roles, point_role)
-                        point_role = None if c.point == "none" else c.point
-                        point_since = c.at
-                aim = self._role_point(cell, roles, point_role)
-                if aim is not None and prev_point is not None and t - point_since < cfg_reach(operator):
-                    s = (t - point_since) / cfg_reach(operator)
-                    aim = prev_point + s * (aim - prev_point)
-                skel = operator.skeleton(clock + t, aim, new_gesture=abs(t - point_since) < 1e-9)
-                t0 = time.perf_counter()
-                est = tracker.update(skel.to_base(cell.config.T_base_cam)) if aim is not None else None
-                target_times.append(time.perf_counter() - t0)
-                if est is not None:
-                    last_skel = skel
-                for u in [u for u in pending if u.at + u.dur <= t]:
-                    pending.remove(u)
-                    t0 = time.perf_counter()
-                    updates = fuser.feed_utterance(Utterance(u.say, clock + u.at, clock + u.at + u.dur))
-                    rec.latency_ms.setdefault("parse_fuse", []).append(_ms(time.perf_counter() - t0))
-                    if any(e for e in updates if e.prompt):
-                        rec.prompts.extend(e.prompt for e in updates if e.prompt)
-                    if "confirm" in u.say:
-                        pointing_slots.append(role_at(u.at))
-                    done = next((e.intent for e in updates if e.intent is not None), None)
-                    if done is not None:
-                        intent, t_finish_wall = done, time.perf_counter()
-                        break
-                t += 1.0 / CAMERA_FPS
-            rec.latency_ms.setdefault("target_per_frame", []).extend(_ms(x) for x in target_times)
+            intended = {role: self._intended_index(scene, cell, o) for role, o in roles.items()}
+            for role, o in roles.items():
+                if carried_index is not None and o.body == robot.held_body:
+                    intended[role] = carried_index
+            intent, slots, skeleton, t_finish, duration = self._listen_and_watch(
+                cues, scene, cell, operator, roles, rec, clock, carried_index)
             if intent is None:
-                raise NvpHriError(f"segment {seg_i}: the command sequence never completed "
-                                  f"({'; '.join(fuser.current().missing) or 'no finish word'})")
+                raise NvpHriError(f"segment {seg_i}: the command sequence never completed")
             bound = [s for s in intent.steps if s.needs_target]
-            for slot, role in zip(bound, pointing_slots):
+            for slot, role in zip(bound, slots):
                 rec.targets.append({"segment": seg_i, "action": slot.action, "chosen": slot.target,
                                     "intended": intended.get(role), "role": role,
                                     "correct": slot.target is not None and slot.target == intended.get(role)})
             state = robot.state()
-            if carried is not None:
-                state = type(state)(state.tcp, state.yaw_deg, scene.objects[-1].index)
-            request = PlanRequest(intent, scene, state)
+            if carried_index is not None:
+                state = replace(state, held=carried_index)
             t0 = time.perf_counter()
             try:
-                outcome = plan_and_check(self.planner, request, self.check, cfg_attempts(self))
+                outcome = plan_and_check(self.planner, PlanRequest(intent, scene, state), self.check,
+                                         self.config.max_attempts)
             except PlanRejected as exc:
-                attempts = getattr(exc, "attempts", [])
-                rec.attempts.append([_attempt_summary(a) for a in attempts])
+                rec.attempts.append([_attempt_summary(a) for a in exc.attempts])
                 raise
-            t1 = time.perf_counter()
             rec.attempts.append([_attempt_summary(a) for a in outcome.attempts])
-            rec.latency_ms.setdefault("plan_and_check", []).append(_ms(t1 - t0))
+            rec.latency_ms.setdefault("plan_and_check", []).append(_ms(time.perf_counter() - t0))
             result = robot.execute(outcome.checked)
             rec.latency_ms.setdefault("finish_to_first_command", []).append(
-                _ms(result.first_command_wall - t_finish_wall))
+                _ms(result.first_command_wall - t_finish))
             rec.executions.append(result.to_dict())
-            self._save_image(cell, seg_i, frame, scene, masks, last_skel, intent, rec)
+            self._save_image(cell, seg_i, frame, scene, masks, skeleton, intent, rec)
             self._events.extend(result.events)
-            clock += end + result.duration_s
+            clock += duration + result.duration_s
             if not result.ok:
                 raise NvpHriError(f"segment {seg_i}: execution failed: {result.failure}")
-            for k, step in enumerate(outcome.checked.plan.steps):
+            plan = outcome.checked.plan
+            for k, step in enumerate(plan.steps):
                 if isinstance(step, Grasp):
-                    carried, carried_tcp = scene.get(step.target), np.asarray(_tcp_before(outcome.checked.plan, k, state))
+                    carried, carried_tcp = scene.get(step.target), np.asarray(_tcp_before(plan, k, state))
             if robot.held_body is None:
                 carried = None
             elif carried is not None:
@@ -276,6 +220,63 @@ class DemoSession:
                 carried = SceneObject(carried.index, carried.centroid + shift, carried.size, True,
                                       carried.box_center + shift)
                 carried_tcp = robot.tcp_position()
+
+    def _listen_and_watch(self, cues, scene, cell, operator, roles, rec, clock, carried_index):
+        """Play one command sequence at camera rate: the operator's skeleton every frame (target per
+        frame), each utterance fed to the fuser when it ends. Returns (intent or None, the role
+        pointed at for each approval, the last pointing skeleton, wall time of the finish word,
+        the sequence's duration in seconds)."""
+        tracker = TargetTracker(scene)
+        fuser = IntentFuser(None, holding=carried_index is not None)
+
+        def target_at(when: float, action: str):
+            # What is (or will be) in the hand cannot also be where it goes.
+            taken = {s.target for s in fuser.current().steps if s.action in ("pick", "give")}
+            taken.add(carried_index)
+            return tracker.target_at(when, action, frozenset(taken - {None}))
+
+        fuser.target_at = target_at
+
+        def role_at(when: float):
+            marks = [c for c in cues if c.point is not None and c.at <= when]
+            return None if not marks or marks[-1].point == "none" else marks[-1].point
+
+        pending = [c for c in cues if c.say]
+        duration = max(c.at + (c.dur if c.say else 0.0) for c in cues) + 0.2
+        reach = operator.cfg.reach_time_s
+        point_role, point_since, prev_point = None, 0.0, None
+        slots, last_skel, target_times = [], None, []
+        for frame_i in range(int(duration * CAMERA_FPS) + 1):
+            t = frame_i / CAMERA_FPS
+            for c in cues:
+                if c.point is not None and c.at <= t < c.at + 1.0 / CAMERA_FPS:
+                    prev_point = self._role_point(cell, roles, point_role)
+                    point_role = None if c.point == "none" else c.point
+                    point_since = c.at
+            aim = self._role_point(cell, roles, point_role)
+            if aim is not None and prev_point is not None and t - point_since < reach:
+                aim = prev_point + (t - point_since) / reach * (aim - prev_point)  # the arm is on its way
+            skel = operator.skeleton(clock + t, aim, new_gesture=abs(t - point_since) < 1e-9)
+            if aim is not None:
+                t0 = time.perf_counter()
+                tracker.update(skel.to_base(cell.config.T_base_cam))
+                target_times.append(time.perf_counter() - t0)
+                last_skel = skel
+            for u in [u for u in pending if u.at + u.dur <= t]:
+                pending.remove(u)
+                utt = Utterance(u.say, clock + u.at, clock + u.at + u.dur)
+                t0 = time.perf_counter()
+                updates = fuser.feed_utterance(utt)
+                rec.latency_ms.setdefault("parse_fuse", []).append(_ms(time.perf_counter() - t0))
+                rec.prompts.extend(e.prompt for e in updates if e.prompt)
+                if any(e.kind == "approval" for e in parse_utterance(utt)):
+                    slots.append(role_at(u.at))
+                done = next((e.intent for e in updates if e.intent is not None), None)
+                if done is not None:
+                    rec.latency_ms.setdefault("target_per_frame", []).extend(_ms(x) for x in target_times)
+                    return done, slots, last_skel, time.perf_counter(), duration
+        rec.prompts.extend(fuser.current().missing)
+        return None, slots, last_skel, None, duration
 
     @staticmethod
     def _role_point(cell, roles, role):
@@ -317,14 +318,6 @@ def _tcp_before(plan, k: int, state) -> tuple:
         if isinstance(step, Move):
             tcp = step.position
     return tcp
-
-
-def cfg_reach(operator: SimulatedOperator) -> float:
-    return operator.cfg.reach_time_s
-
-
-def cfg_attempts(session: DemoSession) -> int:
-    return session.config.max_attempts
 
 
 def _attempt_summary(a) -> dict:

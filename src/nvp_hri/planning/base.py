@@ -115,6 +115,4 @@ def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConf
             return PlanOutcome(approve(plan, verdict), attempts)
         verdicts.append(verdict)
     reasons = attempts[-1].error or "; ".join(attempts[-1].verdict.reasons()[:4])
-    err = PlanRejected(f"no safe plan after {len(attempts)} attempt(s): {reasons}", verdicts)
-    err.attempts = attempts  # type: ignore[attr-defined]
-    raise err
+    raise PlanRejected(f"no safe plan after {len(attempts)} attempt(s): {reasons}", verdicts, attempts)

@@ -21,6 +21,7 @@ class ExecutionResult:
     events: list[dict] = field(default_factory=list)
     failure: str | None = None
     duration_s: float = 0.0
+    first_command_wall: float | None = None  # time.perf_counter() when the first motion was commanded
 
     def to_dict(self) -> dict:
         return {"ok": self.ok, "steps_done": self.steps_done, "failure": self.failure,

@@ -113,8 +113,7 @@ class SimRobot(Robot):
     # -- execution --------------------------------------------------------------------------------
     def _execute(self, checked: CheckedPlan) -> ExecutionResult:
         self._stop = False
-        result = ExecutionResult(ok=True, steps_done=0)
-        result.first_command_wall = time.perf_counter()  # type: ignore[attr-defined]
+        result = ExecutionResult(ok=True, steps_done=0, first_command_wall=time.perf_counter())
         try:
             for i, step in enumerate(checked.plan.steps):
                 if isinstance(step, Move):
