@@ -58,6 +58,8 @@ class RunRecord:
     latency_ms: dict = field(default_factory=dict)
     perception: dict = field(default_factory=dict)
     images: list = field(default_factory=list)
+    corrections: int = 0  # times the operator re-aimed after seeing the wrong object highlighted
+    interaction_s: float = 0.0  # session time from the first word to the last finish word
 
     @property
     def target_correct(self) -> bool:
@@ -67,7 +69,8 @@ class RunRecord:
         return {"scenario": self.scenario, "seed": self.seed, "success": self.success, "failure": self.failure,
                 "targets": self.targets, "target_correct": self.target_correct, "plan_attempts": self.attempts,
                 "executions": self.executions, "criteria": self.criteria, "prompts": self.prompts,
-                "latency_ms": self.latency_ms, "perception": self.perception, "images": self.images}
+                "latency_ms": self.latency_ms, "perception": self.perception, "images": self.images,
+                "corrections": self.corrections, "interaction_s": round(self.interaction_s, 3)}
 
 
 def _ms(seconds: float) -> float:
@@ -95,7 +98,7 @@ class DemoSession:
         for role, kind in scenario.roles.items():
             if kind == "unknown":
                 pool = [o for o in objects if o.kind == "unknown"
-                        and min((cell.aabb(o.body)[1] - cell.aabb(o.body)[0])[:2]) <= opening - 0.012]
+                        and min((cell.aabb(o.body)[1] - cell.aabb(o.body)[0])[:2]) <= opening - 0.005]
             elif kind == "other cup":
                 pool = [o for o in objects if o.kind == "cup" and o not in chosen.values()]
             else:
@@ -109,10 +112,8 @@ class DemoSession:
                   t: float) -> tuple[Scene, RGBDFrame, list]:
         rgb, depth, gt = cell.render()
         frame = RGBDFrame(rgb, depth, cell.config.intrinsics, cell.config.T_base_cam, t)
-        exclude = []
-        tcp = robot.tcp_position()
-        # Robot self-filter: the gripper and whatever hangs below it are the robot's, not the scene's.
-        exclude.append((tcp - [0.12, 0.12, 0.16], tcp + [0.12, 0.12, 0.30]))
+        # Robot self-filter: the arm's own links, and whatever it holds, are not part of the scene.
+        exclude = robot.self_filter_boxes()
         if carried is not None:
             exclude.append((carried.box_min - 0.02, carried.box_max + 0.02))
         t0 = time.perf_counter()
@@ -179,7 +180,7 @@ class DemoSession:
                 if carried_index is not None and o.body == robot.held_body:
                     intended[role] = carried_index
             intent, slots, skeleton, t_finish, duration = self._listen_and_watch(
-                cues, scene, cell, operator, roles, rec, clock, carried_index)
+                cues, scene, cell, operator, roles, rec, clock, carried_index, intended)
             if intent is None:
                 raise NvpHriError(f"segment {seg_i}: the command sequence never completed")
             bound = [s for s in intent.steps if s.needs_target]
@@ -205,6 +206,7 @@ class DemoSession:
             rec.executions.append(result.to_dict())
             self._save_image(cell, seg_i, frame, scene, masks, skeleton, intent, rec)
             self._events.extend(result.events)
+            rec.interaction_s += duration
             clock += duration + result.duration_s
             if not result.ok:
                 raise NvpHriError(f"segment {seg_i}: execution failed: {result.failure}")
@@ -221,62 +223,84 @@ class DemoSession:
                                       carried.box_center + shift)
                 carried_tcp = robot.tcp_position()
 
-    def _listen_and_watch(self, cues, scene, cell, operator, roles, rec, clock, carried_index):
+    def _listen_and_watch(self, cues, scene, cell, operator, roles, rec, clock, carried_index, intended):
         """Play one command sequence at camera rate: the operator's skeleton every frame (target per
-        frame), each utterance fed to the fuser when it ends. Returns (intent or None, the role
-        pointed at for each approval, the last pointing skeleton, wall time of the finish word,
-        the sequence's duration in seconds)."""
+        frame), each utterance fed to the fuser when it ends. An operator who watches the feedback
+        re-aims when the highlighted object is not the one meant, which delays the rest of the
+        sequence. Returns (intent or None, the role pointed at for each approval, the last pointing
+        skeleton, wall time of the finish word, the sequence's duration in seconds)."""
+        ocfg = operator.cfg
         tracker = TargetTracker(scene)
         fuser = IntentFuser(None, holding=carried_index is not None)
 
-        def target_at(when: float, action: str):
+        def taken() -> frozenset:
             # What is (or will be) in the hand cannot also be where it goes.
-            taken = {s.target for s in fuser.current().steps if s.action in ("pick", "give")}
-            taken.add(carried_index)
-            return tracker.target_at(when, action, frozenset(taken - {None}))
+            t = {s.target for s in fuser.current().steps if s.action in ("pick", "give")}
+            t.add(carried_index)
+            return frozenset(t - {None})
 
-        fuser.target_at = target_at
+        fuser.target_at = lambda when, action: tracker.target_at(when, action, taken())
 
-        def role_at(when: float):
-            marks = [c for c in cues if c.point is not None and c.at <= when]
-            return None if not marks or marks[-1].point == "none" else marks[-1].point
+        def awaited_action() -> str | None:
+            steps = fuser.current().steps
+            return next((s.action for s in steps if s.needs_target and s.approved_at is None), None)
 
-        pending = [c for c in cues if c.say]
-        duration = max(c.at + (c.dur if c.say else 0.0) for c in cues) + 0.2
-        reach = operator.cfg.reach_time_s
+        delay = 0.0  # added to every cue still to come, by the operator's corrections
+        fired: set[int] = set()
+        point_log: list[tuple[float, str | None]] = []
         point_role, point_since, prev_point = None, 0.0, None
+        judged, corrections = False, 0
         slots, last_skel, target_times = [], None, []
-        for frame_i in range(int(duration * CAMERA_FPS) + 1):
+        duration = max(c.at + (c.dur if c.say else 0.0) for c in cues) + 0.2
+        frame_i = 0
+        while frame_i / CAMERA_FPS <= duration + delay:
             t = frame_i / CAMERA_FPS
-            for c in cues:
-                if c.point is not None and c.at <= t < c.at + 1.0 / CAMERA_FPS:
+            frame_i += 1
+            for k, c in enumerate(cues):
+                if c.point is not None and k not in fired and c.at + delay <= t:
+                    fired.add(k)
                     prev_point = self._role_point(cell, roles, point_role)
                     point_role = None if c.point == "none" else c.point
-                    point_since = c.at
+                    point_since, judged, corrections = t, False, 0
+                    point_log.append((t, point_role))
             aim = self._role_point(cell, roles, point_role)
-            if aim is not None and prev_point is not None and t - point_since < reach:
-                aim = prev_point + (t - point_since) / reach * (aim - prev_point)  # the arm is on its way
-            skel = operator.skeleton(clock + t, aim, new_gesture=abs(t - point_since) < 1e-9)
+            new_gesture = t == point_since
+            if aim is not None and prev_point is not None and t - point_since < ocfg.reach_time_s:
+                aim = prev_point + (t - point_since) / ocfg.reach_time_s * (aim - prev_point)
+            if (ocfg.uses_feedback and aim is not None and not judged
+                    and t >= point_since + ocfg.reach_time_s + ocfg.reaction_s):
+                action = awaited_action()  # judged once the system knows what the target is for
+                judged = action is not None
+                shown = tracker.target_at(t, action, taken()) if action else None
+                if judged and shown != intended.get(point_role) and corrections < ocfg.max_corrections:
+                    corrections += 1
+                    point_since, prev_point, judged, new_gesture = t, None, False, True
+                    delay += ocfg.reaim_s
+                    rec.corrections += 1
+            skel = operator.skeleton(clock + t, aim, new_gesture=new_gesture)
             if aim is not None:
                 t0 = time.perf_counter()
                 tracker.update(skel.to_base(cell.config.T_base_cam))
                 target_times.append(time.perf_counter() - t0)
                 last_skel = skel
-            for u in [u for u in pending if u.at + u.dur <= t]:
-                pending.remove(u)
-                utt = Utterance(u.say, clock + u.at, clock + u.at + u.dur)
+            for k, c in enumerate(cues):
+                if not c.say or k in fired or c.at + delay + c.dur > t:
+                    continue
+                fired.add(k)
+                utt = Utterance(c.say, clock + c.at + delay, clock + c.at + delay + c.dur)
                 t0 = time.perf_counter()
                 updates = fuser.feed_utterance(utt)
                 rec.latency_ms.setdefault("parse_fuse", []).append(_ms(time.perf_counter() - t0))
                 rec.prompts.extend(e.prompt for e in updates if e.prompt)
                 if any(e.kind == "approval" for e in parse_utterance(utt)):
-                    slots.append(role_at(u.at))
+                    said = c.at + delay
+                    slots.append(next((r for pt, r in reversed(point_log) if pt <= said), None))
                 done = next((e.intent for e in updates if e.intent is not None), None)
                 if done is not None:
                     rec.latency_ms.setdefault("target_per_frame", []).extend(_ms(x) for x in target_times)
-                    return done, slots, last_skel, time.perf_counter(), duration
+                    return done, slots, last_skel, time.perf_counter(), duration + delay
         rec.prompts.extend(fuser.current().missing)
-        return None, slots, last_skel, None, duration
+        return None, slots, last_skel, None, duration + delay
 
     @staticmethod
     def _role_point(cell, roles, role):

@@ -66,6 +66,18 @@ class SimRobot(Robot):
     def stop(self) -> None:
         self._stop = True
 
+    def self_filter_boxes(self, pad: float = 0.02) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Axis-aligned boxes (base frame, metres) around every link of the arm and gripper at the
+        current joints, padded by ``pad``: the robot's own model, so perception can drop its points."""
+        p, c = self.p, self.cell.client
+        boxes = []
+        for link in range(-1, p.getNumJoints(self.cell.robot, physicsClientId=c)):
+            lo, hi = p.getAABB(self.cell.robot, link, physicsClientId=c)
+            lo, hi = np.asarray(lo), np.asarray(hi)
+            if np.all(hi - lo > 1e-6):
+                boxes.append((lo - pad, hi + pad))
+        return boxes
+
     # -- kinematics -----------------------------------------------------------------------------
     def _set_joints(self, q: np.ndarray) -> None:
         for j, v in zip(self.cell.arm_joints, q):

@@ -30,6 +30,12 @@ class OperatorConfig:
     tremor_deg: float = 0.7
     joint_noise_m: float = 0.01
     reach_time_s: float = 0.35  # time to move the arm onto a new target
+    #: Watch the feedback screen: when the highlighted object is not the one meant, re-aim (a new
+    #: gesture, so a new aim error) before saying the approval word, as the paper's users did.
+    uses_feedback: bool = True
+    reaction_s: float = 0.25  # from the arm's arrival to judging the highlight
+    reaim_s: float = 0.5  # how much a correction delays the rest of the sequence
+    max_corrections: int = 3
 
 
 class SimulatedOperator:
