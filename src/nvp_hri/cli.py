@@ -35,7 +35,7 @@ def cmd_parse(args) -> int:
     prompts, intent = [], None
     for i, text in enumerate(args.utterances):
         for update in fuser.feed_utterance(Utterance(text, float(i), float(i) + 0.5)):
-            if update.prompt:
+            if update.prompt and (not prompts or prompts[-1] != update.prompt):
                 prompts.append(update.prompt)
             if update.stop:
                 _print({"stop": True, "intent": None, "prompts": prompts})
