@@ -49,7 +49,6 @@ def cmd_parse(args) -> int:
 
 
 def cmd_target(args) -> int:
-    from .geometry import look_at
     from .posture.pointing import pointing_ray, select_target
     from .posture.skeleton import Skeleton
     from .scene import Scene

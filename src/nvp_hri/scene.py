@@ -117,14 +117,7 @@ class Scene:
             for key in ("centroid", "size", "center"):
                 if key == "center" and key not in o:
                     continue
-                v = o.get(key)
-                try:
-                    arr = np.asarray(v, dtype=float)
-                except (TypeError, ValueError):
-                    raise bad(f"{where}.{key}: expected [x, y, z] numbers") from None
-                if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-                    raise bad(f"{where}.{key}: expected 3 finite numbers (metres)")
-                vecs[key] = arr
+                vecs[key] = parse_vec3(o.get(key), f"{source}: {where}.{key}")
             if np.any(vecs["size"] < 0):
                 raise bad(f"{where}.size: extents must be >= 0")
             graspable = o.get("graspable")
@@ -141,6 +134,17 @@ class Scene:
     @classmethod
     def load(cls, path: str | Path) -> "Scene":
         return cls.from_dict(read_json(path), str(path))
+
+
+def parse_vec3(value: Any, where: str) -> np.ndarray:
+    """[x, y, z] of finite numbers (metres) from JSON, or InputFileError naming ``where``."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputFileError(f"{where}: expected [x, y, z] numbers") from None
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise InputFileError(f"{where}: expected 3 finite numbers (metres)")
+    return arr
 
 
 def read_json(path: str | Path) -> Any:

@@ -93,7 +93,7 @@ class DemoSession:
         opening = cell.config.gripper_max_opening
         _, _, gt = cell.render()
         ids, counts = np.unique(gt, return_counts=True)
-        visible = {int(i) for i, n in zip(ids, counts) if n >= 600}  # the operator points at what the camera sees
+        visible = {int(i) for i, n in zip(ids, counts) if n >= 250}  # the operator points at what the camera sees
         objects = [o for o in cell.objects if o.body in visible]
         for role, kind in scenario.roles.items():
             if kind == "unknown":

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -10,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigError, PlanningError, PlanRejected
+from ..registry import build_backend
 from ..intent import Intent
 from ..safety.crosscheck import CheckedPlan, CrossCheckConfig, Verdict, approve, cross_check
 from ..scene import Scene
@@ -68,10 +68,7 @@ PLANNERS: dict[str, str] = {"grammar": "nvp_hri.planning.grammar:GrammarPlanner"
 
 def build_planner(name: str, **kwargs) -> Planner:
     """Build a planner by registered name; the backend module is imported only here."""
-    if name not in PLANNERS:
-        raise ConfigError(f"unknown planner {name!r}; known: {', '.join(sorted(PLANNERS))}")
-    module, cls = PLANNERS[name].split(":")
-    return getattr(importlib.import_module(module), cls)(**kwargs)
+    return build_backend(PLANNERS, "planner", name, **kwargs)
 
 
 @dataclass

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import InputFileError, NoPersonInView
 from ..geometry import transform_points
-from ..scene import read_json
+from ..scene import parse_vec3, read_json
 
 JOINTS = ("nose", "left_eye", "right_eye", "left_shoulder", "right_shoulder", "left_elbow",
           "right_elbow", "left_wrist", "right_wrist", "left_index", "right_index")
@@ -61,13 +61,7 @@ class Skeleton:
         for name, v in joints_in.items():
             if name not in JOINTS:
                 raise InputFileError(f"{source}: joints.{name}: unknown joint; known: {', '.join(JOINTS)}")
-            try:
-                arr = np.asarray(v, dtype=float)
-            except (TypeError, ValueError):
-                raise InputFileError(f"{source}: joints.{name}: expected [x, y, z] numbers") from None
-            if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-                raise InputFileError(f"{source}: joints.{name}: expected 3 finite numbers (metres)")
-            joints[name] = arr
+            joints[name] = parse_vec3(v, f"{source}: joints.{name}")
         t = data.get("timestamp", 0.0)
         if isinstance(t, bool) or not isinstance(t, (int, float)):
             raise InputFileError(f"{source}: timestamp: expected seconds")

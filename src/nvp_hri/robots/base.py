@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
-from ..errors import ConfigError, DeviceNotConnected, ExecutionError
+from ..errors import DeviceNotConnected, ExecutionError
+from ..registry import build_backend
 from ..planning.base import RobotState
 from ..safety.crosscheck import CheckedPlan
 
@@ -79,7 +79,4 @@ ROBOTS: dict[str, str] = {"sim": "nvp_hri.robots.sim:SimRobot"}
 
 
 def build_robot(name: str, **kwargs) -> Robot:
-    if name not in ROBOTS:
-        raise ConfigError(f"unknown robot {name!r}; known: {', '.join(sorted(ROBOTS))}")
-    module, cls = ROBOTS[name].split(":")
-    return getattr(importlib.import_module(module), cls)(**kwargs)
+    return build_backend(ROBOTS, "robot", name, **kwargs)

@@ -69,10 +69,10 @@ class SimRobot(Robot):
     def self_filter_boxes(self, pad: float = 0.02) -> list[tuple[np.ndarray, np.ndarray]]:
         """Axis-aligned boxes (base frame, metres) around every link of the arm and gripper at the
         current joints, padded by ``pad``: the robot's own model, so perception can drop its points."""
-        p, c = self.p, self.cell.client
+        p = self.p
         boxes = []
-        for link in range(-1, p.getNumJoints(self.cell.robot, physicsClientId=c)):
-            lo, hi = p.getAABB(self.cell.robot, link, physicsClientId=c)
+        for link in range(-1, p.getNumJoints(self.cell.robot)):
+            lo, hi = p.getAABB(self.cell.robot, link)
             lo, hi = np.asarray(lo), np.asarray(hi)
             if np.all(hi - lo > 1e-6):
                 boxes.append((lo - pad, hi + pad))
@@ -81,19 +81,18 @@ class SimRobot(Robot):
     # -- kinematics -----------------------------------------------------------------------------
     def _set_joints(self, q: np.ndarray) -> None:
         for j, v in zip(self.cell.arm_joints, q):
-            self.p.resetJointState(self.cell.robot, j, float(v), physicsClientId=self.cell.client)
+            self.p.resetJointState(self.cell.robot, j, float(v))
 
     def _joints(self) -> np.ndarray:
-        return np.array([self.p.getJointState(self.cell.robot, j, physicsClientId=self.cell.client)[0]
+        return np.array([self.p.getJointState(self.cell.robot, j)[0]
                          for j in self.cell.arm_joints])
 
     def _set_fingers(self, opening: float) -> None:
         for j in self.cell.finger_joints:
-            self.p.resetJointState(self.cell.robot, j, opening / 2.0, physicsClientId=self.cell.client)
+            self.p.resetJointState(self.cell.robot, j, opening / 2.0)
 
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        st = self.p.getLinkState(self.cell.robot, self.cell.tcp_link, computeForwardKinematics=True,
-                                 physicsClientId=self.cell.client)
+        st = self.p.getLinkState(self.cell.robot, self.cell.tcp_link, computeForwardKinematics=True)
         return np.asarray(st[4]), Rotation.from_quat(st[5]).as_matrix()
 
     def tcp_position(self) -> np.ndarray:
@@ -110,7 +109,7 @@ class SimRobot(Robot):
         for _ in range(4):
             sol = self.p.calculateInverseKinematics(
                 cell.robot, cell.tcp_link, pos.tolist(), quat.tolist(),
-                maxNumIterations=200, residualThreshold=1e-6, physicsClientId=cell.client)
+                maxNumIterations=200, residualThreshold=1e-6)
             q = np.asarray(sol[: len(cell.arm_joints)])
             self._set_joints(q)
             p_now, R_now = self.tcp_pose()
@@ -182,16 +181,15 @@ class SimRobot(Robot):
         T[:3, :3], T[:3, 3] = R, pos
         T_obj = T @ self._T_tcp_obj
         quat = Rotation.from_matrix(T_obj[:3, :3]).as_quat()
-        self.p.resetBasePositionAndOrientation(self.held_body, T_obj[:3, 3].tolist(), quat.tolist(),
-                                               physicsClientId=self.cell.client)
-        self.p.resetBaseVelocity(self.held_body, [0, 0, 0], [0, 0, 0], physicsClientId=self.cell.client)
+        self.p.resetBasePositionAndOrientation(self.held_body, T_obj[:3, 3].tolist(), quat.tolist())
+        self.p.resetBaseVelocity(self.held_body, [0, 0, 0], [0, 0, 0])
 
     def _check_contacts(self, i: int, result: ExecutionResult) -> None:
-        p, c = self.p, self.cell.client
-        p.performCollisionDetection(physicsClientId=c)
+        p = self.p
+        p.performCollisionDetection()
         movers = [self.cell.robot] + ([self.held_body] if self.held_body is not None else [])
         for body in movers:
-            for cp in p.getContactPoints(bodyA=body, physicsClientId=c):
+            for cp in p.getContactPoints(bodyA=body):
                 other = cp[2]
                 if other in movers or cp[8] > -0.001:  # touching within a millimetre is not contact
                     continue
@@ -227,7 +225,7 @@ class SimRobot(Robot):
             raise ExecutionError(f"step {i}: the {o.name} ({width * 100:.1f} cm) does not fit an opening of "
                                  f"{step.width * 100:.1f} cm")
         self._set_fingers(width)
-        pos, orn = self.p.getBasePositionAndOrientation(o.body, physicsClientId=self.cell.client)
+        pos, orn = self.p.getBasePositionAndOrientation(o.body)
         T_obj = np.eye(4)
         T_obj[:3, :3], T_obj[:3, 3] = Rotation.from_quat(orn).as_matrix(), pos
         T_tcp = np.eye(4)
@@ -244,15 +242,15 @@ class SimRobot(Robot):
     def _width_along(self, body: int, axis: np.ndarray, fallback: float) -> float:
         """The body's true extent (m) along ``axis`` from its collision mesh; the AABB (which PyBullet
         pads by a collision margin) only where the shape is not a mesh."""
-        p, c = self.p, self.cell.client
+        p = self.p
         try:
             with _quiet_c_stdout():  # PyBullet prints to C stdout for shapes without a mesh
-                n, verts = p.getMeshData(body, -1, physicsClientId=c)
+                n, verts = p.getMeshData(body, -1)
         except Exception:  # primitives have no mesh data
             return fallback
         if n <= 0:
             return fallback
-        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=c)
+        pos, orn = p.getBasePositionAndOrientation(body)
         world = np.asarray(verts) @ Rotation.from_quat(orn).as_matrix().T + pos
         proj = world @ axis
         return float(proj.max() - proj.min())
@@ -275,7 +273,7 @@ class SimRobot(Robot):
         tilt0 = self.tilt
         pos = self.tcp_position()
         self._move(i, pos, self.yaw, step.angle_deg, None, result)
-        posb, orn = self.p.getBasePositionAndOrientation(self.held_body, physicsClientId=self.cell.client)
+        posb, orn = self.p.getBasePositionAndOrientation(self.held_body)
         Rb = Rotation.from_quat(orn).as_matrix()
         tilt = float(np.degrees(np.arccos(np.clip(Rb[2, 2], -1.0, 1.0))))
         mouth = Rb @ self._mouth_local + np.asarray(posb)

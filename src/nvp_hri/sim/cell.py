@@ -8,6 +8,7 @@ the plane z = 0 on which the UR5 base stands.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import sys
 from dataclasses import dataclass, field
@@ -61,6 +62,8 @@ class CellConfig:
     region_radius: float = 0.76
     min_gap: float = 0.035
     n_unknown: int = 4
+    min_visible_px: int = 300  # staging: every object shows at least this many pixels to the camera
+    visibility_retries: int = 4
     home_tcp: tuple[float, float, float] = (0.22, 0.0, 0.48)
     home_joints: tuple[float, ...] = field(default=())  # empty: solved by IK for home_tcp at start
 
@@ -99,6 +102,19 @@ class SimObject:
         return self.spec.kind
 
 
+class _BoundClient:
+    """The ``pybullet`` module with every call bound to one physics client: several cells (tests,
+    benchmarks) can live in one process without a call reaching the wrong world."""
+
+    def __init__(self, module, client: int):
+        self._module = module
+        self._client = client
+
+    def __getattr__(self, name):
+        attr = getattr(self._module, name)
+        return functools.partial(attr, physicsClientId=self._client) if callable(attr) else attr
+
+
 class SimCell:
     """Owns one PyBullet client with the cell in it. Use as a context manager or call ``close()``."""
 
@@ -106,46 +122,46 @@ class SimCell:
         import pybullet as p
         import pybullet_data
 
-        self.p = p
         self.config = config or CellConfig()
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.client = p.connect(p.DIRECT)
+        self.p = _BoundClient(p, self.client)
+        p = self.p
         self._data = pybullet_data.getDataPath()
-        p.setGravity(0, 0, -9.81, physicsClientId=self.client)
-        p.setTimeStep(1.0 / 240.0, physicsClientId=self.client)
+        p.setGravity(0, 0, -9.81)
+        p.setTimeStep(1.0 / 240.0)
         self.objects: list[SimObject] = []
         with _quiet_c_stdout():
             self._build_table()
             self.robot = p.loadURDF(str(build_ur5_urdf(self.config.gripper_max_opening)), [0, 0, 0],
-                                    useFixedBase=True, physicsClientId=self.client)
+                                    useFixedBase=True)
         self._index_robot()
         # Fold the arm up before anything is placed: its zero pose lies across the table.
         for j, q in zip(self.arm_joints, REST_JOINTS):
-            p.resetJointState(self.robot, j, q, physicsClientId=self.client)
+            p.resetJointState(self.robot, j, q)
         self._place_objects()
         self.settle(0.6)
 
     # -- construction -------------------------------------------------------------------------
     def _build_table(self) -> None:
-        p, c = self.p, self.client
-        p.loadURDF(f"{self._data}/plane.urdf", [0, 0, -0.74], physicsClientId=c)
+        p = self.p
+        p.loadURDF(f"{self._data}/plane.urdf", [0, 0, -0.74])
         half = [0.72, 0.80, 0.02]
         centre = [0.35, 0.0, -0.02]
-        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
-        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.62, 0.47, 0.33, 1],
-                                  physicsClientId=c)
-        self.table = p.createMultiBody(0, col, vis, centre, physicsClientId=c)
-        p.changeDynamics(self.table, -1, lateralFriction=1.0, physicsClientId=c)
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.62, 0.47, 0.33, 1])
+        self.table = p.createMultiBody(0, col, vis, centre)
+        p.changeDynamics(self.table, -1, lateralFriction=1.0)
 
     def _index_robot(self) -> None:
         p = self.p
         self.arm_joints: list[int] = []
         self.finger_joints: list[int] = []
         self.link_index: dict[str, int] = {}
-        for j in range(p.getNumJoints(self.robot, physicsClientId=self.client)):
-            info = p.getJointInfo(self.robot, j, physicsClientId=self.client)
-            name, jtype, link = info[1].decode(), info[2], info[12].decode()
+        for j in range(p.getNumJoints(self.robot)):
+            info = p.getJointInfo(self.robot, j)
+            jtype, link = info[2], info[12].decode()
             self.link_index[link] = j
             if jtype == p.JOINT_REVOLUTE:
                 self.arm_joints.append(j)
@@ -154,7 +170,7 @@ class SimCell:
         self.tcp_link = self.link_index["tcp"]
         lower, upper = [], []
         for j in self.arm_joints:
-            info = p.getJointInfo(self.robot, j, physicsClientId=self.client)
+            info = p.getJointInfo(self.robot, j)
             lower.append(info[8])
             upper.append(info[9])
         self.joint_lower = np.array(lower)
@@ -171,40 +187,55 @@ class SimCell:
                           replace=False)
         specs = [obj.PLATE_SPEC, *obj.BOWLS, *obj.CUPS, *(obj.SMALL_UNKNOWNS[i] for i in sorted(small)),
                  *(obj.WIDE_UNKNOWNS[i] for i in sorted(wide))]
-        placed: list[tuple[np.ndarray, np.ndarray]] = []  # (centre xy, half extents xy)
+        self._placed: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # body -> (centre xy, half extents xy)
         for spec in specs:
             yaw = float(rng.choice(spec.yaw_choices)) + float(rng.uniform(-10, 10))
             body = obj.spawn(p, spec, [0, 0, 0], yaw, self._data)
-            lo, hi = obj.body_aabb(p, body)
-            half = (hi[:2] - lo[:2]) / 2
-            for _ in range(4000):
-                xy = np.array([rng.uniform(*cfg.region_x), rng.uniform(-cfg.region_y, cfg.region_y)])
-                if np.linalg.norm(xy) + np.linalg.norm(half) > cfg.region_radius:
-                    continue
-                # Footprints (axis-aligned boxes) must stay min_gap apart along x or along y.
-                if all(np.any(np.abs(xy - q) >= half + h + cfg.min_gap) for q, h in placed):
-                    break
-            else:
+            if not self._find_place(body):
                 p.removeBody(body)  # the table is full: leave this unknown object out
                 if spec.kind != obj.UNKNOWN:
                     raise PerceptionError(f"seed {self.seed}: could not place the {spec.name}")
                 continue
-            placed.append((xy, half))
-            pos, orn = p.getBasePositionAndOrientation(body)
-            lo, hi = obj.body_aabb(p, body)
-            centre = (np.asarray(lo) + np.asarray(hi)) / 2
-            new = np.asarray(pos) + np.array([xy[0] - centre[0], xy[1] - centre[1], 0.0])
-            p.resetBasePositionAndOrientation(body, new.tolist(), orn)
             self.objects.append(SimObject(body, spec))
+        # Stage the scene as a person would: nothing fully hidden from the camera behind a taller object.
+        for _ in range(cfg.visibility_retries):
+            _, _, ids = self.render()
+            hidden = [o for o in self.objects if np.count_nonzero(ids == o.body) < cfg.min_visible_px]
+            if not hidden:
+                break
+            for o in hidden:
+                del self._placed[o.body]
+                if not self._find_place(o.body):
+                    raise PerceptionError(f"seed {self.seed}: could not re-place the hidden {o.name}")
+
+    def _find_place(self, body: int) -> bool:
+        """Move ``body`` to a random free spot of the region (footprints min_gap apart); False if none."""
+        cfg, p, rng = self.config, self.p, self.rng
+        lo, hi = obj.body_aabb(p, body)
+        half = (hi[:2] - lo[:2]) / 2
+        for _ in range(4000):
+            xy = np.array([rng.uniform(*cfg.region_x), rng.uniform(-cfg.region_y, cfg.region_y)])
+            if np.linalg.norm(xy) + np.linalg.norm(half) > cfg.region_radius:
+                continue
+            # Footprints (axis-aligned boxes) must stay min_gap apart along x or along y.
+            if all(np.any(np.abs(xy - q) >= half + h + cfg.min_gap) for q, h in self._placed.values()):
+                break
+        else:
+            return False
+        self._placed[body] = (xy, half)
+        pos, orn = p.getBasePositionAndOrientation(body)
+        centre = (lo + hi) / 2
+        p.resetBasePositionAndOrientation(body, (np.asarray(pos) + [xy[0] - centre[0], xy[1] - centre[1], 0.0]).tolist(), orn)
+        return True
 
     # -- simulation ---------------------------------------------------------------------------
     def settle(self, seconds: float) -> None:
         """Step the physics for ``seconds`` of simulated time (240 Hz)."""
         for _ in range(int(seconds * 240)):
-            self.p.stepSimulation(physicsClientId=self.client)
+            self.p.stepSimulation()
 
     def aabb(self, body: int) -> tuple[np.ndarray, np.ndarray]:
-        return obj.body_aabb(self.p, body, self.client)
+        return obj.body_aabb(self.p, body)
 
     def object_by_body(self, body: int) -> SimObject | None:
         return next((o for o in self.objects if o.body == body), None)
@@ -224,7 +255,7 @@ class SimCell:
         proj = p.computeProjectionMatrixFOV(cfg.vertical_fov_deg, K.width / K.height, cfg.near, cfg.far)
         _, _, rgba, zbuf, seg = p.getCameraImage(
             K.width, K.height, view.T.ravel().tolist(), proj, renderer=p.ER_TINY_RENDERER,
-            flags=p.ER_NO_SEGMENTATION_MASK * 0, physicsClientId=self.client)
+            flags=p.ER_NO_SEGMENTATION_MASK * 0)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(K.height, K.width, 4)[:, :, :3].copy()
         zbuf = np.asarray(zbuf, dtype=np.float64).reshape(K.height, K.width)
         depth = cfg.far * cfg.near / (cfg.far - (cfg.far - cfg.near) * zbuf)
@@ -238,7 +269,7 @@ class SimCell:
 
     def close(self) -> None:
         if self.client is not None:
-            self.p.disconnect(physicsClientId=self.client)
+            self.p.disconnect()
             self.client = None
 
     def __enter__(self) -> "SimCell":

@@ -112,11 +112,11 @@ def spawn(p, spec: ObjectSpec, position, yaw_deg: float, data_path: str) -> int:
     return body
 
 
-def body_aabb(p, body: int, client: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def body_aabb(p, body: int) -> tuple[np.ndarray, np.ndarray]:
     """AABB of a body over its base and all its links (metres, world frame)."""
-    lo, hi = p.getAABB(body, -1, physicsClientId=client)
+    lo, hi = p.getAABB(body, -1)
     lo, hi = np.asarray(lo), np.asarray(hi)
-    for link in range(p.getNumJoints(body, physicsClientId=client)):
-        llo, lhi = p.getAABB(body, link, physicsClientId=client)
+    for link in range(p.getNumJoints(body)):
+        llo, lhi = p.getAABB(body, link)
         lo, hi = np.minimum(lo, llo), np.maximum(hi, lhi)
     return lo, hi

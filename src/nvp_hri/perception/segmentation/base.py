@@ -8,7 +8,6 @@ operator out) and the robot self-filter boxes (the gripper and what it holds).
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -16,6 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from ...registry import build_backend
 from ...errors import ConfigError
 from ...geometry import CameraIntrinsics, invert_transform, project, transform_points
 from ..frame import RGBDFrame
@@ -218,9 +218,4 @@ SEGMENTERS: dict[str, str] = {
 
 def build_segmenter(name: str, config: SegmenterConfig | None = None) -> Segmenter:
     """Instantiate the segmenter registered as ``name``; ConfigError lists the known names otherwise."""
-    target = SEGMENTERS.get(name) if isinstance(name, str) else None
-    if target is None:
-        raise ConfigError(f"segmenter {name!r} is unknown; known backends: {', '.join(sorted(SEGMENTERS))}")
-    module_name, _, class_name = target.partition(":")
-    cls = getattr(importlib.import_module(module_name), class_name)
-    return cls(config)
+    return build_backend(SEGMENTERS, "segmenter", name, config)

@@ -1,0 +1,17 @@
+"""Backends are registered by name as "module:Class" strings and built in exactly one place, so a
+heavy backend's module is imported only when that backend is asked for."""
+
+from __future__ import annotations
+
+import importlib
+
+from .errors import ConfigError
+
+
+def build_backend(registry: dict[str, str], kind: str, name: str, *args, **kwargs):
+    """Import and instantiate ``registry[name]``; an unknown name is a ConfigError listing the known."""
+    target = registry.get(name) if isinstance(name, str) else None
+    if target is None:
+        raise ConfigError(f"unknown {kind} {name!r}; known: {', '.join(sorted(registry))}")
+    module_name, _, class_name = target.partition(":")
+    return getattr(importlib.import_module(module_name), class_name)(*args, **kwargs)
