@@ -249,7 +249,7 @@ class DemoSession:
         fired: set[int] = set()
         point_log: list[tuple[float, str | None]] = []
         point_role, point_since, prev_point = None, 0.0, None
-        judged, corrections = False, 0
+        next_check, corrections, approved = 0.0, 0, False
         slots, last_skel, target_times = [], None, []
         duration = max(c.at + (c.dur if c.say else 0.0) for c in cues) + 0.2
         frame_i = 0
@@ -261,22 +261,29 @@ class DemoSession:
                     fired.add(k)
                     prev_point = self._role_point(cell, roles, point_role)
                     point_role = None if c.point == "none" else c.point
-                    point_since, judged, corrections = t, False, 0
+                    point_since, corrections, approved = t, 0, False
+                    next_check = t + ocfg.reach_time_s + ocfg.reaction_s
+                    operator.elbow_raise, operator.aim_offset = 0.0, np.zeros(3)
                     point_log.append((t, point_role))
             aim = self._role_point(cell, roles, point_role)
             new_gesture = t == point_since
             if aim is not None and prev_point is not None and t - point_since < ocfg.reach_time_s:
                 aim = prev_point + (t - point_since) / ocfg.reach_time_s * (aim - prev_point)
-            if (ocfg.uses_feedback and aim is not None and not judged
-                    and t >= point_since + ocfg.reach_time_s + ocfg.reaction_s):
-                action = awaited_action()  # judged once the system knows what the target is for
-                judged = action is not None
+            if ocfg.uses_feedback and aim is not None and not approved and t >= next_check:
+                # The operator keeps an eye on the highlight until the approval word is out.
+                action = awaited_action()
                 shown = tracker.target_at(t, action, taken()) if action else None
-                if judged and shown != intended.get(point_role) and corrections < ocfg.max_corrections:
+                next_check = t + 1.0 / CAMERA_FPS
+                if action and shown != intended.get(point_role) and corrections < ocfg.max_corrections:
                     corrections += 1
-                    point_since, prev_point, judged, new_gesture = t, None, False, True
-                    delay += ocfg.reaim_s
                     rec.corrections += 1
+                    delay += ocfg.reaim_s
+                    operator.elbow_raise = min(1.0, 0.4 * corrections)  # point again, arm higher,
+                    if shown is not None and shown in scene:  # and a little away from the wrong one
+                        operator.correct_away_from(self._role_point(cell, roles, point_role),
+                                                   scene.get(shown).box_center)
+                    point_since, prev_point, new_gesture = t, None, True
+                    next_check = t + ocfg.reach_time_s + ocfg.reaction_s
             skel = operator.skeleton(clock + t, aim, new_gesture=new_gesture)
             if aim is not None:
                 t0 = time.perf_counter()
@@ -293,6 +300,7 @@ class DemoSession:
                 rec.latency_ms.setdefault("parse_fuse", []).append(_ms(time.perf_counter() - t0))
                 rec.prompts.extend(e.prompt for e in updates if e.prompt)
                 if any(e.kind == "approval" for e in parse_utterance(utt)):
+                    approved = True
                     said = c.at + delay
                     slots.append(next((r for pt, r in reversed(point_log) if pt <= said), None))
                 done = next((e.intent for e in updates if e.intent is not None), None)

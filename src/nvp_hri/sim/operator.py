@@ -44,6 +44,12 @@ class SimulatedOperator:
         self.T_cam_base = invert_transform(T_base_cam)
         self.rng = rng
         self._aim: tuple | None = None  # (target point, biased direction perturbation seed)
+        #: 0 = elbow down by the side; 1 = upper arm raised towards the target. People raise the arm
+        #: to point "over" a nearer object that keeps getting highlighted instead of theirs.
+        self.elbow_raise = 0.0
+        #: Where the operator aims relative to the object meant (base frame, metres): after seeing
+        #: a neighbour highlighted, people point "a bit further away from it".
+        self.aim_offset = np.zeros(3)
 
     def _rest(self) -> dict:
         c = self.cfg
@@ -59,6 +65,16 @@ class SimulatedOperator:
             "left_index": ls + [-0.38, 0.02, -0.28],
         }
 
+    def correct_away_from(self, meant: np.ndarray, shown: np.ndarray, gain: float = 0.4,
+                          limit: float = 0.08) -> None:
+        """Shift the aim away from the wrongly highlighted object (horizontally, at most ``limit`` m)."""
+        away = np.asarray(meant, float) - np.asarray(shown, float)
+        away[2] = 0.0
+        self.aim_offset = self.aim_offset + gain * away
+        n = np.linalg.norm(self.aim_offset)
+        if n > limit:
+            self.aim_offset *= limit / n
+
     def skeleton(self, t: float, target: np.ndarray | None, new_gesture: bool) -> Skeleton:
         """The skeleton at time ``t`` (s) pointing at ``target`` (base frame) or resting (None)."""
         c = self.cfg
@@ -69,13 +85,14 @@ class SimulatedOperator:
             j["right_wrist"] = rs + [-0.30, -0.02, -0.28]
             j["right_index"] = rs + [-0.38, -0.02, -0.28]
         else:
+            target = np.asarray(target, float) + self.aim_offset
             if new_gesture or self._aim is None:
-                self._aim = (np.asarray(target, float), self.rng.normal(size=3))
-            to_target = np.asarray(target, float) - rs
+                self._aim = (target, self.rng.normal(size=3))
+            to_target = target - rs
             to_target /= np.linalg.norm(to_target)
-            upper = to_target * 0.8 + np.array([0.0, 0.0, -0.6])
+            upper = to_target * 0.8 + np.array([0.0, 0.0, -0.6 * (1.0 - self.elbow_raise)])
             elbow = rs + c.upper_arm * upper / np.linalg.norm(upper)
-            aim = np.asarray(target, float) - elbow
+            aim = target - elbow
             # The aim error is fixed for a gesture; the tremor changes every frame.
             gesture_rng = np.random.default_rng(np.abs(self._aim[1] * 1e6).astype(np.int64))
             d = perturb_direction(aim, c.sigma_deg, gesture_rng)
