@@ -124,6 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", default=None, help="write every run's record to this file")
     p.add_argument("--scenarios-file", default=None, help="a scenario TOML instead of the paper's")
     p.add_argument("--sigma", type=float, default=5.0, help="operator's pointing error, degrees (1-sigma)")
+    p.add_argument("--no-feedback", action="store_true",
+                   help="the operator does not watch the highlighted target (no re-aiming)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("bench", help="per-stage medians over repeated runs")

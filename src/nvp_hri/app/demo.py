@@ -22,7 +22,8 @@ def run_demo(args) -> int:
     if unknown:
         raise InputFileError(f"unknown scenario(s) {unknown}; known: {', '.join(scenarios)}")
     config = DemoConfig()
-    config = replace(config, operator=replace(config.operator, sigma_deg=args.sigma))
+    config = replace(config, operator=replace(config.operator, sigma_deg=args.sigma,
+                                              uses_feedback=not args.no_feedback))
     session = DemoSession(config, out_dir=args.out or None)
     records = []
     total = len(names) * args.seeds
@@ -48,7 +49,8 @@ def print_summary(records, stream) -> None:
     by = defaultdict(list)
     for r in records:
         by[r.scenario].append(r)
-    header = f"{'scenario':<26} {'runs':>4} {'success':>8} {'target acc':>10} {'attempts':>8} {'mIoU':>6} {'fin→cmd ms':>10}"
+    header = (f"{'scenario':<26} {'runs':>4} {'success':>8} {'target acc':>10} {'re-aims':>7} {'attempts':>8} "
+              f"{'mIoU':>6} {'cent cm':>7} {'talk s':>6} {'fin→cmd ms':>10}")
     print("\n" + header, file=stream)
     print("-" * len(header), file=stream)
     for name, rs in by.items():
@@ -58,8 +60,11 @@ def print_summary(records, stream) -> None:
         att = [len(a) for r in rs for a in r.attempts]
         ious = [r.perception.get("mean_iou") for r in rs if r.perception.get("mean_iou") is not None]
         lat = [r.latency_ms.get("finish_to_first_command") for r in rs if r.latency_ms.get("finish_to_first_command")]
-        print(f"{name:<26} {len(rs):>4} {succ:>7.1f}% {acc:>10} {np.mean(att) if att else 0:>8.2f} "
-              f"{np.mean(ious) if ious else 0:>6.3f} {np.median(lat) if lat else 0:>10.1f}", file=stream)
+        reaims = np.mean([r.corrections for r in rs])
+        cerr = [r.perception.get("centroid_error_m") for r in rs if r.perception.get("centroid_error_m") is not None]
+        talk = np.mean([r.interaction_s for r in rs])
+        print(f"{name:<26} {len(rs):>4} {succ:>7.1f}% {acc:>10} {reaims:>7.2f} {np.mean(att) if att else 0:>8.2f} "
+              f"{np.mean(ious) if ious else 0:>6.3f} {np.mean(cerr) * 100 if cerr else 0:>7.2f} {talk:>6.1f} {np.median(lat) if lat else 0:>10.1f}", file=stream)
     failures = [r for r in records if not r.success]
     if failures:
         print("\nfailures:", file=stream)

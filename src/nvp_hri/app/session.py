@@ -21,7 +21,7 @@ from ..intent import IntentFuser
 from ..language.grammar import Utterance, parse_utterance
 from ..perception.frame import RGBDFrame
 from ..perception.scene_builder import build_scene
-from ..perception.scoring import score_segmentation
+from ..perception.scoring import centroid_errors, score_segmentation
 from ..perception.segmentation import build_segmenter
 from ..planning import Grasp, Move, PlanRequest, build_planner, plan_and_check
 from ..posture.pointing import TargetTracker
@@ -128,10 +128,11 @@ class DemoSession:
         rec.latency_ms.setdefault("segmentation", []).append(_ms(t1 - t0))
         rec.latency_ms.setdefault("scene", []).append(_ms(t2 - t1))
         if not rec.perception:
-            bodies = {o.body: o.name for o in cell.objects}
-            score = score_segmentation(masks, gt, bodies)
+            score = score_segmentation(masks, gt, {o.body: o.name for o in cell.objects})
+            errors = [e["error"] for e in centroid_errors(scene, cell, gt).values()]
             rec.perception = {"objects": len(scene.objects), "mean_iou": score.get("mean_iou"),
-                              "missed": score.get("misses"), "spurious": score.get("spurious")}
+                              "missed": score.get("misses"), "spurious": score.get("spurious"),
+                              "centroid_error_m": float(np.mean(errors)) if errors else None}
         return scene, frame, masks
 
     @staticmethod
@@ -187,14 +188,14 @@ class DemoSession:
             for slot, role in zip(bound, slots):
                 rec.targets.append({"segment": seg_i, "action": slot.action, "chosen": slot.target,
                                     "intended": intended.get(role), "role": role,
-                                    "correct": slot.target is not None and slot.target == intended.get(role)})
+                                    "correct": bool(slot.target is not None and slot.target == intended.get(role))})
             state = robot.state()
             if carried_index is not None:
                 state = replace(state, held=carried_index)
             t0 = time.perf_counter()
             try:
                 outcome = plan_and_check(self.planner, PlanRequest(intent, scene, state), self.check,
-                                         self.config.max_attempts)
+                                         self.config.max_attempts, robot.check_reachable)
             except PlanRejected as exc:
                 rec.attempts.append([_attempt_summary(a) for a in exc.attempts])
                 raise
@@ -300,8 +301,9 @@ class DemoSession:
                 rec.latency_ms.setdefault("parse_fuse", []).append(_ms(time.perf_counter() - t0))
                 rec.prompts.extend(e.prompt for e in updates if e.prompt)
                 if any(e.kind == "approval" for e in parse_utterance(utt)):
-                    approved = True
                     said = c.at + delay
+                    # An approval heard now may have been said while pointing at the previous object.
+                    approved = approved or not point_log or point_log[-1][0] <= said
                     slots.append(next((r for pt, r in reversed(point_log) if pt <= said), None))
                 done = next((e.intent for e in updates if e.intent is not None), None)
                 if done is not None:
@@ -323,8 +325,8 @@ class DemoSession:
         for crit in scenario.success:
             (kind, arg), = crit.items()
             ok, why = judge(kind, arg, cell, robot, roles, self._events, self.planner.config)
-            rec.criteria.append({"criterion": {kind: arg}, "ok": ok, "why": why})
-            ok_all &= ok
+            rec.criteria.append({"criterion": {kind: arg}, "ok": bool(ok), "why": why})
+            ok_all = ok_all and bool(ok)
         contacts = [e for e in self._events if e["type"] == "contact"]
         if contacts:
             ok_all = False

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -91,9 +92,12 @@ class PlanOutcome:
 
 
 def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConfig,
-                   max_attempts: int = 4) -> PlanOutcome:
+                   max_attempts: int = 4,
+                   reachability: Callable[[Plan], list[tuple[int, str]]] | None = None) -> PlanOutcome:
     """Plan, cross-check, and feed failures back until a plan passes or the budget is spent.
 
+    ``reachability``: the robot's own check of a plan that passed the cross-check (IK of every
+    waypoint, joint limits); its refusals go back to the planner like collisions do.
     Raises PlanRejected (with every attempt's verdict) when no attempt passes: nothing moves then.
     """
     attempts: list[Attempt] = []
@@ -107,6 +111,11 @@ def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConf
             break  # the planner itself says it cannot do this intent: retrying changes nothing
         verdict = cross_check(plan, request.scene, np.asarray(request.state.tcp), check,
                               start_yaw_deg=request.state.yaw_deg)
+        if verdict.ok and reachability is not None:
+            refused = reachability(plan)
+            if refused:
+                verdict = Verdict(False, (), tuple(f"step {i}: {why}" for i, why in refused), verdict.segments,
+                                  tuple(i for i, _ in refused))
         attempts.append(Attempt(plan, verdict, None, time.perf_counter() - t0))
         if verdict.ok:
             return PlanOutcome(approve(plan, verdict), attempts)

@@ -27,6 +27,7 @@ class _Adjust:
     flipped: frozenset = frozenset()  # grasp targets whose yaw is turned by 90 deg
     place_shift: tuple = ()  # ((support index, dx, dy), ...)
     pour_raise: float = 0.0
+    pour_flipped: bool = False  # tilt the other way (the robot could not reach the first way)
 
 
 @dataclass
@@ -185,7 +186,8 @@ class GrammarPlanner(Planner):
         bowl = self._object(b.scene, step.target, "container")
         # Tilt so the tool points back towards the robot's centre line: the UR wrist then stays on the
         # outside and above, instead of swinging down into what stands beside the container.
-        angle = float(intent.metrics.angle_deg or 90.0) * (-1.0 if bowl.box_center[1] > 0 else 1.0)
+        sign = -1.0 if bowl.box_center[1] > 0 else 1.0
+        angle = float(intent.metrics.angle_deg or 90.0) * (-sign if b.adj.pour_flipped else sign)
         body = MovingBody(self.check)
         zero = np.zeros(3)
         body.grasp(b.rel_lo, b.rel_hi, zero, b.yaw, 0.0)
@@ -257,6 +259,16 @@ class GrammarPlanner(Planner):
 
     # -- repair -----------------------------------------------------------------------------------
     def _repair(self, scene: Scene, adj: _Adjust, verdict: Verdict, roles: list) -> _Adjust:
+        pour_flipped = adj.pour_flipped
+        for i in verdict.unreachable:
+            role = roles[i] if i < len(roles) else ("?",)
+            pour_next = any(r[0] == "pour" for r in roles[i:i + 2])
+            if (role[0] == "pour" or pour_next) and not pour_flipped:
+                pour_flipped = True
+            else:
+                raise PlanningError("the robot cannot reach the plan: " + "; ".join(verdict.problems))
+        if verdict.unreachable:
+            return replace(adj, pour_flipped=pour_flipped)
         if not verdict.collisions and verdict.problems:
             raise PlanningError("the plan breaks a rule the grammar planner cannot repair: " + "; ".join(verdict.problems))
         extra, flipped, shifts, pour_raise = adj.extra_height, set(adj.flipped), dict(

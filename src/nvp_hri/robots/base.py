@@ -66,6 +66,11 @@ class Robot(ABC):
     @abstractmethod
     def _execute(self, checked: CheckedPlan) -> ExecutionResult: ...
 
+    def check_reachable(self, plan) -> list[tuple[int, str]]:
+        """The robot's own kinematic check of a plan before it runs: (step, reason) for every step it
+        cannot reach. Robots without a kinematic model return [] and rely on their controller."""
+        return []
+
     @abstractmethod
     def state(self) -> RobotState:
         """TCP position (metres, base frame), gripper yaw (degrees) and held object now."""

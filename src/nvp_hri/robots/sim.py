@@ -121,6 +121,43 @@ class SimRobot(Robot):
                 return q
         return None
 
+    def check_reachable(self, plan) -> list[tuple[int, str]]:
+        """IK of every waypoint in order from the current joints, and of a pour's tilt every 10°,
+        refusing joint-limit violations and wrist flips (> 1 rad between neighbouring samples)."""
+        saved = self._joints()
+        yaw, tilt = self.yaw, self.tilt
+        refused: list[tuple[int, str]] = []
+        q_prev = saved
+        pos = self.tcp_position()
+        try:
+            for i, step in enumerate(plan.steps):
+                if isinstance(step, (Move, Home)):
+                    goal = np.asarray(step.position if isinstance(step, Move) else self.cell.config.home_tcp, float)
+                    y1, t1 = (step.yaw_deg, step.tilt_deg) if isinstance(step, Move) else (yaw, 0.0)
+                    samples = [(pos + s * (goal - pos), yaw + s * (y1 - yaw), tilt + s * (t1 - tilt))
+                               for s in np.linspace(0.0, 1.0, 5)[1:]]
+                    pos, yaw, tilt = goal, y1, t1
+                elif isinstance(step, Pour):
+                    angles = np.linspace(tilt, step.angle_deg, max(2, int(abs(step.angle_deg - tilt) / 10) + 1))[1:]
+                    samples = [(pos, yaw, a) for a in angles]
+                else:
+                    continue
+                for p_s, y_s, t_s in samples:
+                    q = self._ik(np.asarray(p_s), y_s, t_s)
+                    if q is None:
+                        refused.append((i, f"no IK solution at {np.round(p_s, 3).tolist()} (yaw {y_s:.0f}°, tilt {t_s:.0f}°)"))
+                        break
+                    if np.max(np.abs(q - q_prev)) > 1.0:
+                        refused.append((i, f"wrist flip near {np.round(p_s, 3).tolist()} (tilt {t_s:.0f}°)"))
+                        break
+                    q_prev = q
+                else:
+                    continue
+                break  # the rest of the plan starts from an unreachable pose: stop at the first refusal
+        finally:
+            self._set_joints(saved)
+        return refused
+
     # -- execution --------------------------------------------------------------------------------
     def _execute(self, checked: CheckedPlan) -> ExecutionResult:
         self._stop = False

@@ -88,16 +88,20 @@ class Segment:
 
 @dataclass(frozen=True)
 class Verdict:
-    """The cross-check's answer. ``ok`` iff there is no collision and no problem."""
+    """The cross-check's answer. ``ok`` iff there is no collision and no problem. ``unreachable``
+    lists the steps the robot's own kinematic check refused (their reasons are in ``problems``)."""
 
     ok: bool
     collisions: tuple[Collision, ...] = ()
     problems: tuple[str, ...] = ()
     segments: tuple[Segment, ...] = field(default=(), repr=False)
+    unreachable: tuple[int, ...] = ()
 
     def to_dict(self) -> dict:
-        return {"ok": self.ok, "collisions": [c.to_dict() for c in self.collisions],
-                "problems": list(self.problems)}
+        d = {"ok": self.ok, "collisions": [c.to_dict() for c in self.collisions], "problems": list(self.problems)}
+        if self.unreachable:
+            d["unreachable"] = list(self.unreachable)
+        return d
 
     def reasons(self) -> list[str]:
         return [c.describe() for c in self.collisions] + list(self.problems)
