@@ -63,3 +63,32 @@ def test_bad_scene_file_names_the_field(tmp_path, capsys, mutate, field):
     skel.write_text(json.dumps({"frame": "base", "joints": {"right_elbow": [1, 0, 0.3], "right_wrist": [0.8, 0, 0.2]}}))
     code, _, err = run(capsys, "target", "--scene", str(path), "--skeleton", str(skel))
     assert code == 2 and field in err
+
+
+@pytest.mark.parametrize("matrix, message", [("notjson", "4x4 JSON"), ("[1, 2]", "4x4 matrix"),
+                                             ("[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]", "rigid")])
+def test_bad_camera_transform_is_an_input_error(tmp_path, capsys, matrix, message):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(SCENE))
+    skel = tmp_path / "skel.json"
+    skel.write_text(json.dumps({"frame": "camera", "joints": {"right_elbow": [0, 0, 1], "right_wrist": [0, 0.1, 1.2]}}))
+    code, _, err = run(capsys, "target", "--scene", str(scene), "--skeleton", str(skel), "--T-base-cam", matrix)
+    assert code == 2 and message in err
+
+
+def test_bad_intent_and_plan_files_are_input_errors(tmp_path, capsys):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(SCENE))
+    intent = tmp_path / "intent.json"
+    intent.write_text(json.dumps({"steps": [{"action": "pick", "target": 0}], "metrics": {"angle_deg": 10 ** 400},
+                                  "complete": True}))
+    code, _, err = run(capsys, "plan", "--scene", str(scene), "--intent", str(intent))
+    assert code == 2 and "intent.metrics.angle_deg" in err
+    plan = tmp_path / "plan.json"
+    plan.write_text(json.dumps({"safe_height": 0.3, "steps": [{"action": "move", "position": [0.5, 0, 0.3],
+                                                                "yaw_deg": 1e308}]}))
+    code, _, err = run(capsys, "check", "--scene", str(scene), "--plan", str(plan))
+    assert code == 2 and "yaw_deg" in err
+    plan.write_text("{not json")
+    code, _, err = run(capsys, "check", "--scene", str(scene), "--plan", str(plan))
+    assert code == 2 and "not valid JSON" in err

@@ -86,17 +86,22 @@ def test_plan_validation_names_the_field():
 
 
 def test_robots_accept_only_checked_plans():
+    from nvp_hri.planning.base import RobotState
     from nvp_hri.robots.base import Robot
+    from nvp_hri.safety.crosscheck import CheckedPlan
 
     class Recorder(Robot):
         name = "recorder"
-        ran = []
+
+        def __init__(self):
+            super().__init__()
+            self.ran = []
 
         def _execute(self, checked):
             self.ran.append(checked)
 
         def state(self):
-            raise NotImplementedError
+            return RobotState(CFG.home_tcp)
 
         def stop(self):
             pass
@@ -105,13 +110,33 @@ def test_robots_accept_only_checked_plans():
     v = cross_check(plan, SCENE, config=CFG)
     with Recorder() as robot:
         with pytest.raises(ExecutionError):
-            robot.execute(plan)
+            robot.execute(plan)  # a bare plan
         bad = pick_and_place(0.2)
         with pytest.raises(ValueError):
-            approve(bad, cross_check(bad, SCENE, config=CFG))
-        forged = approve(plan, v)
-        object.__setattr__(forged, "plan", bad)
-        with pytest.raises(ExecutionError):
-            robot.execute(forged)
-        robot.execute(approve(plan, v))
-        assert len(robot.ran) == 1
+            approve(bad, cross_check(bad, SCENE, config=CFG), SCENE, CFG.home_tcp)
+        good = approve(plan, v, SCENE, CFG.home_tcp)
+        with pytest.raises(ExecutionError):  # a colliding plan swapped into a sealed one
+            robot.execute(CheckedPlan(bad, good.verdict, good.start_tcp, None, good.scene_digest, good.seal))
+        with pytest.raises(ExecutionError):  # a hand-made seal
+            robot.execute(CheckedPlan(plan, v, good.start_tcp, None, good.scene_digest, "0" * 64))
+        with pytest.raises(ExecutionError, match="away from where the arm is"):
+            robot.execute(approve(plan, v, SCENE, (0.5, 0.3, 0.3)))
+        robot.execute(good)
+        assert robot.ran == [good]
+
+
+def test_a_released_object_is_an_obstacle_where_it_was_put():
+    plan = pick_and_place(0.40)
+    # After putting the cup on the plate, slide through it at the height it now stands.
+    slide = Plan(plan.steps[:-1] + (Move((0.5, 0.60, 0.06), 90.0), Move((0.5, 0.30, 0.06), 90.0)), 0.4)
+    v = cross_check(slide, SCENE, config=CFG)
+    assert any(c.obstacle == 0 and c.step == 9 for c in v.collisions), v.reasons()
+    # ... and where it was picked from, nothing stands any more.
+    free = Plan(plan.steps[:-1] + (Move((0.5, 0.0, 0.06), 90.0),), 0.4)
+    assert not [c for c in cross_check(free, SCENE, config=CFG).collisions if c.obstacle == 0]
+
+
+def test_start_state_is_validated():
+    v = cross_check(pick_and_place(0.4), SCENE, (float("nan"), 0.0, 0.3), CFG)
+    assert not v.ok and "finite" in v.problems[0]
+    assert not cross_check(pick_and_place(0.4), SCENE, (3.0, 0.0, 0.3), CFG).ok

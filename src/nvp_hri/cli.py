@@ -57,8 +57,7 @@ def cmd_target(args) -> int:
     scene = Scene.load(args.scene)
     skel = Skeleton.load(args.skeleton)
     if skel.frame == "camera":
-        import numpy as np
-        T = np.asarray(json.loads(args.T_base_cam)) if args.T_base_cam else CellConfig().T_base_cam
+        T = _rigid_transform(args.T_base_cam) if args.T_base_cam else CellConfig().T_base_cam
         skel = skel.to_base(T)
     ray = pointing_ray(skel)
     est = select_target(ray, scene, args.action)
@@ -66,6 +65,23 @@ def cmd_target(args) -> int:
     out["ray"] = {"origin": [round(float(v), 4) for v in ray.origin], "direction": [round(float(v), 4) for v in ray.direction]}
     _print(out)
     return 0
+
+
+def _rigid_transform(text: str):
+    import numpy as np
+
+    from .errors import InputFileError
+
+    try:
+        T = np.asarray(json.loads(text), dtype=float)
+    except (json.JSONDecodeError, TypeError, ValueError):
+        raise InputFileError("--T-base-cam: expected a 4x4 JSON matrix of numbers") from None
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise InputFileError(f"--T-base-cam: expected a 4x4 matrix, got shape {T.shape}")
+    R = T[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise InputFileError("--T-base-cam: not a rigid transform (rotation part not orthonormal)")
+    return T
 
 
 def cmd_plan(args) -> int:

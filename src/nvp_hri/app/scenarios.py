@@ -10,7 +10,7 @@ from pathlib import Path
 from ..errors import InputFileError
 
 KINDS = ("cup", "other cup", "bowl", "plate", "unknown")
-CRITERIA = ("held", "on", "poured", "dropped", "handed", "home")
+CRITERIA = ("held", "on", "poured", "dropped", "handed", "home", "free")
 
 
 @dataclass(frozen=True)

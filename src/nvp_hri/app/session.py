@@ -59,7 +59,8 @@ class RunRecord:
     perception: dict = field(default_factory=dict)
     images: list = field(default_factory=list)
     corrections: int = 0  # times the operator re-aimed after seeing the wrong object highlighted
-    interaction_s: float = 0.0  # session time from the first word to the last finish word
+    stops: int = 0  # stop words heard
+    interaction_s: float = 0.0  # seconds of command sequences (pointing and speaking), without robot motion
 
     @property
     def target_correct(self) -> bool:
@@ -70,7 +71,7 @@ class RunRecord:
                 "targets": self.targets, "target_correct": self.target_correct, "plan_attempts": self.attempts,
                 "executions": self.executions, "criteria": self.criteria, "prompts": self.prompts,
                 "latency_ms": self.latency_ms, "perception": self.perception, "images": self.images,
-                "corrections": self.corrections, "interaction_s": round(self.interaction_s, 3)}
+                "corrections": self.corrections, "stops": self.stops, "interaction_s": round(self.interaction_s, 3)}
 
 
 def _ms(seconds: float) -> float:
@@ -84,8 +85,8 @@ class DemoSession:
         self.config = config or DemoConfig()
         self.out_dir = Path(out_dir) if out_dir else None
         self.segmenter = build_segmenter(self.config.segmenter)
-        self.planner = build_planner(self.config.planner)
         self.check = CrossCheckConfig(home_tcp=self.config.cell.home_tcp)
+        self.planner = build_planner(self.config.planner, check=self.check)
 
     # -- helpers ----------------------------------------------------------------------------------
     def _roles(self, scenario: Scenario, cell: SimCell, rng: np.random.Generator) -> dict:
@@ -99,10 +100,10 @@ class DemoSession:
             if kind == "unknown":
                 pool = [o for o in objects if o.kind == "unknown"
                         and min((cell.aabb(o.body)[1] - cell.aabb(o.body)[0])[:2]) <= opening - 0.005]
-            elif kind == "other cup":
-                pool = [o for o in objects if o.kind == "cup" and o not in chosen.values()]
             else:
-                pool = [o for o in objects if o.kind == kind and o not in chosen.values()]
+                kind_ = "cup" if kind == "other cup" else kind
+                pool = [o for o in objects if o.kind == kind_]
+            pool = [o for o in pool if o not in chosen.values()]
             if not pool:
                 raise NvpHriError(f"seed {cell.seed}: no {kind} on the table for role {role}")
             chosen[role] = pool[int(rng.integers(len(pool)))]
@@ -181,7 +182,7 @@ class DemoSession:
                 if carried_index is not None and o.body == robot.held_body:
                     intended[role] = carried_index
             intent, slots, skeleton, t_finish, duration = self._listen_and_watch(
-                cues, scene, cell, operator, roles, rec, clock, carried_index, intended)
+                cues, scene, cell, operator, robot, roles, rec, clock, carried_index, intended)
             if intent is None:
                 raise NvpHriError(f"segment {seg_i}: the command sequence never completed")
             bound = [s for s in intent.steps if s.needs_target]
@@ -224,7 +225,7 @@ class DemoSession:
                                       carried.box_center + shift)
                 carried_tcp = robot.tcp_position()
 
-    def _listen_and_watch(self, cues, scene, cell, operator, roles, rec, clock, carried_index, intended):
+    def _listen_and_watch(self, cues, scene, cell, operator, robot, roles, rec, clock, carried_index, intended):
         """Play one command sequence at camera rate: the operator's skeleton every frame (target per
         frame), each utterance fed to the fuser when it ends. An operator who watches the feedback
         re-aims when the highlighted object is not the one meant, which delays the rest of the
@@ -273,7 +274,7 @@ class DemoSession:
             if ocfg.uses_feedback and aim is not None and not approved and t >= next_check:
                 # The operator keeps an eye on the highlight until the approval word is out.
                 action = awaited_action()
-                shown = tracker.target_at(t, action, taken()) if action else None
+                shown = tracker.target_at(clock + t, action, taken()) if action else None
                 next_check = t + 1.0 / CAMERA_FPS
                 if action and shown != intended.get(point_role) and corrections < ocfg.max_corrections:
                     corrections += 1
@@ -300,6 +301,9 @@ class DemoSession:
                 updates = fuser.feed_utterance(utt)
                 rec.latency_ms.setdefault("parse_fuse", []).append(_ms(time.perf_counter() - t0))
                 rec.prompts.extend(e.prompt for e in updates if e.prompt)
+                if any(e.stop for e in updates):
+                    robot.stop()  # always heard, wins over everything; a new finished command resumes
+                    rec.stops += 1
                 if any(e.kind == "approval" for e in parse_utterance(utt)):
                     said = c.at + delay
                     # An approval heard now may have been said while pointing at the previous object.
@@ -307,6 +311,7 @@ class DemoSession:
                     slots.append(next((r for pt, r in reversed(point_log) if pt <= said), None))
                 done = next((e.intent for e in updates if e.intent is not None), None)
                 if done is not None:
+                    robot.resume()
                     rec.latency_ms.setdefault("target_per_frame", []).extend(_ms(x) for x in target_times)
                     return done, slots, last_skel, time.perf_counter(), duration + delay
         rec.prompts.extend(fuser.current().missing)
@@ -369,6 +374,10 @@ def judge(kind: str, arg, cell, robot, roles, events, planner_cfg) -> tuple[bool
     if kind == "home":
         err = float(np.linalg.norm(robot.tcp_position() - np.asarray(cell.config.home_tcp)))
         return err < 0.01, f"TCP {err * 1000:.1f} mm from home"
+    if kind == "free":
+        grasps = [e for e in events if e["type"] == "grasp" and e.get("ok")]
+        ok = robot.held_body is None and not grasps
+        return ok, "nothing was grasped" if ok else f"{len(grasps)} grasp(s) happened"
     if kind == "held":
         o = roles[arg]
         return robot.held_body == o.body, f"{o.name} {'is' if robot.held_body == o.body else 'is not'} in the gripper"

@@ -129,8 +129,12 @@ def _keys(d: Any, where: str, required: set[str], optional: set[str]) -> None:
 def _number(value: Any, where: str) -> float | None:
     if value is None:
         return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise InputFileError(f"{where}: expected a finite number, got {value!r}")
+    try:
+        ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+    except OverflowError:  # an integer too large for a float
+        ok = False
+    if not ok:
+        raise InputFileError(f"{where}: expected a finite number, got {str(value)[:40]!r}")
     return float(value)
 
 

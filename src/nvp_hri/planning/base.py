@@ -100,6 +100,8 @@ def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConf
     waypoint, joint limits); its refusals go back to the planner like collisions do.
     Raises PlanRejected (with every attempt's verdict) when no attempt passes: nothing moves then.
     """
+    if max_attempts < 1:
+        raise ConfigError("plan_and_check: max_attempts must be >= 1")
     attempts: list[Attempt] = []
     verdicts: list[Verdict] = []
     for _ in range(max_attempts):
@@ -118,7 +120,7 @@ def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConf
                                   tuple(i for i, _ in refused))
         attempts.append(Attempt(plan, verdict, None, time.perf_counter() - t0))
         if verdict.ok:
-            return PlanOutcome(approve(plan, verdict), attempts)
+            return PlanOutcome(approve(plan, verdict, request.scene, request.state.tcp, request.state.held), attempts)
         verdicts.append(verdict)
     reasons = attempts[-1].error or "; ".join(attempts[-1].verdict.reasons()[:4])
     raise PlanRejected(f"no safe plan after {len(attempts)} attempt(s): {reasons}", verdicts, attempts)

@@ -113,7 +113,11 @@ class GrammarPlanner(Planner):
                 hang = max(hang, below)
         tops = [o.top for o in scene.objects if o.index not in carried]
         tallest = max(tops, default=scene.table_height)
-        return round(tallest + hang + self.config.travel_margin + adj.extra_height, 4)
+        # Before it is grasped, the empty gripper also crosses above what it is going to pick.
+        to_pick = [scene.get(i).top + self.config.fingertip_below_tcp for i in carried
+                   if i in scene and i != request.state.held]
+        height = max([tallest + hang] + to_pick)
+        return round(height + self.config.travel_margin + adj.extra_height, 4)
 
     # -- building ---------------------------------------------------------------------------------
     def _build(self, request: PlanRequest, adj: _Adjust) -> tuple[Plan, list]:

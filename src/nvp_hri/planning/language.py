@@ -37,7 +37,10 @@ MAX_STEPS = 40
 def _finite(value: Any, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise PlanValidationError(f"{where}: expected a number, got {value!r}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:
+        raise PlanValidationError(f"{where}: {value} is out of range") from None
     if not math.isfinite(value):
         raise PlanValidationError(f"{where}: must be finite, got {value}")
     return value
@@ -148,6 +151,8 @@ class Plan:
                                   _finite(raw.get("yaw_deg", 0.0), f"{where}.yaw_deg"),
                                   _finite(raw.get("tilt_deg", 0.0), f"{where}.tilt_deg"),
                                   None if speed is None else _finite(speed, f"{where}.speed"))
+                if not -360.0 <= step.yaw_deg <= 360.0:
+                    raise PlanValidationError(f"{where}.yaw_deg: {step.yaw_deg} outside -360..360")
                 if not -180.0 <= step.tilt_deg <= 180.0:
                     raise PlanValidationError(f"{where}.tilt_deg: {step.tilt_deg} outside -180..180")
                 if step.speed is not None and step.speed <= 0:

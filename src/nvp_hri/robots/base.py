@@ -55,12 +55,21 @@ class Robot(ABC):
         if not self._connected:
             raise DeviceNotConnected(f"{self.name}: call connect() (or use it as a context manager) first")
 
+    #: How far (m) the TCP may be from where the checked plan starts.
+    start_tolerance = 0.01
+
     def execute(self, checked: CheckedPlan) -> ExecutionResult:
-        """Run a plan that passed the cross-check. Anything else is refused before a joint moves."""
+        """Run a plan that passed the cross-check, from the state it was checked from. Anything else
+        is refused before a joint moves."""
         self._require()
         if not isinstance(checked, CheckedPlan) or not checked.is_authentic():
             raise ExecutionError("refusing to execute: the plan did not pass the cross-check "
                                  "(pass the CheckedPlan that safety.approve returned)")
+        state = self.state()
+        gap = sum((a - b) ** 2 for a, b in zip(state.tcp, checked.start_tcp)) ** 0.5
+        if gap > self.start_tolerance:
+            raise ExecutionError(f"refusing to execute: the plan was checked from a TCP {gap * 1000:.0f} mm "
+                                 "away from where the arm is; plan and check again from here")
         return self._execute(checked)
 
     @abstractmethod
@@ -77,7 +86,10 @@ class Robot(ABC):
 
     @abstractmethod
     def stop(self) -> None:
-        """Halt motion now (the stop word, Ctrl-C, a lost operator)."""
+        """Halt motion now (the stop word, Ctrl-C, a lost operator) and refuse motion until resume()."""
+
+    def resume(self) -> None:
+        """Accept motion again after a stop (a new, finished command)."""
 
 
 ROBOTS: dict[str, str] = {"sim": "nvp_hri.robots.sim:SimRobot"}

@@ -64,7 +64,11 @@ class SimRobot(Robot):
         return RobotState(tuple(float(v) for v in self.tcp_position()), self.yaw, self.held_index)
 
     def stop(self) -> None:
+        """Halt now and refuse further motion until :meth:`resume` (a stop heard while planning counts)."""
         self._stop = True
+
+    def resume(self) -> None:
+        self._stop = False
 
     def self_filter_boxes(self, pad: float = 0.02) -> list[tuple[np.ndarray, np.ndarray]]:
         """Axis-aligned boxes (base frame, metres) around every link of the arm and gripper at the
@@ -160,7 +164,8 @@ class SimRobot(Robot):
 
     # -- execution --------------------------------------------------------------------------------
     def _execute(self, checked: CheckedPlan) -> ExecutionResult:
-        self._stop = False
+        if self._stop:
+            return ExecutionResult(ok=False, steps_done=0, failure="stopped: say or press resume first")
         result = ExecutionResult(ok=True, steps_done=0, first_command_wall=time.perf_counter())
         try:
             for i, step in enumerate(checked.plan.steps):

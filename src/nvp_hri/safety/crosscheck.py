@@ -19,7 +19,9 @@ Model (robot base frame, metres):
 from __future__ import annotations
 
 import hashlib
+import hmac
 import json
+import secrets
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,7 +47,7 @@ class CrossCheckConfig:
     workspace_min: tuple[float, float, float] = (-0.25, -0.80, -0.005)
     workspace_max: tuple[float, float, float] = (0.95, 0.80, 0.90)
     angle_step_deg: float = 5.0
-    grasp_tolerance: float = 0.03  # how far (m) the TCP may be from the object's box when grasping
+    grasp_tolerance: float = 0.01  # how far (m) the TCP may be from the object's box when grasping
 
     def __post_init__(self) -> None:
         if self.clearance < 0:
@@ -107,27 +109,43 @@ class Verdict:
         return [c.describe() for c in self.collisions] + list(self.problems)
 
 
+_SEAL_KEY = secrets.token_bytes(32)  # per process: only approve() below can seal a plan
+
+
 @dataclass(frozen=True)
 class CheckedPlan:
-    """A plan that passed the cross-check against a given scene. Robots execute only these."""
+    """A plan that passed the cross-check against one scene from one start state, sealed by
+    :func:`approve`. Robots execute only these, and only from the state they were checked from."""
 
     plan: Plan
     verdict: Verdict
-    digest: str
+    start_tcp: tuple[float, float, float]
+    start_held: int | None
+    scene_digest: str
+    seal: str
 
     def is_authentic(self) -> bool:
-        return self.verdict.ok and self.digest == plan_digest(self.plan)
+        expected = _seal(self.plan, self.start_tcp, self.start_held, self.scene_digest)
+        return self.verdict.ok and hmac.compare_digest(self.seal, expected)
 
 
-def plan_digest(plan: Plan) -> str:
-    return hashlib.sha256(json.dumps(plan.to_dict(), sort_keys=True).encode()).hexdigest()
+def _digest(data) -> str:
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
-def approve(plan: Plan, verdict: Verdict) -> CheckedPlan:
-    """Wrap a plan whose verdict passed; refuses a failed verdict."""
+def _seal(plan: Plan, start_tcp, start_held, scene_digest: str) -> str:
+    message = json.dumps([plan.to_dict(), [round(float(v), 6) for v in start_tcp], start_held, scene_digest],
+                         sort_keys=True).encode()
+    return hmac.new(_SEAL_KEY, message, hashlib.sha256).hexdigest()
+
+
+def approve(plan: Plan, verdict: Verdict, scene: Scene, start_tcp, start_held: int | None = None) -> CheckedPlan:
+    """Seal a plan whose verdict passed for ``scene`` from ``start_tcp``; refuses a failed verdict."""
     if not verdict.ok:
         raise ValueError("approve: the verdict did not pass; a failed plan never reaches a robot")
-    return CheckedPlan(plan, verdict, plan_digest(plan))
+    tcp = tuple(float(v) for v in start_tcp)
+    scene_digest = _digest(scene.to_dict())
+    return CheckedPlan(plan, verdict, tcp, start_held, scene_digest, _seal(plan, tcp, start_held, scene_digest))
 
 
 def tool_rotation(yaw_deg: float, tilt_deg: float) -> np.ndarray:
@@ -203,6 +221,10 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
     """
     cfg = config or CrossCheckConfig()
     tcp = np.asarray(cfg.home_tcp if start_tcp is None else start_tcp, dtype=float)
+    if tcp.shape != (3,) or not np.all(np.isfinite(tcp)):
+        return Verdict(False, problems=(f"start TCP {tcp.tolist()}: expected 3 finite numbers (metres)",))
+    if np.any(tcp < np.asarray(cfg.workspace_min)) or np.any(tcp > np.asarray(cfg.workspace_max)):
+        return Verdict(False, problems=(f"start TCP {np.round(tcp, 3).tolist()} is outside the workspace",))
     yaw, tilt = float(start_yaw_deg), 0.0
     body = MovingBody(cfg)
     held: int | None = plan.carried
@@ -216,15 +238,18 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
     problems: list[str] = []
     segments: list[Segment] = []
     pad = cfg.clearance
+    # Objects the plan has already moved (released somewhere else) are obstacles where they now are.
+    boxes = {o.index: (o.box_min, o.box_max) for o in scene.objects}
+    just_released: int | None = None
 
     def sweep(i: int, p0, p1, rel_lo, rel_hi, exclude: set[int]) -> None:
         segments.append(Segment(i, tuple(p0), tuple(p1), tuple(rel_lo), tuple(rel_hi), held))
-        for o in scene.objects:
-            if o.index in exclude or o.index == held:
+        for index, (lo, hi) in boxes.items():
+            if index in exclude or index == held:
                 continue
-            t = segment_hits_box(p0, p1, o.box_min - pad - rel_hi, o.box_max + pad - rel_lo)
+            t = segment_hits_box(p0, p1, lo - pad - rel_hi, hi + pad - rel_lo)
             if t is not None:
-                collisions.append(Collision(i, o.index, tuple(float(v) for v in p0 + t * (p1 - p0))))
+                collisions.append(Collision(i, index, tuple(float(v) for v in p0 + t * (p1 - p0))))
         # The table: the lowest point of the body must stay above it along the whole segment. A held
         # object starts *on* the table, so touching it (within the clearance) is not a collision.
         low = min(p0[2], p1[2]) + rel_lo[2]
@@ -246,6 +271,9 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
                                 f"{list(cfg.workspace_min)}..{list(cfg.workspace_max)}")
             next_step = steps[i + 1] if i + 1 < len(steps) else None
             exclude = {next_step.target} if isinstance(next_step, Grasp) and held is None else set()
+            if just_released is not None:
+                exclude.add(just_released)  # the fingers leave the object they just let go of
+                just_released = None
             rel_lo, rel_hi = body.extent(yaw, tilt, yaw1, tilt1)
             sweep(i, tcp, goal, rel_lo, rel_hi, exclude)
             tcp, yaw, tilt = goal, yaw1, tilt1
@@ -257,6 +285,7 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
                 problems.append(f"step {i}: grasp target {step.target} does not exist")
                 continue
             o = scene.get(step.target)
+            o_min, o_max = boxes[o.index]
             if not o.graspable:
                 problems.append(f"step {i}: object {o.index} is wider than the gripper opens; it is an obstacle")
             closing_axis = 1 if abs(np.cos(np.radians(yaw))) >= abs(np.sin(np.radians(yaw))) else 0
@@ -267,15 +296,19 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
             if step.width < width:
                 problems.append(f"step {i}: opening {step.width:.3f} m is narrower than object {o.index} "
                                 f"({width:.3f} m along base {'xy'[closing_axis]})")
-            gap = np.maximum(0.0, np.maximum(o.box_min - tcp, tcp - o.box_max))
+            gap = np.maximum(0.0, np.maximum(o_min - tcp, tcp - o_max))
             if np.linalg.norm(gap) > cfg.grasp_tolerance:
                 problems.append(f"step {i}: grasp of object {o.index} with the TCP {np.linalg.norm(gap):.3f} m "
                                 f"away from it")
-            body.grasp(o.box_min, o.box_max, tcp, yaw, tilt)
+            body.grasp(o_min, o_max, tcp, yaw, tilt)
             held = step.target
         elif isinstance(step, Release):
             if held is None:
                 problems.append(f"step {i}: release with nothing held")
+            else:
+                world = tcp + body.held @ tool_rotation(yaw, tilt).T
+                boxes[held] = (world.min(axis=0), world.max(axis=0))
+                just_released = held
             held = None
             body.held = None
         elif isinstance(step, Pour):
