@@ -2,8 +2,17 @@ import numpy as np
 import pytest
 
 from nvp_hri.errors import ConfigError
-from nvp_hri.geometry import (CameraIntrinsics, deproject, invert_transform, look_at, make_transform,
-                              point_line_distance, project, rotation_about_axis, transform_points)
+from nvp_hri.geometry import (
+    CameraIntrinsics,
+    deproject,
+    invert_transform,
+    look_at,
+    make_transform,
+    point_line_distance,
+    project,
+    rotation_about_axis,
+    transform_points,
+)
 
 
 def test_deprojection_round_trip():

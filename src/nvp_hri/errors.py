@@ -38,10 +38,6 @@ class NoTargetFound(NvpHriError, RuntimeError):
     """The pointing ray passes near no candidate object."""
 
 
-class CommandIncomplete(NvpHriError, RuntimeError):
-    """A verbal command sequence was finished but is missing a part (action, target, ...)."""
-
-
 class PlanningError(NvpHriError, RuntimeError):
     """The planner could not produce a plan for the intent."""
 
@@ -63,14 +59,3 @@ class PlanRejected(PlanningError):
 class ExecutionError(NvpHriError, RuntimeError):
     """The robot could not carry out a step (IK failure, lost connection, contact, ...)."""
 
-
-def require_package(module: str, extra: str, purpose: str):
-    """Import ``module`` or raise :class:`DependencyMissing` with the install line that fixes it."""
-    import importlib
-
-    try:
-        return importlib.import_module(module)
-    except ImportError as exc:  # pragma: no cover - exercised only without the package
-        raise DependencyMissing(
-            f"{purpose} needs the '{module}' package: pip install 'nvp-hri[{extra}]'"
-        ) from exc

@@ -17,6 +17,14 @@ import numpy as np
 
 from .errors import InputFileError
 
+#: An object is graspable when its narrower horizontal extent is at most the opening minus this (m).
+GRASP_MARGIN = 0.005
+
+
+def fits_gripper(size, gripper_max_opening: float, margin: float = GRASP_MARGIN) -> bool:
+    """True when the narrower horizontal extent (base x or y, metres) fits the opening with margin."""
+    return bool(min(float(size[0]), float(size[1])) <= gripper_max_opening - margin)
+
 
 @dataclass(frozen=True, eq=False)
 class SceneObject:
@@ -88,7 +96,7 @@ class Scene:
                 "table_height": self.table_height, "objects": [o.to_dict() for o in self.objects]}
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "scene") -> "Scene":
+    def from_dict(cls, data: Any, source: str = "scene") -> Scene:
         def bad(msg: str) -> InputFileError:
             return InputFileError(f"{source}: {msg}")
 
@@ -122,7 +130,7 @@ class Scene:
                 raise bad(f"{where}.size: extents must be >= 0")
             graspable = o.get("graspable")
             if graspable is None:
-                graspable = bool(min(vecs["size"][:2]) <= opening)
+                graspable = fits_gripper(vecs["size"], opening)
             elif not isinstance(graspable, bool):
                 raise bad(f"{where}.graspable: expected true/false")
             objects.append(SceneObject(idx, vecs["centroid"], vecs["size"], graspable, vecs.get("center")))
@@ -132,7 +140,7 @@ class Scene:
         return cls(tuple(objects), float(opening), float(table))
 
     @classmethod
-    def load(cls, path: str | Path) -> "Scene":
+    def load(cls, path: str | Path) -> Scene:
         return cls.from_dict(read_json(path), str(path))
 
 

@@ -70,7 +70,7 @@ def run_bench(args) -> int:
                 t0 = time.perf_counter()
                 tracker.update(skel)
                 times["target_per_frame"].append(time.perf_counter() - t0)
-            fuser = IntentFuser(lambda t, a: tracker.target_at(t, a))
+            fuser = IntentFuser(tracker.target_at)
             intent = None
             for i, text in enumerate(["pick this up", "confirm", "done"]):
                 t0 = time.perf_counter()

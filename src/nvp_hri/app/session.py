@@ -23,7 +23,7 @@ from ..perception.frame import RGBDFrame
 from ..perception.scene_builder import build_scene
 from ..perception.scoring import centroid_errors, score_segmentation
 from ..perception.segmentation import build_segmenter
-from ..planning import Grasp, Move, PlanRequest, build_planner, plan_and_check
+from ..planning import Grasp, Home, Move, PlanRequest, build_planner, plan_and_check
 from ..posture.pointing import TargetTracker
 from ..robots.sim import SimRobot
 from ..safety.crosscheck import CrossCheckConfig
@@ -215,7 +215,7 @@ class DemoSession:
             plan = outcome.checked.plan
             for k, step in enumerate(plan.steps):
                 if isinstance(step, Grasp):
-                    carried, carried_tcp = scene.get(step.target), np.asarray(_tcp_before(plan, k, state))
+                    carried, carried_tcp = scene.get(step.target), np.asarray(_tcp_before(plan, k, state, self.check.home_tcp))
             if robot.held_body is None:
                 carried = None
             elif carried is not None:
@@ -350,12 +350,14 @@ class DemoSession:
         rec.images.append(str(path))
 
 
-def _tcp_before(plan, k: int, state) -> tuple:
+def _tcp_before(plan, k: int, state, home_tcp) -> tuple:
     """TCP position (base frame) when step ``k`` of ``plan`` starts."""
     tcp = state.tcp
     for step in plan.steps[:k]:
         if isinstance(step, Move):
             tcp = step.position
+        elif isinstance(step, Home):
+            tcp = home_tcp
     return tcp
 
 

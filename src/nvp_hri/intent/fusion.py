@@ -7,8 +7,9 @@ word was said: the operator says "pick this", moves the arm onto the object, the
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from ..errors import ConfigError, InputFileError
 from ..language.grammar import CommandEvent, Utterance, parse_utterance
@@ -82,7 +83,7 @@ class Intent:
         }
 
     @classmethod
-    def from_dict(cls, d: Any) -> "Intent":
+    def from_dict(cls, d: Any) -> Intent:
         """Validate and build; a bad field raises :class:`InputFileError` that names it.
 
         The message starts with the field path, e.g. "intent.steps[1].action: unknown action 'fly'".

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..errors import ConfigError, PerceptionError
 from ..geometry import deproject, transform_points
-from ..scene import Scene, SceneObject
+from ..scene import GRASP_MARGIN, Scene, SceneObject, fits_gripper
 from .frame import RGBDFrame
 
 #: Masks with fewer valid depth points than this give no object.
@@ -35,7 +35,7 @@ def consistent_points(points: np.ndarray) -> np.ndarray:
 
 
 def build_scene(frame: RGBDFrame, masks: Sequence[np.ndarray], gripper_max_opening: float,
-                table_height: float | None = None, margin: float = 0.005) -> Scene:
+                table_height: float | None = None, margin: float = GRASP_MARGIN) -> Scene:
     """Summarise each mask as a :class:`~nvp_hri.scene.SceneObject` (Γ) in the base frame.
 
     frame: the frame the masks were computed on.
@@ -88,6 +88,6 @@ def build_scene(frame: RGBDFrame, masks: Sequence[np.ndarray], gripper_max_openi
     objects = []
     for index, (centroid, lo, hi, mask, pts) in enumerate(found):
         size = hi - lo
-        graspable = bool(min(size[0], size[1]) <= gripper_max_opening - margin)
+        graspable = fits_gripper(size, gripper_max_opening, margin)
         objects.append(SceneObject(index, centroid, size, graspable, center=(lo + hi) / 2, mask=mask, points=pts))
     return Scene(tuple(objects), float(gripper_max_opening), table)

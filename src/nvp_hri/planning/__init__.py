@@ -1,7 +1,16 @@
 """Stage 5: planning in the action language (the paper's action and trajectory constraints)."""
 
-from .base import (PLANNERS, Attempt, Planner, PlannerConfig, PlanOutcome, PlanRequest, RobotState,
-                   build_planner, plan_and_check)
+from .base import (
+                   PLANNERS,
+                   Attempt,
+                   Planner,
+                   PlannerConfig,
+                   PlanOutcome,
+                   PlanRequest,
+                   RobotState,
+                   build_planner,
+                   plan_and_check,
+)
 from .language import ACTIONS, Grasp, Home, Move, Plan, Pour, Release
 
 __all__ = ["ACTIONS", "PLANNERS", "Attempt", "Grasp", "Home", "Move", "Plan", "PlanOutcome", "PlanRequest",

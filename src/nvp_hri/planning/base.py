@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
 from ..errors import ConfigError, PlanningError, PlanRejected
-from ..registry import build_backend
 from ..intent import Intent
+from ..registry import build_backend
 from ..safety.crosscheck import CheckedPlan, CrossCheckConfig, Verdict, approve, cross_check
 from ..scene import Scene
 from .language import Plan
@@ -23,7 +23,6 @@ class PlannerConfig:
 
     travel_margin: float = 0.05  # safe height above the tallest obstacle (plus what hangs below the TCP)
     grasp_depth: float = 0.035  # how far below an object's top the TCP closes (at most half its height)
-    fingertip_below_tcp: float = 0.025  # fingertips reach this far below the TCP
     grasp_clearance: float = 0.02  # opening beyond the object's width before closing
     place_drop: float = 0.012  # carried object's bottom above the support when released
     pour_clearance: float = 0.05  # lowest point of the tilted object above the container's top
@@ -32,7 +31,7 @@ class PlannerConfig:
     speeds: dict = field(default_factory=lambda: {"slow": 0.10, "normal": 0.25, "fast": 0.25})
 
     def __post_init__(self) -> None:
-        for name in ("travel_margin", "grasp_depth", "fingertip_below_tcp", "grasp_clearance",
+        for name in ("travel_margin", "grasp_depth", "grasp_clearance",
                      "place_drop", "pour_clearance"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"PlannerConfig.{name} must be >= 0 m")

@@ -84,6 +84,7 @@ class GrammarPlanner(Planner):
     def __init__(self, config: PlannerConfig | None = None, check: CrossCheckConfig | None = None):
         self.config = config or PlannerConfig()
         self.check = check or CrossCheckConfig()
+        self.fingertip = self.check.tool_z_range[1]  # how far the fingertips reach below the TCP (m)
 
     # -- public ---------------------------------------------------------------------------------
     def plan(self, request: PlanRequest, feedback: list[Verdict]) -> Plan:
@@ -97,7 +98,7 @@ class GrammarPlanner(Planner):
     # -- geometry -------------------------------------------------------------------------------
     def _grasp_z(self, o: SceneObject, table: float) -> float:
         depth = min(self.config.grasp_depth, 0.5 * o.size[2])
-        floor = table + self.config.fingertip_below_tcp + self.check.clearance + 0.004
+        floor = table + self.fingertip + self.check.clearance + 0.004
         return max(o.top - depth, floor)
 
     def _safe_height(self, request: PlanRequest, adj: _Adjust) -> float:
@@ -105,7 +106,7 @@ class GrammarPlanner(Planner):
         carried = {s.target for s in intent.steps if s.action in ("pick", "give") and s.target is not None}
         if request.state.held is not None:
             carried.add(request.state.held)
-        hang = self.config.fingertip_below_tcp
+        hang = self.fingertip
         for idx in carried:
             if idx in scene:
                 o = scene.get(idx)
@@ -114,7 +115,7 @@ class GrammarPlanner(Planner):
         tops = [o.top for o in scene.objects if o.index not in carried]
         tallest = max(tops, default=scene.table_height)
         # Before it is grasped, the empty gripper also crosses above what it is going to pick.
-        to_pick = [scene.get(i).top + self.config.fingertip_below_tcp for i in carried
+        to_pick = [scene.get(i).top + self.fingertip for i in carried
                    if i in scene and i != request.state.held]
         height = max([tallest + hang] + to_pick)
         return round(height + self.config.travel_margin + adj.extra_height, 4)
@@ -242,7 +243,7 @@ class GrammarPlanner(Planner):
             raise PlanningError("move needs a direction or a pointed target")
         dist = float(intent.metrics.distance_m or 0.10)
         goal = b.tcp + np.asarray(step.direction, dtype=float) * dist
-        floor = b.scene.table_height + (self._hang(b) if b.held is not None else self.config.fingertip_below_tcp) + 0.02
+        floor = b.scene.table_height + (self._hang(b) if b.held is not None else self.fingertip) + 0.02
         goal[2] = max(goal[2], floor)
         b.move(goal, ("move",))
 

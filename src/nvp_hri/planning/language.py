@@ -18,8 +18,8 @@ action      meaning
 ==========  ==========================================================================================
 
 Trajectory constraints: metres and degrees; base frame axes; every motion is a straight TCP line
-(that is what the cross-check sweeps and what the robot executes); travel happens at or above the
-plan's ``safe_height``.
+(that is what the cross-check sweeps and what the robot executes); the planner travels between
+objects at the plan's ``safe_height``, and the cross-check is what guarantees clearance.
 """
 
 from __future__ import annotations
@@ -123,7 +123,7 @@ class Plan:
         return json.dumps(self.to_dict(), indent=2)
 
     @classmethod
-    def from_dict(cls, data: Any) -> "Plan":
+    def from_dict(cls, data: Any) -> Plan:
         """Validate a plan from JSON-like data; any defect raises PlanValidationError naming the field."""
         if not isinstance(data, dict):
             raise PlanValidationError("plan: expected a JSON object")

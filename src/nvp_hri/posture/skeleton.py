@@ -36,7 +36,7 @@ class Skeleton:
             raise NoPersonInView(f"the skeleton has no usable '{name}' joint")
         return np.asarray(self.joints[name], dtype=float)
 
-    def to_base(self, T_base_cam: np.ndarray) -> "Skeleton":
+    def to_base(self, T_base_cam: np.ndarray) -> Skeleton:
         if self.frame == "base":
             return self
         names = list(self.joints)
@@ -48,7 +48,7 @@ class Skeleton:
                 "joints": {k: [round(float(x), 5) for x in v] for k, v in self.joints.items()}}
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "skeleton") -> "Skeleton":
+    def from_dict(cls, data: Any, source: str = "skeleton") -> Skeleton:
         if not isinstance(data, dict):
             raise InputFileError(f"{source}: expected a JSON object with 'frame' and 'joints'")
         frame = data.get("frame", "camera")
@@ -68,5 +68,5 @@ class Skeleton:
         return cls(joints, frame, float(t))
 
     @classmethod
-    def load(cls, path: str | Path) -> "Skeleton":
+    def load(cls, path: str | Path) -> Skeleton:
         return cls.from_dict(read_json(path), str(path))

@@ -6,8 +6,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 from ..errors import DeviceNotConnected, ExecutionError
-from ..registry import build_backend
 from ..planning.base import RobotState
+from ..registry import build_backend
 from ..safety.crosscheck import CheckedPlan
 
 
@@ -44,7 +44,7 @@ class Robot(ABC):
     def disconnect(self) -> None:
         self._connected = False
 
-    def __enter__(self) -> "Robot":
+    def __enter__(self) -> Robot:
         self.connect()
         return self
 

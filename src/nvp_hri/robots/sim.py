@@ -23,7 +23,6 @@ from ..sim.cell import REST_JOINTS, _quiet_c_stdout
 from .base import ExecutionResult, Robot
 
 
-
 class SimRobot(Robot):
     """UR5 + parallel gripper in a :class:`~nvp_hri.sim.cell.SimCell` (which must outlive it)."""
 

@@ -162,7 +162,8 @@ def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 class MovingBody:
-    """The moving body relative to the TCP: tool box (tool frame) + held box (captured untilted)."""
+    """The moving body relative to the TCP: the tool box and, once grasped, the held object's box,
+    both as corners in the tool frame (the held box is captured at the grasp's yaw and tilt)."""
 
     def __init__(self, cfg: CrossCheckConfig):
         self.cfg = cfg

@@ -20,7 +20,6 @@ from ..geometry import CameraIntrinsics, invert_transform, look_at
 from . import objects as obj
 from .assets import build_ur5_urdf
 
-
 #: A folded, elbow-up arm pose (rad) held while objects settle; the robot solves its home from here.
 REST_JOINTS = (0.0, -1.9, 1.9, -1.57, -1.57, 0.0)
 
@@ -254,8 +253,7 @@ class SimCell:
         view = invert_transform(cfg.T_base_cam @ T_cam_gl)
         proj = p.computeProjectionMatrixFOV(cfg.vertical_fov_deg, K.width / K.height, cfg.near, cfg.far)
         _, _, rgba, zbuf, seg = p.getCameraImage(
-            K.width, K.height, view.T.ravel().tolist(), proj, renderer=p.ER_TINY_RENDERER,
-            flags=p.ER_NO_SEGMENTATION_MASK * 0)
+            K.width, K.height, view.T.ravel().tolist(), proj, renderer=p.ER_TINY_RENDERER)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(K.height, K.width, 4)[:, :, :3].copy()
         zbuf = np.asarray(zbuf, dtype=np.float64).reshape(K.height, K.width)
         depth = cfg.far * cfg.near / (cfg.far - (cfg.far - cfg.near) * zbuf)
@@ -272,7 +270,7 @@ class SimCell:
             self.p.disconnect()
             self.client = None
 
-    def __enter__(self) -> "SimCell":
+    def __enter__(self) -> SimCell:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -15,9 +15,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from ...registry import build_backend
 from ...errors import ConfigError
 from ...geometry import CameraIntrinsics, invert_transform, project, transform_points
+from ...registry import build_backend
 from ..frame import RGBDFrame
 
 #: An axis-aligned box in the base frame: ((3,) min corner, (3,) max corner), metres.
