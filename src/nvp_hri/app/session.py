@@ -206,7 +206,7 @@ class DemoSession:
             rec.latency_ms.setdefault("finish_to_first_command", []).append(
                 _ms(result.first_command_wall - t_finish))
             rec.executions.append(result.to_dict())
-            self._save_image(cell, seg_i, frame, scene, masks, skeleton, intent, rec)
+            self._save_image(frame, scene, skeleton, intent, outcome.checked.verdict, seg_i, rec)
             self._events.extend(result.events)
             rec.interaction_s += duration
             clock += duration + result.duration_s
@@ -340,13 +340,13 @@ class DemoSession:
         if not ok_all:
             rec.failure = "; ".join(c["why"] for c in rec.criteria if not c["ok"])
 
-    def _save_image(self, cell, seg_i, frame, scene, masks, skeleton, intent, rec) -> None:
+    def _save_image(self, frame, scene, skeleton, intent, verdict, seg_i, rec) -> None:
         if self.out_dir is None:
             return
         from ..feedback.draw import draw_interaction
         self.out_dir.mkdir(parents=True, exist_ok=True)
         path = self.out_dir / f"{rec.scenario}_seed{rec.seed}_seg{seg_i}.png"
-        draw_interaction(frame, scene, skeleton, intent).save(path)
+        draw_interaction(frame, scene, skeleton, intent, verdict).save(path)
         rec.images.append(str(path))
 
 

@@ -19,8 +19,12 @@ TARGET = (255, 255, 0)
 RAY = (255, 40, 200)
 
 
-def draw_interaction(frame, scene, skeleton=None, intent=None) -> Image.Image:
-    """RGB frame + scene masks/indices + skeleton ray (camera-frame skeleton) + intent targets."""
+PATH = (0, 230, 255)
+
+
+def draw_interaction(frame, scene, skeleton=None, intent=None, verdict=None) -> Image.Image:
+    """RGB frame + scene masks/indices + skeleton ray (camera-frame skeleton) + intent targets +
+    the planned TCP path of a cross-check ``verdict`` (cyan, waypoints as dots, collisions red)."""
     img = frame.rgb.copy()
     for o in scene.objects:
         if o.mask is None:
@@ -62,6 +66,19 @@ def draw_interaction(frame, scene, skeleton=None, intent=None) -> Image.Image:
         if np.all(np.isfinite(px)):
             draw.line([tuple(px[0]), tuple(px[1])], fill=RAY, width=5)
             draw.line([tuple(px[1]), tuple(px[2])], fill=RAY, width=2)
+    if verdict is not None and verdict.segments:
+        pts = [verdict.segments[0].start] + [seg.end for seg in verdict.segments]
+        px = to_px(np.asarray(pts))
+        ok = np.all(np.isfinite(px), axis=1)
+        for (a, b), good in zip(zip(px[:-1], px[1:]), ok[:-1] & ok[1:]):
+            if good:
+                draw.line([tuple(a), tuple(b)], fill=PATH, width=2)
+        for u, v in px[ok]:
+            draw.ellipse([u - 3, v - 3, u + 3, v + 3], fill=PATH)
+        for c in verdict.collisions:
+            (u, v), = to_px(np.asarray(c.point))
+            if np.isfinite(u):
+                draw.ellipse([u - 6, v - 6, u + 6, v + 6], outline=(255, 0, 0), width=3)
     draw.rectangle([0, K.height - 22, K.width, K.height], fill=(0, 0, 0))
     n_g = sum(o.graspable for o in scene.objects)
     draw.text((6, K.height - 18), f"{len(scene.objects)} objects: {n_g} graspable (green), "
