@@ -27,10 +27,41 @@ def test_paper_scenarios_succeed(session, name, seed):
 
 def test_demo_cli_writes_records_and_images(tmp_path):
     out = tmp_path / "runs.json"
-    code = main(["demo", "--scenario", "S1", "home", "--seed", "1", "--out", str(tmp_path / "img"), "--json", str(out)])
+    code = main(["demo", "--scenario", "S1", "home", "--seed", "2", "--out", str(tmp_path / "img"), "--json", str(out)])
     records = json.loads(out.read_text())
     assert code == 0, records
     assert {r["scenario"] for r in records} == {"S1", "home"}
     s1 = next(r for r in records if r["scenario"] == "S1")
     assert s1["images"] and (tmp_path / "img").exists()
     assert s1["latency_ms"]["finish_to_first_command"] < 1000
+
+
+def test_multistep_task_keeps_track_of_what_the_arm_holds(session):
+    """Three command sequences: pour cup A into the bowl, put A on the plate, pour cup C. Between
+    them the scene is perceived again with the arm (and what it holds) filtered out."""
+    rec = session.run(load_scenarios()["pour_muesli_and_add_milk"], 0)
+    assert rec.success, rec.failure
+    assert len(rec.executions) == 3 and rec.target_correct and len(rec.targets) == 5
+    assert [c["ok"] for c in rec.criteria] == [True, True, True]
+
+
+def test_stop_word_wins_and_nothing_is_picked(session):
+    rec = session.run(load_scenarios()["stop"], 0)
+    assert rec.success, rec.failure
+    assert rec.stops == 1 and "Stopping." in rec.prompts
+    assert not [e for ex in rec.executions for e in ex["events"] if e["type"] == "grasp"]
+
+
+def test_operator_watching_the_feedback_fixes_a_wrong_highlight():
+    """Seed 1's jenga block stands right behind a cup from the operator's seat: the first gesture
+    highlights the cup. Watching the screen, the operator re-aims; without it, the cup is picked."""
+    from dataclasses import replace
+
+    from nvp_hri.app.session import DemoConfig
+
+    s1 = load_scenarios()["S1"]
+    watching = DemoSession().run(s1, 1)
+    assert watching.corrections >= 1 and watching.target_correct and watching.success
+    config = DemoConfig()
+    blind = DemoSession(replace(config, operator=replace(config.operator, uses_feedback=False))).run(s1, 1)
+    assert blind.corrections == 0 and not blind.target_correct and not blind.success
