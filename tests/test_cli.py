@@ -92,3 +92,13 @@ def test_bad_intent_and_plan_files_are_input_errors(tmp_path, capsys):
     plan.write_text("{not json")
     code, _, err = run(capsys, "check", "--scene", str(scene), "--plan", str(plan))
     assert code == 2 and "not valid JSON" in err
+
+
+def test_bench_reports_every_stage(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--repeat", "1", "--json", str(out)]) == 0
+    figures = json.loads(out.read_text())
+    assert set(figures["median_ms"]) >= {"segmentation", "target_per_frame", "parse_fuse", "plan_and_check",
+                                         "cross_check", "finish_to_first_command"}
+    assert all(v is not None and v > 0 for v in figures["median_ms"].values())
+    assert "stage" in capsys.readouterr().out

@@ -1,8 +1,9 @@
 """``nvp-hri bench``: per-stage medians over repeated runs in the simulated cell (wall time, this CPU).
 
 Stages: render (simulator, not part of the chain), segmentation, scene (Γ), target selection per
-frame, parse + fusion per utterance, plan + cross-check, cross-check alone, and end to end from
-the finish word to the first robot command.
+frame, parse + fusion per utterance, plan + cross-check (with its re-plan loop), the cross-check
+alone, the robot's kinematic check of the waypoints, and end to end from the finish word to the
+first robot command (plan, cross-check, kinematic check, first motion command).
 """
 
 from __future__ import annotations
@@ -14,13 +15,15 @@ import time
 
 import numpy as np
 
-from ..intent import IntentFuser
+from ..errors import NvpHriError
+from ..intent import Intent, IntentFuser, IntentStep, Metrics
 from ..language.grammar import Utterance
 from ..perception.frame import RGBDFrame
 from ..perception.scene_builder import build_scene
 from ..perception.segmentation import SEGMENTERS, build_segmenter
 from ..planning import PlanRequest, build_planner, plan_and_check
 from ..posture.pointing import TargetTracker
+from ..robots.sim import SimRobot
 from ..safety.crosscheck import CrossCheckConfig, cross_check
 from ..sim.cell import CellConfig, SimCell
 from ..sim.operator import SimulatedOperator
@@ -37,7 +40,8 @@ def run_bench(args) -> int:
     cfg = CellConfig()
     times: dict[str, list[float]] = {k: [] for k in
                                      ("render", "segmentation", "scene", "target_per_frame", "parse_fuse",
-                                      "plan_and_check", "cross_check", "finish_to_first_command")}
+                                      "plan_and_check", "cross_check", "robot_reach_check",
+                                      "finish_to_first_command")}
     per_backend: dict[str, list[float]] = {}
     print(f"benchmarking {repeat} scenes at {cfg.image_width}x{cfg.image_height} ...", file=sys.stderr)
     check = CrossCheckConfig(home_tcp=cfg.home_tcp)
@@ -62,36 +66,50 @@ def run_bench(args) -> int:
             times["scene"].append(time.perf_counter() - t0)
             if not scene.objects:
                 continue
+            graspable = [o for o in scene.objects if o.graspable]
+            wide = [o for o in scene.objects if not o.graspable]
+            if not graspable or not wide:
+                continue
             operator = SimulatedOperator(cfg.T_base_cam, np.random.default_rng(seed))
             tracker = TargetTracker(scene)
-            goal = scene.objects[seed % len(scene.objects)].box_center
+            goal = graspable[seed % len(graspable)].box_center
             for k in range(30):
                 skel = operator.skeleton(k / 30.0, goal, new_gesture=k == 0).to_base(cfg.T_base_cam)
                 t0 = time.perf_counter()
                 tracker.update(skel)
                 times["target_per_frame"].append(time.perf_counter() - t0)
             fuser = IntentFuser(tracker.target_at)
-            intent = None
-            for i, text in enumerate(["pick this up", "confirm", "done"]):
+            for i, text in enumerate(["pick this and pour it there", "confirm", "confirm", "ninety degrees", "done"]):
                 t0 = time.perf_counter()
-                for u in fuser.feed_utterance(Utterance(text, 0.2 + 0.3 * i, 0.4 + 0.3 * i)):
-                    intent = u.intent or intent
+                fuser.feed_utterance(Utterance(text, 0.2 + 0.1 * i, 0.25 + 0.1 * i))
                 times["parse_fuse"].append(time.perf_counter() - t0)
-            if intent is None:
-                continue
-            from ..robots.sim import SimRobot
+            # Planning on the paper's two intents (S1: pick; S3: pick and pour into a wide container),
+            # with targets from the scene so every repetition plans something.
             robot = SimRobot(cell)
             robot.connect()
+            cup, bowl = graspable[seed % len(graspable)].index, wide[seed % len(wide)].index
+            for steps in ((("pick", cup),), (("pick", cup), ("pour", bowl))):
+                intent = Intent(tuple(IntentStep(a, t, True, 0.0) for a, t in steps), Metrics(angle_deg=90.0), True)
+                request = PlanRequest(intent, scene, robot.state())
+                t0 = time.perf_counter()
+                try:
+                    outcome = plan_and_check(planner, request, check)
+                except NvpHriError:
+                    continue
+                times["plan_and_check"].append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                cross_check(outcome.checked.plan, scene, robot.state().tcp, check)
+                times["cross_check"].append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                robot.check_reachable(outcome.checked.plan)
+                times["robot_reach_check"].append(time.perf_counter() - t0)
+            # End to end as the session does it (plan, cross-check, the robot's own check, first
+            # motion command), once per scene: execution changes the world.
             t_finish = time.perf_counter()
             try:
-                outcome = plan_and_check(planner, PlanRequest(intent, scene, robot.state()), check)
-            except Exception:
+                outcome = plan_and_check(planner, request, check, reachability=robot.check_reachable)
+            except NvpHriError:
                 continue
-            t1 = time.perf_counter()
-            times["plan_and_check"].append(t1 - t_finish)
-            t0 = time.perf_counter()
-            cross_check(outcome.checked.plan, scene, robot.state().tcp, check)
-            times["cross_check"].append(time.perf_counter() - t0)
             result = robot.execute(outcome.checked)
             times["finish_to_first_command"].append(result.first_command_wall - t_finish)
     medians = {k: _median([v * 1000 for v in vs]) for k, vs in times.items()}

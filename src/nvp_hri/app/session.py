@@ -201,7 +201,7 @@ class DemoSession:
                 rec.attempts.append([_attempt_summary(a) for a in exc.attempts])
                 raise
             rec.attempts.append([_attempt_summary(a) for a in outcome.attempts])
-            rec.latency_ms.setdefault("plan_and_check", []).append(_ms(time.perf_counter() - t0))
+            rec.latency_ms.setdefault("plan_check_reach", []).append(_ms(time.perf_counter() - t0))
             result = robot.execute(outcome.checked)
             rec.latency_ms.setdefault("finish_to_first_command", []).append(
                 _ms(result.first_command_wall - t_finish))
