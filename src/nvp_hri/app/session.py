@@ -196,7 +196,8 @@ class DemoSession:
             t0 = time.perf_counter()
             try:
                 outcome = plan_and_check(self.planner, PlanRequest(intent, scene, state), self.check,
-                                         self.config.max_attempts, robot.check_reachable)
+                                         self.config.max_attempts,
+                                         lambda plan: robot.check_reachable(plan, scene))
             except PlanRejected as exc:
                 rec.attempts.append([_attempt_summary(a) for a in exc.attempts])
                 raise

@@ -264,16 +264,15 @@ class GrammarPlanner(Planner):
 
     # -- repair -----------------------------------------------------------------------------------
     def _repair(self, scene: Scene, adj: _Adjust, verdict: Verdict, roles: list) -> _Adjust:
-        pour_flipped = adj.pour_flipped
-        for i in verdict.unreachable:
-            role = roles[i] if i < len(roles) else ("?",)
-            pour_next = any(r[0] == "pour" for r in roles[i:i + 2])
-            if (role[0] == "pour" or pour_next) and not pour_flipped:
-                pour_flipped = True
-            else:
-                raise PlanningError("the robot cannot reach the plan: " + "; ".join(verdict.problems))
         if verdict.unreachable:
-            return replace(adj, pour_flipped=pour_flipped)
+            # The robot refused a pose: pour the other way round, then higher; elsewhere travel higher.
+            i = verdict.unreachable[0]
+            near_pour = any(r[0] == "pour" for r in roles[i:i + 2])
+            if near_pour and not adj.pour_flipped:
+                return replace(adj, pour_flipped=True)
+            if near_pour:
+                return replace(adj, pour_raise=adj.pour_raise + 0.05)
+            return replace(adj, extra_height=adj.extra_height + 0.05)
         if not verdict.collisions and verdict.problems:
             raise PlanningError("the plan breaks a rule the grammar planner cannot repair: " + "; ".join(verdict.problems))
         extra, flipped, shifts, pour_raise = adj.extra_height, set(adj.flipped), dict(

@@ -75,9 +75,10 @@ class Robot(ABC):
     @abstractmethod
     def _execute(self, checked: CheckedPlan) -> ExecutionResult: ...
 
-    def check_reachable(self, plan) -> list[tuple[int, str]]:
+    def check_reachable(self, plan, scene=None) -> list[tuple[int, str]]:
         """The robot's own kinematic check of a plan before it runs: (step, reason) for every step it
-        cannot reach. Robots without a kinematic model return [] and rely on their controller."""
+        cannot reach (or, given the scene, where its links would touch an object). Robots without a
+        kinematic model return [] and rely on their controller."""
         return []
 
     @abstractmethod

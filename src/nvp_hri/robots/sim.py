@@ -124,9 +124,15 @@ class SimRobot(Robot):
                 return q
         return None
 
-    def check_reachable(self, plan) -> list[tuple[int, str]]:
+    #: Links whose boxes are checked against the scene (the gripper and what it carries are the
+    #: cross-check's; the long upper arm and forearm have boxes too loose to be useful).
+    WRIST_LINKS = ("wrist_1_link", "wrist_2_link", "wrist_3_link")
+
+    def check_reachable(self, plan, scene=None, clearance: float = 0.01) -> list[tuple[int, str]]:
         """IK of every waypoint in order from the current joints, and of a pour's tilt every 10°,
-        refusing joint-limit violations and wrist flips (> 1 rad between neighbouring samples)."""
+        refusing joint-limit violations and wrist flips (> 1 rad between neighbouring samples).
+        With a ``scene``, each sampled pose's wrist links (the arm's own model) must also stay
+        ``clearance`` away from every Γ box the cross-check does not already cover."""
         saved = self._joints()
         yaw, tilt = self.yaw, self.tilt
         refused: list[tuple[int, str]] = []
@@ -153,6 +159,10 @@ class SimRobot(Robot):
                     if np.max(np.abs(q - q_prev)) > 1.0:
                         refused.append((i, f"wrist flip near {np.round(p_s, 3).tolist()} (tilt {t_s:.0f}°)"))
                         break
+                    touched = self._wrist_touches(scene, clearance, plan.carried) if scene is not None else None
+                    if touched:
+                        refused.append((i, touched))
+                        break
                     q_prev = q
                 else:
                     continue
@@ -160,6 +170,15 @@ class SimRobot(Robot):
         finally:
             self._set_joints(saved)
         return refused
+
+    def _wrist_touches(self, scene, clearance: float, carried) -> str | None:
+        for name in self.WRIST_LINKS:
+            lo, hi = self.p.getAABB(self.cell.robot, self.cell.link_index[name])
+            lo, hi = np.asarray(lo) - clearance, np.asarray(hi) + clearance
+            for o in scene.objects:
+                if o.index != carried and np.all(lo <= o.box_max) and np.all(hi >= o.box_min):
+                    return f"the {name} would touch object {o.index}"
+        return None
 
     # -- execution --------------------------------------------------------------------------------
     def _execute(self, checked: CheckedPlan) -> ExecutionResult:
