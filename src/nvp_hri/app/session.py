@@ -197,7 +197,7 @@ class DemoSession:
             try:
                 outcome = plan_and_check(self.planner, PlanRequest(intent, scene, state), self.check,
                                          self.config.max_attempts,
-                                         lambda plan: robot.check_reachable(plan, scene))
+                                         lambda plan, scene=scene: robot.check_reachable(plan, scene))
             except PlanRejected as exc:
                 rec.attempts.append([_attempt_summary(a) for a in exc.attempts])
                 raise
