@@ -8,6 +8,7 @@ first robot command (plan, cross-check, kinematic check, first motion command).
 
 from __future__ import annotations
 
+import functools
 import json
 import statistics
 import sys
@@ -101,13 +102,14 @@ def run_bench(args) -> int:
                 cross_check(outcome.checked.plan, scene, robot.state().tcp, check)
                 times["cross_check"].append(time.perf_counter() - t0)
                 t0 = time.perf_counter()
-                robot.check_reachable(outcome.checked.plan)
+                robot.check_reachable(outcome.checked.plan, scene)
                 times["robot_reach_check"].append(time.perf_counter() - t0)
             # End to end as the session does it (plan, cross-check, the robot's own check, first
             # motion command), once per scene: execution changes the world.
             t_finish = time.perf_counter()
             try:
-                outcome = plan_and_check(planner, request, check, reachability=robot.check_reachable)
+                outcome = plan_and_check(planner, request, check,
+                                         reachability=functools.partial(robot.check_reachable, scene=scene))
             except NvpHriError:
                 continue
             result = robot.execute(outcome.checked)
