@@ -131,8 +131,8 @@ class SimRobot(Robot):
     def check_reachable(self, plan, scene=None, clearance: float = 0.01) -> list[tuple[int, str]]:
         """IK of every waypoint in order from the current joints, and of a pour's tilt every 10°,
         refusing joint-limit violations and wrist flips (> 1 rad between neighbouring samples).
-        With a ``scene``, each sampled pose's wrist links (the arm's own model) must also stay
-        ``clearance`` away from every Γ box the cross-check does not already cover."""
+        With a ``scene``, each tilted pose's wrist links (the arm's own model) must also stay
+        ``clearance`` away from every Γ box (untilted, the cross-check's tool box covers them)."""
         saved = self._joints()
         yaw, tilt = self.yaw, self.tilt
         refused: list[tuple[int, str]] = []
@@ -159,7 +159,10 @@ class SimRobot(Robot):
                     if np.max(np.abs(q - q_prev)) > 1.0:
                         refused.append((i, f"wrist flip near {np.round(p_s, 3).tolist()} (tilt {t_s:.0f}°)"))
                         break
-                    touched = self._wrist_touches(scene, clearance, plan.carried) if scene is not None else None
+                    # Gripper down, the wrist stands above the TCP inside the cross-check's tool box;
+                    # tilted (pouring), it swings out of it, so then its own links are checked.
+                    tilted = abs(t_s) > 1.0
+                    touched = self._wrist_touches(scene, clearance, plan.carried) if scene is not None and tilted else None
                     if touched:
                         refused.append((i, touched))
                         break
