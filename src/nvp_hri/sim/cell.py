@@ -11,7 +11,7 @@ import contextlib
 import functools
 import os
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -64,7 +64,6 @@ class CellConfig:
     min_visible_px: int = 300  # staging: every object shows at least this many pixels to the camera
     visibility_retries: int = 4
     home_tcp: tuple[float, float, float] = (0.22, 0.0, 0.48)
-    home_joints: tuple[float, ...] = field(default=())  # empty: solved by IK for home_tcp at start
 
     def __post_init__(self) -> None:
         if not 0.02 <= self.gripper_max_opening <= 0.2:
