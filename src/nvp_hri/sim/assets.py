@@ -45,26 +45,27 @@ def _gripper_xml(max_opening: float) -> str:
     finger_z = PALM_LENGTH + FINGER_LENGTH / 2.0
     pad = 0.012  # finger thickness along the closing axis
 
-    def finger(side: str, sign: int) -> str:
+    def box_link(name: str, mass: float, inertia: float, xyz: str, size: str, rgba: str) -> str:
+        geometry = f'<origin xyz="{xyz}"/><geometry><box size="{size}"/></geometry>'
         return f"""
-  <link name="{side}_finger">
-    <inertial><mass value="0.05"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
-    <visual><origin xyz="0 {sign * pad / 2} {finger_z}"/><geometry><box size="0.022 {pad} {FINGER_LENGTH}"/></geometry>
-      <material name="finger"><color rgba="0.15 0.15 0.15 1"/></material></visual>
-    <collision><origin xyz="0 {sign * pad / 2} {finger_z}"/><geometry><box size="0.022 {pad} {FINGER_LENGTH}"/></geometry></collision>
-  </link>
+  <link name="{name}">
+    <inertial><mass value="{mass}"/><inertia ixx="{inertia}" ixy="0" ixz="0" iyy="{inertia}" iyz="0" izz="{inertia}"/></inertial>
+    <visual>{geometry}<material name="{name}"><color rgba="{rgba}"/></material></visual>
+    <collision>{geometry}</collision>
+  </link>"""
+
+    def finger(side: str, sign: int) -> str:
+        link = box_link(f"{side}_finger", 0.05, 1e-5, f"0 {sign * pad / 2} {finger_z}",
+                        f"0.022 {pad} {FINGER_LENGTH}", "0.15 0.15 0.15 1")
+        return link + f"""
   <joint name="{side}_finger_joint" type="prismatic">
     <parent link="tool0"/><child link="{side}_finger"/>
     <axis xyz="0 {sign} 0"/><limit lower="0" upper="{half}" effort="100" velocity="0.2"/>
   </joint>"""
 
-    return f"""
-  <link name="gripper_palm">
-    <inertial><mass value="0.3"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>
-    <visual><origin xyz="0 0 {PALM_LENGTH / 2}"/><geometry><box size="0.05 {max_opening + 0.03} {PALM_LENGTH}"/></geometry>
-      <material name="palm"><color rgba="0.25 0.25 0.28 1"/></material></visual>
-    <collision><origin xyz="0 0 {PALM_LENGTH / 2}"/><geometry><box size="0.05 {max_opening + 0.03} {PALM_LENGTH}"/></geometry></collision>
-  </link>
+    palm = box_link("gripper_palm", 0.3, 1e-4, f"0 0 {PALM_LENGTH / 2}",
+                    f"0.05 {max_opening + 0.03} {PALM_LENGTH}", "0.25 0.25 0.28 1")
+    return f"""{palm}
   <joint name="palm_joint" type="fixed"><parent link="tool0"/><child link="gripper_palm"/></joint>
   {finger("left", 1)}
   {finger("right", -1)}
@@ -84,7 +85,7 @@ def build_ur5_urdf(max_opening: float = 0.085, cache_dir: str | os.PathLike | No
         raise DependencyMissing("the UR5 model needs xacro: pip install xacro") from exc
     source = _ur_description_dir()
     cache = Path(cache_dir or Path(tempfile.gettempdir()) / "nvp-hri-assets")
-    key = hashlib.sha1(f"{source}|{max_opening:.4f}|{TCP_OFFSET}|v2".encode()).hexdigest()[:12]
+    key = hashlib.sha1(f"{source}|{max_opening:.4f}|{TCP_OFFSET}|v3".encode()).hexdigest()[:12]
     out = cache / f"ur5_gripper_{key}.urdf"
     if out.exists():
         return out
