@@ -96,8 +96,8 @@ def test_bad_intent_and_plan_files_are_input_errors(tmp_path, capsys):
 
 def test_bench_reports_every_stage(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    assert main(["bench", "--repeat", "1", "--json", str(out)]) == 0
-    figures = json.loads(out.read_text())
+    assert main(["bench", "--repeat", "1", "--only", "core", "--json", str(out)]) == 0
+    figures = json.loads(out.read_text())["core"]
     assert set(figures["median_ms"]) >= {"segmentation", "target_per_frame", "parse_fuse", "plan_and_check",
                                          "cross_check", "finish_to_first_command"}
     assert all(v is not None and v > 0 for v in figures["median_ms"].values())

@@ -17,10 +17,16 @@ JSON goes to stdout; messages and errors to stderr; exit code 0 on success, 1 on
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 
 from .errors import NvpHriError
+
+# Commands that live beside their stage. Each module defines ``register(subparsers)`` and imports
+# nothing heavy at module level (the parser is built on every call).
+COMMAND_MODULES: tuple[str, ...] = (
+)
 
 
 def _print(obj) -> None:
@@ -147,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="per-stage medians over repeated runs")
     p.add_argument("--repeat", type=int, default=10)
     p.add_argument("--json", default=None, help="also write the figures to this file")
+    from .app.bench import add_bench_arguments
+    add_bench_arguments(p)
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("parse", help="utterances → intent (JSON)")
@@ -175,6 +183,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", required=True)
     p.add_argument("--start", type=float, nargs=3, default=None, help="start TCP x y z (m); default home")
     p.set_defaults(func=cmd_check)
+
+    for module in COMMAND_MODULES:
+        importlib.import_module(module).register(sub)
     return parser
 
 

@@ -9,6 +9,7 @@ first robot command (plan, cross-check, kinematic check, first motion command).
 from __future__ import annotations
 
 import functools
+import importlib
 import json
 import statistics
 import sys
@@ -36,7 +37,43 @@ def _median(xs):
     return round(statistics.median(xs), 3) if xs else None
 
 
+# Bench sections beside their stage. Each module defines ``SECTION`` (its name), optionally
+# ``add_arguments(parser)``, and ``run(args) -> dict`` which prints its own table to stdout and
+# returns JSON-able figures. Modules import nothing heavy at module level.
+SECTION_MODULES: tuple[str, ...] = (
+)
+
+
+def _section_modules():
+    return [importlib.import_module(m) for m in SECTION_MODULES]
+
+
+def add_bench_arguments(parser) -> None:
+    names = ["core"] + [m.SECTION for m in _section_modules()]
+    parser.add_argument("--only", nargs="+", choices=names, default=None, metavar="SECTION",
+                        help=f"run only these sections (of: {', '.join(names)})")
+    for module in _section_modules():
+        if hasattr(module, "add_arguments"):
+            module.add_arguments(parser)
+
+
 def run_bench(args) -> int:
+    only = getattr(args, "only", None)
+    out: dict = {"cpu_cores": _cores(), "repeat": max(1, args.repeat)}
+    if only is None or "core" in only:
+        out["core"] = bench_core(args)
+    for module in _section_modules():
+        if only is None or module.SECTION in only:
+            print(f"\n== {module.SECTION} ==", flush=True)
+            out[module.SECTION] = module.run(args)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=2)
+    return 0
+
+
+def bench_core(args) -> dict:
+    """The chain in the simulated cell: per-stage medians (ms)."""
     repeat = max(1, args.repeat)
     cfg = CellConfig()
     times: dict[str, list[float]] = {k: [] for k in
@@ -115,7 +152,7 @@ def run_bench(args) -> int:
             result = robot.execute(outcome.checked)
             times["finish_to_first_command"].append(result.first_command_wall - t_finish)
     medians = {k: _median([v * 1000 for v in vs]) for k, vs in times.items()}
-    out = {"cpu_cores": _cores(), "repeat": repeat, "image": [cfg.image_width, cfg.image_height],
+    out = {"image": [cfg.image_width, cfg.image_height],
            "median_ms": medians, "goals_ms": GOALS_MS,
            "segmenters_median_ms": {k: _median([v * 1000 for v in vs]) for k, vs in per_backend.items()}}
     print(f"\n{'stage':<26} {'median ms':>10} {'goal ms':>8}")
@@ -125,10 +162,7 @@ def run_bench(args) -> int:
         print(f"{k:<26} {v if v is not None else float('nan'):>10.3f} {goal if goal else '':>8}")
     print("\nsegmentation backends (median ms): " +
           ", ".join(f"{k} {v}" for k, v in out["segmenters_median_ms"].items()))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=2)
-    return 0
+    return out
 
 
 def _available(name: str) -> bool:
