@@ -1,0 +1,1 @@
+"""Stage 7, execution: one robot interface (base) and its backends."""

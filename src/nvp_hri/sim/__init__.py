@@ -1,0 +1,1 @@
+"""The simulated cell: UR5 and gripper assets, table objects, RGB-D camera, simulated operator."""
