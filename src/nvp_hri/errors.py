@@ -59,3 +59,16 @@ class PlanRejected(PlanningError):
 class ExecutionError(NvpHriError, RuntimeError):
     """The robot could not carry out a step (IK failure, lost connection, contact, ...)."""
 
+
+
+class EnvelopeViolation(ExecutionError, ValueError):
+    """A plan leaves the cell's safety envelope; refused before anything moved. ``reasons`` lists why."""
+
+    def __init__(self, message: str, reasons: tuple = ()):
+        super().__init__(message)
+        self.reasons = tuple(reasons)
+
+
+class RobotFault(ExecutionError):
+    """The arm stopped on its own (protective or emergency stop, lost connection, stalled control
+    loop); the message carries the robot's safety status. Nothing is retried."""

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import threading
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
-from ..errors import DeviceNotConnected, ExecutionError
+from ..errors import DeviceNotConnected, EnvelopeViolation, ExecutionError
 from ..planning.base import RobotState
+from ..planning.language import Grasp, Home, Move, Plan, Pour, Release
 from ..registry import build_backend
 from ..safety.crosscheck import CheckedPlan
+from ..safety.envelope import Envelope, EnvelopeVerdict
 
 
 @dataclass
@@ -23,16 +27,88 @@ class ExecutionResult:
     duration_s: float = 0.0
     first_command_wall: float | None = None  # time.perf_counter() when the first motion was commanded
 
+    stopped: bool = False  # halted on request (stop word, Ctrl-C, lost operator)
+    stop_requested_wall: float | None = None  # perf_counter() when stop() was called
+    standstill_wall: float | None = None  # perf_counter() when the arm was at rest after it
+
     def to_dict(self) -> dict:
-        return {"ok": self.ok, "steps_done": self.steps_done, "failure": self.failure,
-                "duration_s": round(self.duration_s, 3), "events": self.events}
+        d = {"ok": self.ok, "steps_done": self.steps_done, "failure": self.failure,
+             "duration_s": round(self.duration_s, 3), "events": self.events}
+        if self.stopped:
+            d["stopped"] = True
+            if self.stop_requested_wall is not None and self.standstill_wall is not None:
+                d["stop_to_standstill_ms"] = round((self.standstill_wall - self.stop_requested_wall) * 1000, 3)
+        return d
+
+
+def phase_of(plan: Plan, i: int) -> str:
+    """What step ``i`` of ``plan`` is for the person watching: approach, grasp, transport, pour,
+    release or home (a move with something held is transport; without, an approach)."""
+    held = plan.carried is not None
+    for k, step in enumerate(plan.steps):
+        if k == i:
+            break
+        if isinstance(step, Grasp):
+            held = True
+        elif isinstance(step, Release):
+            held = False
+    step = plan.steps[i]
+    if isinstance(step, Move):
+        return "transport" if held else "approach"
+    return {Grasp: "grasp", Release: "release", Pour: "pour", Home: "home"}[type(step)]
+
+
+class Execution:
+    """A checked plan running on a worker thread, so the caller can watch for stop events and call
+    ``robot.stop()`` meanwhile. ``wait()`` returns the :class:`ExecutionResult`."""
+
+    def __init__(self, robot: Robot, checked: CheckedPlan):
+        self.robot = robot
+        self._result: ExecutionResult | None = None
+        self._error: BaseException | None = None
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(checked,), name=f"{robot.name}-execute", daemon=True)
+        self._thread.start()
+
+    def _run(self, checked: CheckedPlan) -> None:
+        try:
+            self._result = self.robot._execute(checked)
+        except BaseException as exc:  # handed to the caller by wait()
+            self._error = exc
+        finally:
+            self._done.set()
+
+    @property
+    def done(self) -> bool:
+        return self._done.is_set()
+
+    def wait(self, timeout: float | None = None) -> ExecutionResult | None:
+        """The result, or None if still running after ``timeout`` seconds; re-raises the worker's error."""
+        if not self._done.wait(timeout):
+            return None
+        if self._error is not None:
+            raise self._error
+        return self._result
 
 
 class Robot(ABC):
-    name = "robot"
+    """Every backend: connect/disconnect (or a context manager), ``execute`` of a sealed
+    :class:`CheckedPlan` inside the safety ``envelope``, ``stop``/``resume``.
 
-    def __init__(self) -> None:
+    ``stop()`` may be called from any thread at any time; motion halts and stays refused until
+    ``resume()``. A stop requested while idle refuses the next plan too (a stop heard while the
+    plan was being made counts)."""
+
+    name = "robot"
+    #: TCP position (m, base frame) that the action language's ``home`` goes to.
+    home_tcp: tuple[float, float, float] = (0.22, 0.0, 0.48)
+
+    def __init__(self, envelope: Envelope | None = None) -> None:
         self._connected = False
+        self.envelope = envelope if envelope is not None else Envelope()
+        self._stop_event = threading.Event()
+        self.stop_requested_wall: float | None = None
+        self.last_envelope: EnvelopeVerdict | None = None
 
     @property
     def is_connected(self) -> bool:
@@ -55,25 +131,54 @@ class Robot(ABC):
         if not self._connected:
             raise DeviceNotConnected(f"{self.name}: call connect() (or use it as a context manager) first")
 
-    #: How far (m) the TCP may be from where the checked plan starts.
-    start_tolerance = 0.01
+    @property
+    def start_tolerance(self) -> float:
+        """How far (m) the TCP may be from where the checked plan starts."""
+        return self.envelope.config.start_tolerance
 
     def execute(self, checked: CheckedPlan) -> ExecutionResult:
-        """Run a plan that passed the cross-check, from the state it was checked from. Anything else
-        is refused before a joint moves."""
+        """Run a plan that passed the cross-check, from the state it was checked from, inside the
+        envelope. Anything else is refused (ExecutionError / EnvelopeViolation) before a joint moves."""
+        self._admit(checked)
+        return self._execute(checked)
+
+    def start(self, checked: CheckedPlan) -> Execution:
+        """Like :meth:`execute`, but the motion runs on a worker thread: refusals are raised here,
+        before it starts; ``stop()`` halts it from the calling thread."""
+        self._admit(checked)
+        return Execution(self, checked)
+
+    def _admit(self, checked: CheckedPlan) -> None:
         self._require()
         if not isinstance(checked, CheckedPlan) or not checked.is_authentic():
             raise ExecutionError("refusing to execute: the plan did not pass the cross-check "
                                  "(pass the CheckedPlan that safety.approve returned)")
         state = self.state()
         gap = sum((a - b) ** 2 for a, b in zip(state.tcp, checked.start_tcp)) ** 0.5
-        if gap > self.start_tolerance:
+        if not gap <= self.start_tolerance:
             raise ExecutionError(f"refusing to execute: the plan was checked from a TCP {gap * 1000:.0f} mm "
                                  "away from where the arm is; plan and check again from here")
-        return self._execute(checked)
+        verdict = self.check_envelope(checked.plan, checked.start_tcp)
+        if not verdict.ok:
+            raise EnvelopeViolation("refusing to execute, outside the safety envelope: " + "; ".join(verdict.reasons[:4]),
+                                    verdict.reasons)
+
+    def check_envelope(self, plan: Plan, start_tcp=None) -> EnvelopeVerdict:
+        """The envelope's verdict on ``plan`` from ``start_tcp`` (default: where the arm is now),
+        including this robot's own reachability check of every waypoint."""
+        here = self.state().tcp
+        verdict = self.envelope.check(plan, here if start_tcp is None else start_tcp, here, self.home_tcp,
+                                      reach=self.check_reachable)
+        self.last_envelope = verdict
+        return verdict
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop_event.is_set()
 
     @abstractmethod
-    def _execute(self, checked: CheckedPlan) -> ExecutionResult: ...
+    def _execute(self, checked: CheckedPlan) -> ExecutionResult:
+        """Carry out an admitted plan; check ``self._stop_event`` between control steps."""
 
     def check_reachable(self, plan, scene=None) -> list[tuple[int, str]]:
         """The robot's own kinematic check of a plan before it runs: (step, reason) for every step it
@@ -85,15 +190,22 @@ class Robot(ABC):
     def state(self) -> RobotState:
         """TCP position (metres, base frame), gripper yaw (degrees) and held object now."""
 
-    @abstractmethod
     def stop(self) -> None:
-        """Halt motion now (the stop word, Ctrl-C, a lost operator) and refuse motion until resume()."""
+        """Halt motion now (the stop word, Ctrl-C, a lost operator) and refuse motion until resume().
+        Safe from any thread; the executing thread sees the event at its next control step."""
+        if not self._stop_event.is_set():
+            self.stop_requested_wall = time.perf_counter()
+        self._stop_event.set()
 
     def resume(self) -> None:
-        """Accept motion again after a stop (a new, finished command)."""
+        """Accept motion again after a stop (a new, finished command). Never clears a fault the
+        robot itself raised (a protective stop is cleared on the robot, by a person)."""
+        self._stop_event.clear()
+        self.stop_requested_wall = None
 
 
-ROBOTS: dict[str, str] = {"sim": "nvp_hri.robots.sim:SimRobot"}
+ROBOTS: dict[str, str] = {"sim": "nvp_hri.robots.sim:SimRobot", "ur": "nvp_hri.robots.ur:URRobot",
+                          "dry-run": "nvp_hri.robots.dryrun:DryRunRobot"}
 
 
 def build_robot(name: str, **kwargs) -> Robot:

@@ -6,6 +6,13 @@ joint jumps, and applied. A held object rides rigidly with the TCP. After every 
 simulator's own contact query runs: any contact of the arm, the gripper or the held object with
 something other than the held object is a *protective stop* — execution aborts, as a real UR would.
 Released objects fall and settle under physics. Durations are robot time at the commanded speed.
+
+``realtime`` > 0 paces the sub-steps on the wall clock (1.0: real time, 4.0: four times faster),
+which is how the arm is stopped *mid-motion*: ``stop()`` from another thread (or run the plan with
+``Robot.start``) is seen at the next sub-step, after which the TCP brakes along the same checked
+line at ``stop_deceleration`` (m/s², like ``stopL``) and stands still. Gripper actions take
+``gripper_time_s`` and are also interrupted by a stop. A sub-step that finishes more than
+``stall_timeout_s`` late (wall clock) is a stalled control loop: the arm stops with a RobotFault.
 """
 
 from __future__ import annotations
@@ -15,12 +22,13 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import ExecutionError
+from ..errors import ExecutionError, RobotFault
 from ..planning.base import RobotState
 from ..planning.language import Grasp, Home, Move, Pour, Release
 from ..safety.crosscheck import CheckedPlan, tool_rotation
+from ..safety.envelope import Envelope, EnvelopeConfig
 from ..sim.cell import REST_JOINTS, _quiet_c_stdout
-from .base import ExecutionResult, Robot
+from .base import ExecutionResult, Robot, phase_of
 
 
 class SimRobot(Robot):
@@ -29,8 +37,22 @@ class SimRobot(Robot):
     name = "sim"
 
     def __init__(self, cell, max_speed: float = 0.25, step_m: float = 0.005, step_deg: float = 2.0,
-                 ik_tolerance: float = 0.002, max_joint_jump: float = 0.35):
-        super().__init__()
+                 ik_tolerance: float = 0.002, max_joint_jump: float = 0.35, envelope: Envelope | None = None,
+                 realtime: float = 0.0, stop_deceleration: float = 10.0, wrist_speed_deg: float = 60.0,
+                 gripper_time_s: float = 0.5, stall_timeout_s: float = 1.0):
+        if envelope is None:
+            envelope = Envelope(EnvelopeConfig(gripper_max_width=cell.config.gripper_max_opening))
+        super().__init__(envelope)
+        if not realtime >= 0 or not stop_deceleration > 0:
+            raise ExecutionError("SimRobot: realtime must be >= 0 and stop_deceleration > 0")
+        self.home_tcp = tuple(cell.config.home_tcp)
+        self.realtime = float(realtime)
+        self.stop_deceleration = float(stop_deceleration)
+        self.wrist_speed_deg = float(wrist_speed_deg)
+        self.wrist_deceleration_deg = 600.0  # deg/s², about 10 rad/s² on the wrist
+        self.gripper_time_s = float(gripper_time_s)
+        self.stall_timeout_s = float(stall_timeout_s)
+        self.phase: str | None = None  # what the arm is doing now (approach, grasp, ...); None when idle
         self.cell = cell
         self.p = cell.p
         self.max_speed = max_speed
@@ -44,7 +66,6 @@ class SimRobot(Robot):
         self.held_index: int | None = None
         self._T_tcp_obj: np.ndarray | None = None
         self._mouth_local: np.ndarray | None = None
-        self._stop = False
         self.home_joints: np.ndarray | None = None
 
     # -- lifecycle ------------------------------------------------------------------------------
@@ -61,13 +82,6 @@ class SimRobot(Robot):
 
     def state(self) -> RobotState:
         return RobotState(tuple(float(v) for v in self.tcp_position()), self.yaw, self.held_index)
-
-    def stop(self) -> None:
-        """Halt now and refuse further motion until :meth:`resume` (a stop heard while planning counts)."""
-        self._stop = True
-
-    def resume(self) -> None:
-        self._stop = False
 
     def self_filter_boxes(self, pad: float = 0.02) -> list[tuple[np.ndarray, np.ndarray]]:
         """Axis-aligned boxes (base frame, metres) around every link of the arm and gripper at the
@@ -185,11 +199,14 @@ class SimRobot(Robot):
 
     # -- execution --------------------------------------------------------------------------------
     def _execute(self, checked: CheckedPlan) -> ExecutionResult:
-        if self._stop:
-            return ExecutionResult(ok=False, steps_done=0, failure="stopped: say or press resume first")
+        if self._stop_event.is_set():
+            return ExecutionResult(ok=False, steps_done=0, failure="stopped: say or press resume first", stopped=True)
         result = ExecutionResult(ok=True, steps_done=0, first_command_wall=time.perf_counter())
         try:
             for i, step in enumerate(checked.plan.steps):
+                if self._stop_event.is_set():
+                    self._halt(i, result)
+                self.phase = phase_of(checked.plan, i)
                 if isinstance(step, Move):
                     self._move(i, np.asarray(step.position), step.yaw_deg, step.tilt_deg, step.speed, result)
                 elif isinstance(step, Home):
@@ -204,7 +221,25 @@ class SimRobot(Robot):
         except ExecutionError as exc:
             result.ok = False
             result.failure = str(exc)
+        finally:
+            self.phase = None
         return result
+
+    def _halt(self, i: int, result: ExecutionResult) -> None:
+        """The arm is at rest now: record it and end the plan here."""
+        result.stopped = True
+        result.stop_requested_wall = self.stop_requested_wall
+        result.standstill_wall = time.perf_counter()
+        raise ExecutionError(f"step {i}: stopped on request")
+
+    def _pace(self, due: float, i: int) -> None:
+        """Wait until wall time ``due`` (realtime mode); a control step far behind is a stall."""
+        now = time.perf_counter()
+        if now < due:
+            time.sleep(due - now)
+        elif now - due > self.stall_timeout_s:
+            raise RobotFault(f"step {i}: control loop stalled ({(now - due) * 1000:.0f} ms behind); "
+                             "the arm was stopped and nothing is retried")
 
     def _move(self, i: int, goal: np.ndarray, yaw: float, tilt: float, speed: float | None,
               result: ExecutionResult) -> None:
@@ -213,11 +248,28 @@ class SimRobot(Robot):
         dist = float(np.linalg.norm(goal - start))
         n = max(1, int(np.ceil(dist / self.step_m)),
                 int(np.ceil(max(abs(yaw - yaw0), abs(tilt - tilt0)) / self.step_deg)))
-        v = min(speed or self.max_speed, self.max_speed)
+        v = min(self.envelope.cap_speed(speed, self.max_speed), self.max_speed)
+        rot_time = max(abs(yaw - yaw0), abs(tilt - tilt0)) / self.wrist_speed_deg
+        step_time = max(dist / v, rot_time) / n  # robot seconds per sub-step at cruise
         q_prev = self._joints()
+        scale = self.realtime
+        due = time.perf_counter()
+        braking: int | None = None  # sub-steps left to brake once a stop is seen
         for s in np.linspace(0.0, 1.0, n + 1)[1:]:
-            if self._stop:
-                raise ExecutionError(f"step {i}: stopped on request")
+            if self._stop_event.is_set():
+                if braking is None:
+                    # Braking from cruise at a constant deceleration along the same line: v/a seconds
+                    # over v²/2a metres (for a turn, the wrist's speed over the same time).
+                    t_brake = (v / self.stop_deceleration if dist / v >= rot_time
+                               else self.wrist_speed_deg / self.wrist_deceleration_deg)
+                    braking = int(np.ceil(0.5 * t_brake / step_time)) if step_time > 0 else 0
+                    brake_dt = t_brake / max(braking, 1)
+                if braking <= 0:
+                    self._halt(i, result)
+                braking -= 1
+                due += brake_dt / scale if scale > 0 else 0.0
+            else:
+                due += step_time / scale if scale > 0 else 0.0
             pos = start + s * (goal - start)
             y, t = yaw0 + s * (yaw - yaw0), tilt0 + s * (tilt - tilt0)
             q = self._ik(pos, y, t)
@@ -233,8 +285,23 @@ class SimRobot(Robot):
             self.yaw, self.tilt = y, t
             self._carry()
             self._check_contacts(i, result)
-        rot_time = max(abs(yaw - yaw0), abs(tilt - tilt0)) / 60.0  # wrist turns at 60 deg/s
+            if scale > 0:
+                self._pace(due, i)
+        if braking is not None:
+            self._halt(i, result)  # the segment ended while braking: at rest at its end
         result.duration_s += max(dist / v, rot_time)
+
+    def _gripper_wait(self, i: int, result: ExecutionResult) -> None:
+        """The fingers' travel time in realtime mode, interrupted by a stop (they halt where they are)."""
+        if self.realtime <= 0:
+            if self._stop_event.is_set():
+                self._halt(i, result)
+            return
+        end = time.perf_counter() + self.gripper_time_s / self.realtime
+        while time.perf_counter() < end:
+            if self._stop_event.is_set():
+                self._halt(i, result)
+            time.sleep(min(0.005, max(0.0, end - time.perf_counter())))
 
     def _carry(self) -> None:
         if self.held_body is None:
@@ -287,6 +354,7 @@ class SimRobot(Robot):
                                   "reason": f"opening {step.width:.3f} m < object width {width:.3f} m"})
             raise ExecutionError(f"step {i}: the {o.name} ({width * 100:.1f} cm) does not fit an opening of "
                                  f"{step.width * 100:.1f} cm")
+        self._gripper_wait(i, result)
         self._set_fingers(width)
         pos, orn = self.p.getBasePositionAndOrientation(o.body)
         T_obj = np.eye(4)
@@ -319,6 +387,7 @@ class SimRobot(Robot):
         return float(proj.max() - proj.min())
 
     def _release(self, i: int, result: ExecutionResult) -> None:
+        self._gripper_wait(i, result)
         body = self.held_body
         self.held_body, self.held_index, self._T_tcp_obj = None, None, None
         self._set_fingers(self.cell.config.gripper_max_opening)

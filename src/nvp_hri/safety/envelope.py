@@ -1,0 +1,257 @@
+"""The safety envelope: limits every robot backend checks before anything moves.
+
+The cross-check (:mod:`nvp_hri.safety.crosscheck`) asks whether the carried box touches the scene;
+the envelope asks whether the plan stays inside what this *cell* allows, independent of what the
+camera saw:
+
+* every waypoint is finite and inside the **workspace box**;
+* no straight TCP segment (grown by the tool's radius) enters a **keep-out box**: the fixed ones
+  of the cell file and the operator's **torso and head** from the latest skeleton, padded;
+* no requested TCP speed exceeds the cap (default 0.25 m/s, the reduced speed of ISO 10218-1 for
+  collaborative operation);
+* every grasp opening is inside the gripper's range;
+* the plan starts where the arm is (start-state tolerance);
+* the robot's own kinematics reach every waypoint (IK succeeds, joint limits hold): the robot's
+  ``check_reachable`` is passed in as ``reach``.
+
+:func:`check_envelope` is a pure function returning an :class:`EnvelopeVerdict` with every reason;
+:class:`Envelope` holds the configuration and the person's current keep-out boxes and is what a
+:class:`~nvp_hri.robots.base.Robot` calls inside ``execute``. Base frame, metres, m/s throughout.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..planning.language import Grasp, Home, Move, Plan, Pour
+from .crosscheck import segment_hits_box
+
+#: ISO 10218-1 reduced speed for collaborative operation: 250 mm/s at the TCP.
+ISO_10218_REDUCED_SPEED = 0.25
+
+
+def _vec3(value, where: str) -> tuple[float, float, float]:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: expected 3 numbers (metres, base frame)") from None
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{where}: expected 3 finite numbers (metres, base frame)")
+    return tuple(float(v) for v in arr)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box in the base frame (metres); ``name`` says what it protects."""
+
+    min: tuple[float, float, float]
+    max: tuple[float, float, float]
+    name: str = "keep-out"
+
+    def __post_init__(self) -> None:
+        lo, hi = _vec3(self.min, f"{self.name}.min"), _vec3(self.max, f"{self.name}.max")
+        if any(a >= b for a, b in zip(lo, hi)):
+            raise ConfigError(f"{self.name}: min {list(lo)} must be below max {list(hi)} on every axis")
+        object.__setattr__(self, "min", lo)
+        object.__setattr__(self, "max", hi)
+
+    def padded(self, pad: float) -> Box:
+        return Box(tuple(v - pad for v in self.min), tuple(v + pad for v in self.max), self.name)
+
+    def contains(self, p) -> bool:
+        p = np.asarray(p, float)
+        return bool(np.all(p >= self.min) and np.all(p <= self.max))
+
+
+@dataclass(frozen=True)
+class EnvelopeConfig:
+    """The cell's limits. ``tool_radius``: how far the gripper (and what it holds) reaches around
+    the TCP, added to every keep-out box; ``person_pad``: margin around the operator's torso and
+    head; ``torso_depth``: how far the torso box reaches below the shoulders."""
+
+    workspace_min: tuple[float, float, float] = (-0.25, -0.80, -0.005)
+    workspace_max: tuple[float, float, float] = (0.95, 0.80, 0.90)
+    keep_out: tuple[Box, ...] = ()
+    max_tcp_speed: float = ISO_10218_REDUCED_SPEED
+    max_tcp_acceleration: float = 1.2
+    gripper_min_width: float = 0.0
+    gripper_max_width: float = 0.085
+    start_tolerance: float = 0.01
+    tool_radius: float = 0.05
+    person_pad: float = 0.15
+    torso_depth: float = 0.50
+
+    def __post_init__(self) -> None:
+        lo = _vec3(self.workspace_min, "envelope.workspace_min")
+        hi = _vec3(self.workspace_max, "envelope.workspace_max")
+        if any(a >= b for a, b in zip(lo, hi)):
+            raise ConfigError("envelope.workspace_min must be below envelope.workspace_max on every axis")
+        object.__setattr__(self, "workspace_min", lo)
+        object.__setattr__(self, "workspace_max", hi)
+        object.__setattr__(self, "keep_out", tuple(self.keep_out))
+        for b in self.keep_out:
+            if not isinstance(b, Box):
+                raise ConfigError("envelope.keep_out: expected Box entries")
+        for name, top in (("max_tcp_speed", 3.0), ("max_tcp_acceleration", 150.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= top):
+                raise ConfigError(f"envelope.{name}: expected a number in (0, {top}], got {v!r}")
+        for name in ("start_tolerance", "tool_radius", "person_pad", "torso_depth", "gripper_min_width"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"envelope.{name}: expected a number >= 0, got {v!r}")
+        if not 0 < self.gripper_max_width <= 0.3 or self.gripper_min_width >= self.gripper_max_width:
+            raise ConfigError("envelope.gripper_max_width: expected min < max <= 0.3 m "
+                              f"(got {self.gripper_min_width}..{self.gripper_max_width})")
+
+
+@dataclass(frozen=True)
+class EnvelopeVerdict:
+    """``ok`` iff ``reasons`` is empty; ``steps`` are the plan steps concerned (-1: the plan as a whole)."""
+
+    ok: bool
+    reasons: tuple[str, ...] = ()
+    steps: tuple[int, ...] = ()
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {"ok": self.ok, "reasons": list(self.reasons), "steps": list(self.steps)}
+
+
+def person_keep_out(joints: dict, pad: float, torso_depth: float = 0.5) -> list[Box]:
+    """Keep-out boxes around the operator's torso and head from a base-frame skeleton's joints.
+
+    Torso: the box of both shoulders reaching ``torso_depth`` below them; head: the box of nose and
+    eyes grown by 0.12 m (a head's half size). Both padded by ``pad``. Arms are left out on purpose:
+    the operator points across the table, and the torso pad covers the upper arm at rest.
+    """
+    boxes = []
+    sh = [np.asarray(joints[n], float) for n in ("left_shoulder", "right_shoulder")
+          if n in joints and np.all(np.isfinite(joints[n]))]
+    if sh:
+        pts = np.vstack(sh)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        lo = lo.copy()
+        lo[2] -= torso_depth
+        boxes.append(Box(tuple(lo - pad - 0.01), tuple(hi + pad + 0.01), "operator torso"))
+    head = [np.asarray(joints[n], float) for n in ("nose", "left_eye", "right_eye")
+            if n in joints and np.all(np.isfinite(joints[n]))]
+    if head:
+        pts = np.vstack(head)
+        boxes.append(Box(tuple(pts.min(axis=0) - 0.12 - pad), tuple(pts.max(axis=0) + 0.12 + pad), "operator head"))
+    return boxes
+
+
+def _segment_hits(p0: np.ndarray, p1: np.ndarray, box: Box) -> bool:
+    return segment_hits_box(p0, p1, np.asarray(box.min), np.asarray(box.max)) is not None
+
+
+def check_envelope(plan: Plan, start_tcp, current_tcp, config: EnvelopeConfig, home_tcp,
+                   keep_out: Sequence[Box] = (),
+                   reach: Callable[[Plan], list[tuple[int, str]]] | None = None) -> EnvelopeVerdict:
+    """Check ``plan`` (starting at ``start_tcp``, the arm being at ``current_tcp``) against the envelope.
+
+    ``keep_out``: extra boxes (the operator's) besides the configured ones; ``reach``: the robot's own
+    kinematic check, run only when everything else passed (it is the slow part). Never raises on a
+    bad plan: every defect is a reason in the verdict.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    reasons: list[str] = []
+    steps: list[int] = []
+
+    def refuse(i: int, why: str) -> None:
+        reasons.append(f"step {i}: {why}" if i >= 0 else why)
+        steps.append(i)
+
+    start = np.asarray(start_tcp, float)
+    here = np.asarray(current_tcp, float)
+    if start.shape != (3,) or not np.all(np.isfinite(start)):
+        refuse(-1, f"start TCP {start.tolist()} is not 3 finite numbers")
+    elif here.shape != (3,) or not np.all(np.isfinite(here)):
+        refuse(-1, f"the arm's TCP {here.tolist()} is not known (not 3 finite numbers)")
+    else:
+        gap = float(np.linalg.norm(here - start))
+        if gap > config.start_tolerance:
+            refuse(-1, f"the plan starts {gap * 1000:.0f} mm from where the arm is "
+                       f"(tolerance {config.start_tolerance * 1000:.0f} mm); plan again from here")
+    ws_lo, ws_hi = np.asarray(config.workspace_min), np.asarray(config.workspace_max)
+    boxes = [b.padded(config.tool_radius) for b in (*config.keep_out, *keep_out)]
+    tcp = start
+    for i, step in enumerate(plan.steps):
+        if isinstance(step, (Move, Home)):
+            goal = np.asarray(step.position if isinstance(step, Move) else home_tcp, float)
+            numbers = [*goal] + ([step.yaw_deg, step.tilt_deg] if isinstance(step, Move) else [])
+            if not all(math.isfinite(v) for v in numbers):
+                refuse(i, f"waypoint {list(numbers)} is not finite (NaN or infinity)")
+                tcp = None
+                continue
+            if isinstance(step, Move) and step.speed is not None:
+                if not math.isfinite(step.speed) or step.speed <= 0:
+                    refuse(i, f"speed {step.speed} m/s is not a positive number")
+                elif step.speed > config.max_tcp_speed + 1e-9:
+                    refuse(i, f"speed {step.speed:.3f} m/s exceeds the cap {config.max_tcp_speed:.3f} m/s")
+            if np.any(goal < ws_lo) or np.any(goal > ws_hi):
+                refuse(i, f"waypoint {np.round(goal, 3).tolist()} is outside the workspace "
+                          f"{list(config.workspace_min)}..{list(config.workspace_max)}")
+            if tcp is not None and np.all(np.isfinite(tcp)):
+                for b in boxes:
+                    if _segment_hits(tcp, goal, b):
+                        refuse(i, f"the TCP path to {np.round(goal, 3).tolist()} enters the {b.name} box")
+            tcp = goal
+        elif isinstance(step, Grasp):
+            if not math.isfinite(step.width):
+                refuse(i, f"gripper width {step.width} is not finite")
+            elif not config.gripper_min_width <= step.width <= config.gripper_max_width + 1e-9:
+                refuse(i, f"gripper width {step.width * 1000:.1f} mm outside the gripper's range "
+                          f"{config.gripper_min_width * 1000:.0f}..{config.gripper_max_width * 1000:.0f} mm")
+        elif isinstance(step, Pour):
+            if not math.isfinite(step.angle_deg):
+                refuse(i, f"pour angle {step.angle_deg} is not finite")
+            elif tcp is not None:
+                for b in boxes:
+                    if b.contains(tcp):
+                        refuse(i, f"the pour at {np.round(tcp, 3).tolist()} is inside the {b.name} box")
+    if not reasons and reach is not None:
+        for i, why in reach(plan):
+            refuse(i, f"unreachable: {why}")
+    return EnvelopeVerdict(not reasons, tuple(reasons), tuple(steps), time.perf_counter() - t0)
+
+
+@dataclass
+class Envelope:
+    """The envelope a robot enforces: its configuration and the operator's current keep-out boxes
+    (updated from every skeleton the live loop sees; thread-safe)."""
+
+    config: EnvelopeConfig = field(default_factory=EnvelopeConfig)
+
+    def __post_init__(self) -> None:
+        self._lock = threading.Lock()
+        self._person: tuple[Box, ...] = ()
+
+    def set_person(self, joints: dict | None) -> None:
+        """Joints of the operator's skeleton in the base frame (None: nobody in view, no boxes)."""
+        boxes = () if joints is None else tuple(person_keep_out(joints, self.config.person_pad,
+                                                                self.config.torso_depth))
+        with self._lock:
+            self._person = boxes
+
+    @property
+    def person_boxes(self) -> tuple[Box, ...]:
+        with self._lock:
+            return self._person
+
+    def check(self, plan: Plan, start_tcp, current_tcp, home_tcp, reach=None) -> EnvelopeVerdict:
+        return check_envelope(plan, start_tcp, current_tcp, self.config, home_tcp, self.person_boxes, reach)
+
+    def cap_speed(self, speed: float | None, default: float | None = None) -> float:
+        """The speed a robot may command for a requested ``speed`` (m/s): never above the cap."""
+        v = speed if speed is not None else (default if default is not None else self.config.max_tcp_speed)
+        return min(float(v), self.config.max_tcp_speed)
