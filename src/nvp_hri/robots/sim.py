@@ -162,7 +162,8 @@ class SimRobot(Robot):
                     pos, yaw, tilt = goal, y1, t1
                 elif isinstance(step, Pour):
                     angles = np.linspace(tilt, step.angle_deg, max(2, int(abs(step.angle_deg - tilt) / 10) + 1))[1:]
-                    samples = [(pos, yaw, a) for a in angles]
+                    # ... and back: the pour ends untilted, where the next motion starts from.
+                    samples = [(pos, yaw, a) for a in (*angles, *angles[::-1][1:], tilt)]
                 else:
                     continue
                 for p_s, y_s, t_s in samples:
@@ -264,7 +265,12 @@ class SimRobot(Robot):
                                else self.wrist_speed_deg / self.wrist_deceleration_deg)
                     braking = int(np.ceil(0.5 * t_brake / step_time)) if step_time > 0 else 0
                     brake_dt = t_brake / max(braking, 1)
+                    seen_at = self.tcp_position()
+                    result.events.append({"type": "stop", "step": i, "phase": self.phase,
+                                          "speed": round(v if dist / v >= rot_time else 0.0, 4),
+                                          "braking_m": 0.0})
                 if braking <= 0:
+                    result.events[-1]["braking_m"] = round(float(np.linalg.norm(self.tcp_position() - seen_at)), 5)
                     self._halt(i, result)
                 braking -= 1
                 due += brake_dt / scale if scale > 0 else 0.0
@@ -287,8 +293,9 @@ class SimRobot(Robot):
             self._check_contacts(i, result)
             if scale > 0:
                 self._pace(due, i)
-        if braking is not None:
-            self._halt(i, result)  # the segment ended while braking: at rest at its end
+        if braking is not None:  # the segment ended while braking: at rest at its end
+            result.events[-1]["braking_m"] = round(float(np.linalg.norm(self.tcp_position() - seen_at)), 5)
+            self._halt(i, result)
         result.duration_s += max(dist / v, rot_time)
 
     def _gripper_wait(self, i: int, result: ExecutionResult) -> None:

@@ -1,0 +1,99 @@
+"""Stopping the simulated arm mid-plan, at every phase: approach, grasp, transport, pour, release,
+home. The plan runs on a worker thread (Robot.start); stop() comes from this thread."""
+
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from nvp_hri.errors import ExecutionError
+from nvp_hri.intent import Intent, IntentStep, Metrics
+from nvp_hri.perception.frame import RGBDFrame
+from nvp_hri.perception.scene_builder import build_scene
+from nvp_hri.perception.segmentation import build_segmenter
+from nvp_hri.planning import Home, PlanRequest, build_planner, plan_and_check
+from nvp_hri.robots.base import phase_of
+from nvp_hri.robots.sim import SimRobot
+from nvp_hri.safety.crosscheck import CrossCheckConfig, approve, cross_check
+from nvp_hri.sim.cell import CellConfig, SimCell
+
+CFG = CellConfig()
+PHASES = ("approach", "grasp", "transport", "pour", "release", "home")
+
+
+def full_plan(cell, robot):
+    """Pick a cup, pour it into a bowl, put it on the plate, go home: every phase in one plan."""
+    rgb, depth, _ = cell.render()
+    frame = RGBDFrame(rgb, depth, CFG.intrinsics, CFG.T_base_cam)
+    seg = build_segmenter("geometric")
+    scene = build_scene(frame, seg.segment(frame, exclude_boxes=robot.self_filter_boxes()), 0.085, seg.table_height)
+
+    def index(kind):
+        o = next(o for o in cell.objects if o.kind == kind)
+        lo, hi = cell.aabb(o.body)
+        return min(scene.objects, key=lambda s: np.linalg.norm(s.box_center[:2] - (lo + hi)[:2] / 2)).index
+
+    intent = Intent(tuple(IntentStep(a, index(k), True, 0.0) for a, k in
+                          (("pick", "cup"), ("pour", "bowl"), ("place", "plate"))), Metrics(angle_deg=90.0), True)
+    check = CrossCheckConfig(home_tcp=CFG.home_tcp)
+    out = plan_and_check(build_planner("grammar", check=check), PlanRequest(intent, scene, robot.state()), check,
+                         reachability=lambda p: robot.check_reachable(p, scene))
+    plan = replace(out.checked.plan, steps=out.checked.plan.steps + (Home(),))
+    verdict = cross_check(plan, scene, robot.state().tcp, check)
+    assert verdict.ok, verdict.reasons()
+    return approve(plan, verdict, scene, robot.state().tcp)
+
+
+@pytest.mark.parametrize("phase", PHASES)
+def test_stop_halts_the_arm_in_every_phase(phase):
+    with SimCell(CFG, 1) as cell:
+        robot = SimRobot(cell, realtime=8.0, gripper_time_s=0.8)
+        robot.connect()
+        checked = full_plan(cell, robot)
+        phases = [phase_of(checked.plan, i) for i in range(len(checked.plan.steps))]
+        assert set(PHASES) <= set(phases)
+        run = robot.start(checked)
+        deadline = time.perf_counter() + 60
+        while robot.phase != phase and not run.done and time.perf_counter() < deadline:
+            time.sleep(0.001)
+        assert robot.phase == phase, f"never reached {phase}"
+        time.sleep(0.01)
+        held_before = robot.held_body
+        robot.stop()
+        result = run.wait(10)
+        assert result is not None and result.stopped and not result.ok and "stopped" in result.failure
+        stopped_at = result.steps_done
+        assert phases[stopped_at] == phase or phases[stopped_at - 1] == phase  # a stop at a step's very end
+        assert stopped_at < len(checked.plan.steps)
+        assert result.standstill_wall >= result.stop_requested_wall
+        q = robot._joints()
+        time.sleep(0.05)
+        assert np.allclose(q, robot._joints())  # standing still
+        brakes = [e for e in result.events if e["type"] == "stop"]
+        for e in brakes:  # braking along the checked line: v²/2a plus at most one sub-step
+            assert e["braking_m"] <= e["speed"] ** 2 / (2 * robot.stop_deceleration) + robot.step_m + 1e-4
+        if phase == "grasp":
+            assert robot.held_body is None  # the fingers stopped before closing
+        if phase == "release":
+            assert robot.held_body == held_before is not None  # still holding: nothing was let go
+        q = robot._joints()
+        with pytest.raises(ExecutionError, match="away from where the arm is"):
+            robot.execute(checked)  # the plan no longer starts where the arm is
+        assert np.allclose(q, robot._joints())
+
+
+def test_a_stalled_control_loop_stops_with_a_fault():
+    with SimCell(CFG, 1) as cell:
+        robot = SimRobot(cell, realtime=1.0, stall_timeout_s=0.05)
+        robot.connect()
+        checked = full_plan(cell, robot)
+        original = robot._check_contacts
+
+        def slow(i, result):  # the control loop hangs for a moment
+            time.sleep(0.2)
+            original(i, result)
+
+        robot._check_contacts = slow
+        result = robot.execute(checked)
+        assert not result.ok and "stalled" in result.failure and result.steps_done == 0
