@@ -128,7 +128,7 @@ def person_keep_out(joints: dict, pad: float, torso_depth: float = 0.5) -> list[
     """Keep-out boxes around the operator's torso and head from a base-frame skeleton's joints.
 
     Torso: the box of both shoulders reaching ``torso_depth`` below them; head: the box of nose and
-    eyes grown by 0.12 m (a head's half size). Both padded by ``pad``. Arms are left out on purpose:
+    eyes grown by 0.10 m (about half a head). Both padded by ``pad``. Arms are left out on purpose:
     the operator points across the table, and the torso pad covers the upper arm at rest.
     """
     boxes = []
@@ -144,7 +144,7 @@ def person_keep_out(joints: dict, pad: float, torso_depth: float = 0.5) -> list[
             if n in joints and np.all(np.isfinite(joints[n]))]
     if head:
         pts = np.vstack(head)
-        boxes.append(Box(tuple(pts.min(axis=0) - 0.12 - pad), tuple(pts.max(axis=0) + 0.12 + pad), "operator head"))
+        boxes.append(Box(tuple(pts.min(axis=0) - 0.10 - pad), tuple(pts.max(axis=0) + 0.10 + pad), "operator head"))
     return boxes
 
 

@@ -1,0 +1,126 @@
+"""The safety envelope: every bad input refused before motion, with a reason naming it."""
+
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+
+from nvp_hri.errors import ConfigError, EnvelopeViolation
+from nvp_hri.planning.language import Grasp, Home, Move, Plan, Pour, Release
+from nvp_hri.robots.base import build_robot
+from nvp_hri.safety.crosscheck import approve, cross_check
+from nvp_hri.safety.envelope import Box, Envelope, EnvelopeConfig, check_envelope, person_keep_out
+from nvp_hri.scene import Scene, SceneObject
+
+HOME = (0.22, 0.0, 0.48)
+CUP = SceneObject(0, np.array([0.5, 0.1, 0.05]), np.array([0.06, 0.06, 0.10]), True, np.array([0.5, 0.1, 0.05]))
+SCENE = Scene((CUP,), 0.085)
+OPERATOR = {"left_shoulder": [1.08, -0.01, 0.32], "right_shoulder": [1.08, 0.37, 0.32], "nose": [1.05, 0.18, 0.45],
+            "left_eye": [1.04, 0.15, 0.48], "right_eye": [1.04, 0.21, 0.48]}
+
+
+def pick(width=0.08, speed=None, goal=(0.5, 0.1, 0.25)):
+    return Plan((Move(goal, speed=speed), Move((0.5, 0.1, 0.07)), Grasp(0, width), Move((0.5, 0.1, 0.25)),
+                 Release(), Home()), 0.2)
+
+
+def verdict(plan, start=HOME, here=HOME, cfg=None, keep=(), reach=None):
+    return check_envelope(plan, start, here, cfg or EnvelopeConfig(), HOME, keep, reach)
+
+
+def test_a_good_plan_passes():
+    v = verdict(pick())
+    assert v.ok and not v.reasons
+
+
+@pytest.mark.parametrize("plan, text", [
+    (Plan((Move((0.5, math.nan, 0.25)),), 0.2), "not finite"),
+    (Plan((Move((0.5, 0.1, 0.25), yaw_deg=math.inf),), 0.2), "not finite"),
+    (pick(speed=0.3), "exceeds the cap 0.250"),
+    (pick(width=0.12), "outside the gripper's range"),
+    (pick(goal=(1.5, 0.1, 0.25)), "outside the workspace"),
+    (Plan((Move((0.5, 0.1, 0.25)), Pour(0, math.nan)), 0.2), "pour angle nan"),
+])
+def test_bad_input_is_refused_with_a_reason(plan, text):
+    v = verdict(plan)
+    assert not v.ok and any(text in r for r in v.reasons), v.reasons
+
+
+def test_plan_starting_far_from_the_arm_is_refused():
+    v = verdict(pick(), here=(0.22, 0.05, 0.48))
+    assert not v.ok and "50 mm from where the arm is" in v.reasons[0]
+
+
+def test_keep_out_boxes_block_segments_not_only_waypoints():
+    wall = Box((0.35, -0.5, 0.0), (0.40, 0.5, 0.6), "fixture")
+    v = verdict(Plan((Move((0.5, 0.0, 0.3)),), 0.2), cfg=EnvelopeConfig(keep_out=(wall,)))
+    assert not v.ok and "enters the fixture box" in v.reasons[0]
+
+
+def test_the_operator_torso_and_head_are_kept_out():
+    boxes = person_keep_out(OPERATOR, pad=0.15)
+    assert [b.name for b in boxes] == ["operator torso", "operator head"]
+    torso = boxes[0]
+    assert torso.min[0] < 1.08 - 0.15 and torso.max[2] > 0.32 + 0.15 and torso.min[2] < 0.32 - 0.5
+    reach_into_person = Plan((Move((0.9, 0.18, 0.35)),), 0.2)
+    assert not verdict(reach_into_person, keep=boxes).ok
+    handover = Plan((Move((0.72, 0.30, 0.30)),), 0.2)  # the planner's hand-over pose stays allowed
+    assert verdict(handover, keep=boxes).ok
+
+
+def test_reachability_runs_last_and_its_refusal_is_a_reason():
+    calls = []
+
+    def reach(plan):
+        calls.append(plan)
+        return [(1, "no IK solution at [0.5, 0.1, 0.07]")]
+
+    assert not verdict(pick(speed=0.5), reach=reach).ok and not calls  # cheap checks first
+    v = verdict(pick(), reach=reach)
+    assert calls and not v.ok and v.reasons == ("step 1: unreachable: no IK solution at [0.5, 0.1, 0.07]",)
+
+
+@pytest.mark.parametrize("kwargs, field", [({"max_tcp_speed": 0}, "max_tcp_speed"),
+                                           ({"workspace_min": (0, 0, 1), "workspace_max": (1, 1, 0.5)}, "workspace_min"),
+                                           ({"gripper_max_width": 0.5}, "gripper_max_width"),
+                                           ({"start_tolerance": -1}, "start_tolerance")])
+def test_bad_envelope_config_names_the_field(kwargs, field):
+    with pytest.raises(ConfigError, match=field):
+        EnvelopeConfig(**kwargs)
+
+
+def test_every_backend_refuses_before_sending(tmp_path):
+    """The dry-run robot (UR5 kinematics) refuses an unreachable target and a too-fast plan, and
+    prints nothing for them; a good plan prints movel lines with timings."""
+    out = io.StringIO()
+    record = tmp_path / "commands.jsonl"
+    with build_robot("dry-run", stream=out, record=record) as robot:
+        far = Plan((Move((0.94, 0.5, 0.05)),), 0.2)  # inside the workspace box, beyond a UR5's reach
+        verdict = cross_check(far, SCENE, robot.state().tcp)
+        with pytest.raises(EnvelopeViolation, match="unreachable"):
+            robot.execute(approve(far, verdict, SCENE, robot.state().tcp))
+        fast = pick(speed=0.5)
+        with pytest.raises(EnvelopeViolation, match="exceeds the cap"):
+            robot.execute(approve(fast, cross_check(fast, SCENE, HOME), SCENE, HOME))
+        assert out.getvalue() == ""
+        result = robot.execute(approve(pick(), cross_check(pick(), SCENE, HOME), SCENE, HOME))
+        assert result.ok and result.steps_done == 6
+        assert np.allclose(robot.state().tcp, HOME)
+    lines = out.getvalue().splitlines()
+    assert sum("movel(p[" in ln for ln in lines) == 4 and sum("set_tool_digital_out" in ln for ln in lines) == 4
+    assert all("v=0.250" in ln for ln in lines if "movel" in ln)
+    rows = [json.loads(ln) for ln in record.read_text().splitlines()]
+    assert [r["kind"] for r in rows].count("movel") == 4 and rows[-1]["t"] > rows[0]["t"]
+    assert rows[1]["duration_s"] == pytest.approx((0.18 / 0.25) + 0.25 / 1.2, abs=1e-3)
+
+
+def test_envelope_person_update_is_used_by_the_robot():
+    env = Envelope(EnvelopeConfig())
+    env.set_person(OPERATOR)
+    assert len(env.person_boxes) == 2
+    v = env.check(Plan((Move((0.95, 0.18, 0.35)),), 0.2), HOME, HOME, HOME)
+    assert not v.ok and "operator" in v.reasons[0]
+    env.set_person(None)
+    assert env.person_boxes == ()
