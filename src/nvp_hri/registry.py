@@ -8,10 +8,15 @@ import importlib
 from .errors import ConfigError
 
 
-def build_backend(registry: dict[str, str], kind: str, name: str, *args, **kwargs):
-    """Import and instantiate ``registry[name]``; an unknown name is a ConfigError listing the known."""
+def resolve_backend(registry: dict[str, str], kind: str, name: str):
+    """Import and return the class registered as ``name``; an unknown name is a ConfigError listing the known."""
     target = registry.get(name) if isinstance(name, str) else None
     if target is None:
         raise ConfigError(f"unknown {kind} {name!r}; known: {', '.join(sorted(registry))}")
     module_name, _, class_name = target.partition(":")
-    return getattr(importlib.import_module(module_name), class_name)(*args, **kwargs)
+    return getattr(importlib.import_module(module_name), class_name)
+
+
+def build_backend(registry: dict[str, str], kind: str, name: str, *args, **kwargs):
+    """Import and instantiate ``registry[name]``; an unknown name is a ConfigError listing the known."""
+    return resolve_backend(registry, kind, name)(*args, **kwargs)

@@ -89,7 +89,8 @@ class DemoSession:
         self.planner = build_planner(self.config.planner, check=self.check)
 
     # -- helpers ----------------------------------------------------------------------------------
-    def _roles(self, scenario: Scenario, cell: SimCell, rng: np.random.Generator) -> dict:
+    @staticmethod
+    def _roles(scenario: Scenario, cell: SimCell, rng: np.random.Generator) -> dict:
         chosen: dict = {}
         opening = cell.config.gripper_max_opening
         _, _, gt = cell.render()

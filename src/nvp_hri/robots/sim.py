@@ -233,14 +233,18 @@ class SimRobot(Robot):
         result.standstill_wall = time.perf_counter()
         raise ExecutionError(f"step {i}: stopped on request")
 
-    def _pace(self, due: float, i: int) -> None:
-        """Wait until wall time ``due`` (realtime mode); a control step far behind is a stall."""
+    def _pace(self, due: float, i: int) -> float:
+        """Wait until wall time ``due`` (realtime mode) and return the next sub-step's reference.
+        A sub-step that took longer than ``stall_timeout_s`` since the previous one is a stalled
+        control loop; one merely late is not made up for by rushing the next ones."""
         now = time.perf_counter()
+        if now - self._last_step_wall > self.stall_timeout_s:
+            raise RobotFault(f"step {i}: control loop stalled ({(now - self._last_step_wall) * 1000:.0f} ms "
+                             "between control steps); the arm was stopped and nothing is retried")
         if now < due:
             time.sleep(due - now)
-        elif now - due > self.stall_timeout_s:
-            raise RobotFault(f"step {i}: control loop stalled ({(now - due) * 1000:.0f} ms behind); "
-                             "the arm was stopped and nothing is retried")
+        self._last_step_wall = time.perf_counter()
+        return max(due, self._last_step_wall)
 
     def _move(self, i: int, goal: np.ndarray, yaw: float, tilt: float, speed: float | None,
               result: ExecutionResult) -> None:
@@ -254,7 +258,7 @@ class SimRobot(Robot):
         step_time = max(dist / v, rot_time) / n  # robot seconds per sub-step at cruise
         q_prev = self._joints()
         scale = self.realtime
-        due = time.perf_counter()
+        due = self._last_step_wall = time.perf_counter()
         braking: int | None = None  # sub-steps left to brake once a stop is seen
         for s in np.linspace(0.0, 1.0, n + 1)[1:]:
             if self._stop_event.is_set():
@@ -292,7 +296,7 @@ class SimRobot(Robot):
             self._carry()
             self._check_contacts(i, result)
             if scale > 0:
-                self._pace(due, i)
+                due = self._pace(due, i)
         if braking is not None:  # the segment ended while braking: at rest at its end
             result.events[-1]["braking_m"] = round(float(np.linalg.norm(self.tcp_position() - seen_at)), 5)
             self._halt(i, result)

@@ -1,0 +1,518 @@
+"""``nvp-hri run --config cell.toml``: the live loop on whatever backends the cell file names.
+
+One small interface per stage, so a backend plugs in by its registry name:
+
+* camera — ``open()``, ``close()``, ``read() -> RGBDFrame`` (``nvp_hri.perception.cameras.CAMERAS``);
+* pose — ``estimate(frame) -> list[Skeleton]`` (``nvp_hri.posture.pose.POSE_ESTIMATORS``);
+* speech — ``poll(now) -> list[Utterance]`` of utterances finished by ``now``
+  (``nvp_hri.speech.RECOGNIZERS``; a recogniser with another shape gets an adapter here);
+* speaker — ``say(text)`` (``nvp_hri.feedback.tts.SPEAKERS``);
+* segmenter, planner, robot — their registries.
+
+A backend class is built with ``from_cell(cell_file)`` when it has one, else with the keyword
+arguments of the stage's ``[stage.options]`` table. For the simulated cell the loop provides its
+own: camera ``sim`` (the cell's renderer), pose ``skeleton`` (the simulated operator's skeleton at
+the loop's clock), asr ``text`` (the scenario's utterances at their times), all on one
+:class:`SimWorld`.
+
+The loop: perceive the scene (the robot's own links and what it holds filtered out) → watch the
+skeleton and listen until a command sequence finishes → plan, cross-check, robot's kinematic and
+envelope check (refusals go back to the planner) → execute on a worker thread while watching for a
+stop: the stop word, Ctrl-C, no camera frame for ``live.camera_timeout_s``, or no operator for
+``live.person_timeout_s`` each call ``robot.stop()``. The operator's torso and head (from every
+skeleton) are keep-out boxes of the envelope. Clock: seconds since the loop started (wall time).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..errors import ConfigError, NvpHriError, PlanRejected
+
+DESCRIPTION = "run the live loop on the backends a cell file names"
+
+
+# -- the simulated cell's stage backends --------------------------------------------------------------
+class SimWorld:
+    """The simulated cell, its operator and the scenario's script, shared by the sim backends. The
+    operator starts the next command sequence when the system listens (the arm is idle)."""
+
+    def __init__(self, cell_file):
+        from ..app.scenarios import load_scenarios
+        from ..app.session import DemoSession
+        from ..robots.sim import SimRobot
+        from ..sim.cell import CellConfig, SimCell
+        from ..sim.operator import OperatorConfig, SimulatedOperator
+
+        sim = cell_file.sim
+        scenarios = load_scenarios(sim.scenarios_file)
+        if sim.scenario not in scenarios:
+            raise ConfigError(f"{cell_file.source}: sim.scenario: unknown scenario {sim.scenario!r}; "
+                              f"known: {', '.join(scenarios)}")
+        self.scenario = scenarios[sim.scenario]
+        self.config = CellConfig(home_tcp=cell_file.home_tcp)
+        self.cell = SimCell(self.config, sim.seed)
+        rng = np.random.default_rng([sim.seed, sum(map(ord, sim.scenario))])
+        self.operator = SimulatedOperator(self.config.T_base_cam, rng, OperatorConfig(sigma_deg=sim.sigma_deg))
+        self.roles = DemoSession._roles(self.scenario, self.cell, rng)
+        #: The cell's arm; it is the robot when robot = "sim", else it stays home (its links are still filtered).
+        self.arm = SimRobot(self.cell, realtime=sim.realtime)
+        self.arm.connect()
+        self._segment = -1
+        self._t0: float | None = None
+        self._fired: set[int] = set()
+        self._pointing: str | None = None
+        self._pointed_at = 0.0
+
+    def close(self) -> None:
+        self.arm.disconnect()
+        self.cell.close()
+
+    @property
+    def cues(self):
+        return self.scenario.segments[self._segment] if 0 <= self._segment < len(self.scenario.segments) else ()
+
+    def more(self) -> bool:
+        """Whether the script has another command sequence."""
+        return self._segment + 1 < len(self.scenario.segments)
+
+    def listen(self, now: float) -> bool:
+        """The system listens from ``now``: the operator starts the next sequence. False: script over."""
+        self._segment += 1
+        self._t0, self._fired, self._pointing = now, set(), None
+        return self._segment < len(self.scenario.segments)
+
+    def exhausted(self, now: float) -> bool:
+        """Everything of this sequence has been said, a second ago."""
+        if self._t0 is None:
+            return True
+        end = max((c.at + (c.dur if c.say else 0.0) for c in self.cues), default=0.0)
+        return now - self._t0 > end + 1.0
+
+    def aim(self, now: float):
+        """Where the operator points at ``now`` (base frame) or None (arm down); a new gesture flag."""
+        t = now - (self._t0 or 0.0)
+        new = False
+        for k, c in enumerate(self.cues):
+            if c.point is not None and c.at <= t and ("p", k) not in self._fired:
+                self._fired.add(("p", k))
+                self._pointing, self._pointed_at, new = (None if c.point == "none" else c.point), now, True
+        if self._pointing is None:
+            return None, new
+        lo, hi = self.cell.aabb(self.roles[self._pointing].body)
+        return (lo + hi) / 2, new
+
+    def utterances(self, now: float):
+        from ..language.grammar import Utterance
+
+        t = now - (self._t0 or 0.0)
+        out = []
+        for k, c in enumerate(self.cues):
+            if c.say and ("s", k) not in self._fired and c.at + c.dur <= t:
+                self._fired.add(("s", k))
+                out.append(Utterance(c.say, self._t0 + c.at, self._t0 + c.at + c.dur))
+        return out
+
+
+class SimCamera:
+    """The cell's RGB-D renderer (TinyRenderer, 170–230 ms a frame on this CPU)."""
+
+    def __init__(self, world: SimWorld, clock):
+        self.world, self.clock = world, clock
+
+    def open(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    def read(self):
+        from ..perception.frame import RGBDFrame
+
+        rgb, depth, _ = self.world.cell.render()
+        cfg = self.world.config
+        return RGBDFrame(rgb, depth, cfg.intrinsics, cfg.T_base_cam, self.clock())
+
+
+class SimSkeletonPose:
+    """The simulated operator's skeleton (camera frame) at the loop's clock, whatever the image."""
+
+    def __init__(self, world: SimWorld, clock):
+        self.world, self.clock = world, clock
+
+    def estimate(self, frame) -> list:
+        now = self.clock()
+        aim, new = self.world.aim(now)
+        return [self.world.operator.skeleton(now, aim, new_gesture=new)]
+
+
+class ScriptedSpeech:
+    """The scenario's utterances, each delivered once its end time has passed."""
+
+    def __init__(self, world: SimWorld):
+        self.world = world
+
+    def poll(self, now: float) -> list:
+        return self.world.utterances(now)
+
+
+class PrintSpeaker:
+    def __init__(self, stream=None):
+        self.stream = stream or sys.stderr
+
+    def say(self, text: str) -> None:
+        print(f"robot says: {text}", file=self.stream, flush=True)
+
+
+class SilentSpeaker:
+    def say(self, text: str) -> None: ...
+
+
+def _build_stage(stage: str, cell_file, **sim_kwargs):
+    """A non-simulated backend from its stage registry, by ``from_cell`` or ``[stage.options]``."""
+    from ..config import stage_registry
+    from ..registry import resolve_backend
+
+    name = getattr(cell_file.backends, stage)
+    cls = resolve_backend(stage_registry(stage), stage, name)
+    if hasattr(cls, "from_cell"):
+        return cls.from_cell(cell_file)
+    return cls(**cell_file.options.get(stage, {}))
+
+
+# -- the loop -----------------------------------------------------------------------------------------
+@dataclass
+class CommandRecord:
+    t_finish: float
+    intent: dict
+    plan: dict | None = None
+    attempts: int = 0
+    result: dict | None = None
+    refused: str | None = None
+    stop_reason: str | None = None
+
+    def to_dict(self) -> dict:
+        return {"t_finish": round(self.t_finish, 3), "intent": self.intent, "plan": self.plan, "attempts": self.attempts,
+                "result": self.result, "refused": self.refused, "stop_reason": self.stop_reason}
+
+
+@dataclass
+class LiveReport:
+    commands: list = field(default_factory=list)
+    stops: list = field(default_factory=list)  # (t, reason)
+    prompts: list = field(default_factory=list)
+    incomplete: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return all(c.result is not None and c.result.get("ok") for c in self.commands) and not self.incomplete
+
+    def to_dict(self) -> dict:
+        return {"ok": self.ok, "commands": [c.to_dict() for c in self.commands], "incomplete": self.incomplete,
+                "stops": [{"t": round(t, 3), "reason": r} for t, r in self.stops], "prompts": self.prompts}
+
+
+class LiveLoop:
+    """Builds every stage from a cell file and runs the loop (see the module docstring)."""
+
+    def __init__(self, cell_file, log=None):
+        from ..perception.segmentation import build_segmenter
+        from ..planning import build_planner
+        from ..safety.crosscheck import CrossCheckConfig
+        from ..safety.envelope import Envelope
+
+        self.cell_file = cell_file
+        self.log = log or sys.stderr
+        self._t0 = time.perf_counter()
+        b = cell_file.backends
+        self.world = SimWorld(cell_file) if b.camera == "sim" else None
+        clock = self.clock
+        self.envelope = Envelope(cell_file.envelope)
+        self.check = CrossCheckConfig(home_tcp=cell_file.home_tcp, workspace_min=cell_file.envelope.workspace_min,
+                                      workspace_max=cell_file.envelope.workspace_max)
+        try:
+            self.camera = SimCamera(self.world, clock) if b.camera == "sim" else _build_stage("camera", cell_file)
+            self.pose = (SimSkeletonPose(self.world, clock) if b.pose == "skeleton" and self.world
+                         else _build_stage("pose", cell_file))
+            self.speech = ScriptedSpeech(self.world) if b.asr == "text" and self.world else _build_stage("asr", cell_file)
+            self.speaker = (PrintSpeaker(self.log) if b.tts == "print" else SilentSpeaker() if b.tts == "none"
+                            else _build_stage("tts", cell_file))
+            self.segmenter = build_segmenter(b.segmenter, **cell_file.options.get("segmenter", {}))
+            self.planner = build_planner(b.planner, check=self.check, **cell_file.options.get("planner", {}))
+            self.robot = self._build_robot()
+        except BaseException:
+            self.close()
+            raise
+        self.report = LiveReport()
+
+    def clock(self) -> float:
+        return time.perf_counter() - self._t0
+
+    def _build_robot(self):
+        cf, b = self.cell_file, self.cell_file.backends
+        if b.robot == "sim":
+            arm = self.world.arm
+            arm.envelope = self.envelope
+            return arm
+        from ..registry import resolve_backend
+        from ..robots.base import ROBOTS
+
+        cls = resolve_backend(ROBOTS, "robot", b.robot)
+        if b.robot == "dry-run":
+            return cls(config=cf.robot, envelope=self.envelope, home_tcp=cf.home_tcp, record=cf.record,
+                       stream=self.log, realtime=cf.sim.realtime if self.world else 1.0)
+        if b.robot == "ur":
+            return cls(config=cf.robot, envelope=self.envelope, home_tcp=cf.home_tcp)
+        if hasattr(cls, "from_cell"):
+            return cls.from_cell(cf)
+        return cls(envelope=self.envelope, **cf.options.get("robot", {}))
+
+    def close(self) -> None:
+        for name in ("robot", "camera"):
+            dev = getattr(self, name, None)
+            if dev is not None and dev is not getattr(self.world, "arm", None):
+                try:
+                    (dev.disconnect if name == "robot" else dev.close)()
+                except NvpHriError:
+                    pass
+        if self.world is not None:
+            self.world.close()
+
+    def say(self, text: str) -> None:
+        self.report.prompts.append(text)
+        self.speaker.say(text)
+
+    def info(self, text: str) -> None:
+        print(f"[{self.clock():7.2f} s] {text}", file=self.log, flush=True)
+
+    # -- stages -----------------------------------------------------------------------------------
+    def _self_filter(self, carried) -> list:
+        source = self.robot if hasattr(self.robot, "self_filter_boxes") else getattr(self.world, "arm", None)
+        boxes = source.self_filter_boxes() if source is not None else []
+        if carried is not None:
+            boxes.append((carried.box_min - 0.02, carried.box_max + 0.02))
+        return boxes
+
+    def perceive(self, carried):
+        from ..perception.scene_builder import build_scene
+        from ..scene import Scene, SceneObject
+
+        frame = self.camera.read()
+        masks = self.segmenter.segment(frame, exclude_boxes=self._self_filter(carried))
+        opening = self.cell_file.envelope.gripper_max_width
+        scene = build_scene(frame, masks, opening, self.segmenter.table_height)
+        if carried is not None:
+            idx = max((o.index for o in scene.objects), default=-1) + 1
+            carried = SceneObject(idx, carried.centroid, carried.size, True, carried.box_center)
+            scene = Scene(scene.objects + (carried,), scene.gripper_max_opening, scene.table_height)
+        return frame, scene, (carried.index if carried is not None else None)
+
+    def run(self) -> LiveReport:
+        """Run until the script ends (simulated cell), ``live.max_commands`` or Ctrl-C."""
+        cf = self.cell_file
+        carried, carried_tcp = None, None
+        self.robot.connect()
+        if hasattr(self.camera, "open"):
+            self.camera.open()
+        try:
+            while not cf.live.max_commands or len(self.report.commands) < cf.live.max_commands:
+                if self.world is not None and not self.world.more():
+                    break
+                frame, scene, carried_index = self.perceive(carried)
+                if self.world is not None:
+                    self.world.listen(self.clock())  # the operator starts once the system listens
+                self.info(f"scene: {len(scene.objects)} objects; listening")
+                heard = self._listen(frame, scene, carried_index)
+                if heard is None:
+                    if self.world is not None:
+                        self.report.incomplete += 1
+                        self.info("the command sequence never completed")
+                    continue
+                intent, skeleton = heard
+                rec = CommandRecord(self.clock(), intent.to_dict())
+                self.report.commands.append(rec)
+                state = self.robot.state()
+                if carried_index is not None:
+                    state = replace(state, held=carried_index)
+                checked = self._plan(intent, scene, state, rec)
+                if checked is None:
+                    continue
+                result = self._execute(checked, rec)
+                if result is None:
+                    continue
+                carried, carried_tcp = self._track_carried(checked, scene, state, carried, carried_tcp)
+        except KeyboardInterrupt:
+            self.robot.stop()
+            self.report.stops.append((self.clock(), "Ctrl-C"))
+            raise
+        finally:
+            self.close()
+        return self.report
+
+    def _listen(self, frame, scene, carried_index):
+        from ..intent import IntentFuser
+        from ..posture.pointing import TargetTracker
+
+        tracker = TargetTracker(scene)
+        fuser = IntentFuser(None, holding=carried_index is not None)
+
+        def taken() -> frozenset:
+            t = {s.target for s in fuser.current().steps if s.action in ("pick", "give")}
+            t.add(carried_index)
+            return frozenset(t - {None})
+
+        fuser.target_at = lambda when, action: tracker.target_at(when, action, taken())
+        skeleton = None
+        tick = self.cell_file.live.tick_s
+        while True:
+            now = self.clock()
+            for skel in self.pose.estimate(frame)[:1]:
+                skeleton = skel.to_base(frame.T_base_cam)
+                tracker.update(skeleton)
+                self.envelope.set_person(skeleton.joints)
+            for utt in self.speech.poll(now):
+                self.info(f"heard: {utt.text!r}")
+                for update in fuser.feed_utterance(utt):
+                    if update.prompt:
+                        self.say(update.prompt)
+                    if update.stop:
+                        self.robot.stop()
+                        self.report.stops.append((now, "stop word while listening"))
+                    if update.intent is not None:
+                        self.robot.resume()
+                        return update.intent, skeleton
+            if self.world is not None and self.world.exhausted(now):
+                return None
+            time.sleep(max(0.0, tick - (self.clock() - now)))
+
+    def _plan(self, intent, scene, state, rec: CommandRecord):
+        from ..planning import PlanRequest, plan_and_check
+
+        def refusals(plan):
+            reach = self.robot.check_reachable(plan, scene)
+            if reach:
+                return reach
+            v = self.envelope.check(plan, state.tcp, state.tcp, self.robot.home_tcp)
+            return [(max(i, 0), why) for i, why in zip(v.steps, v.reasons)]
+
+        try:
+            outcome = plan_and_check(self.planner, PlanRequest(intent, scene, state), self.check, 4, refusals)
+        except PlanRejected as exc:
+            rec.refused, rec.attempts = str(exc), len(exc.attempts)
+            self.say(f"I cannot do that safely: {exc}")
+            return None
+        rec.plan, rec.attempts = outcome.checked.plan.to_dict(), len(outcome.attempts)
+        return outcome.checked
+
+    def _execute(self, checked, rec: CommandRecord):
+        from ..errors import ExecutionError
+
+        cf = self.cell_file
+        try:
+            run = self.robot.start(checked)
+        except ExecutionError as exc:
+            rec.refused = str(exc)
+            self.say(f"I will not move: {exc}")
+            return None
+        self.info(f"executing {len(checked.plan.steps)} steps on {self.robot.name}")
+        last_frame = last_person = self.clock()
+        frame_every = cf.live.camera_timeout_s / 3.0
+        frame = None
+        try:
+            while not run.done:
+                now = self.clock()
+                reason = None
+                for utt in self.speech.poll(now):
+                    self.info(f"heard: {utt.text!r}")
+                    from ..language.grammar import parse_utterance
+
+                    if any(e.kind == "stop" for e in parse_utterance(utt)):
+                        reason = "stop word"
+                if reason is None and now - last_frame >= frame_every:
+                    try:
+                        frame = self.camera.read()
+                        last_frame = self.clock()
+                    except NvpHriError as exc:
+                        reason = f"camera lost ({exc})"
+                if reason is None and self.clock() - last_frame > cf.live.camera_timeout_s:
+                    reason = f"no camera frame for {cf.live.camera_timeout_s:.1f} s"
+                if reason is None and frame is not None:
+                    people = self.pose.estimate(frame)
+                    if people:
+                        last_person = self.clock()
+                        self.envelope.set_person(people[0].to_base(frame.T_base_cam).joints)
+                if reason is None and self.clock() - last_person > cf.live.person_timeout_s:
+                    reason = f"operator out of view for {cf.live.person_timeout_s:.1f} s"
+                if reason is not None and not self.robot.stop_requested:
+                    self.robot.stop()
+                    rec.stop_reason = reason
+                    self.report.stops.append((now, reason))
+                    self.info(f"stop: {reason}")
+                run.wait(cf.live.tick_s)
+        except KeyboardInterrupt:
+            self.robot.stop()
+            rec.stop_reason = "Ctrl-C"
+            run.wait(5.0)
+            raise
+        result = run.wait()
+        rec.result = result.to_dict()
+        self.info(f"done: {'ok' if result.ok else result.failure}")
+        if not result.ok and not result.stopped:
+            self.say(f"the arm stopped: {result.failure}")
+        return result
+
+    def _track_carried(self, checked, scene, state, carried, carried_tcp):
+        from ..planning import Grasp
+        from ..scene import SceneObject
+        from .session import _tcp_before
+
+        plan = checked.plan
+        for k, step in enumerate(plan.steps):
+            if isinstance(step, Grasp):
+                carried = scene.get(step.target)
+                carried_tcp = np.asarray(_tcp_before(plan, k, state, self.robot.home_tcp))
+        if self.robot.state().held is None:
+            return None, None
+        if carried is not None:
+            tcp = np.asarray(self.robot.state().tcp)
+            shift = tcp - carried_tcp
+            carried = SceneObject(carried.index, carried.centroid + shift, carried.size, True, carried.box_center + shift)
+            carried_tcp = tcp
+        return carried, carried_tcp
+
+
+# -- command line -----------------------------------------------------------------------------------
+def register(subparsers) -> None:
+    p = subparsers.add_parser("run", help=DESCRIPTION, description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", required=True, help="the cell file (TOML), e.g. examples/cell-sim.toml")
+    p.add_argument("--robot-host", default=None, help="the UR's address (overrides robot.host)")
+    p.add_argument("--robot", default=None, help="robot backend (overrides backends.robot): sim, ur, dry-run")
+    p.add_argument("--json", default=None, help="also write the run's report to this file")
+    p.set_defaults(func=cmd_run)
+
+
+def cmd_run(args) -> int:
+    from ..config import load_cell, parse_cell
+
+    cell = load_cell(args.config)
+    if args.robot or args.robot_host:
+        import tomllib
+
+        with open(args.config, "rb") as fh:
+            data = tomllib.load(fh)
+        if args.robot:
+            data.setdefault("backends", {})["robot"] = args.robot
+        if args.robot_host:
+            data.setdefault("robot", {})["host"] = args.robot_host
+        cell = parse_cell(data, args.config)
+    loop = LiveLoop(cell)
+    report = loop.run()
+    out = report.to_dict()
+    print(json.dumps(out, indent=2))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=2)
+    return 0 if report.ok else 1

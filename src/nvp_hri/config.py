@@ -1,0 +1,310 @@
+"""The cell file: one TOML file describing a work cell — which backend runs each stage, the camera's
+calibration, the robot's address and tool, and the safety envelope — validated at load, every
+error naming the file and the field (``cell.toml: robot.gripper.max_width: ...``).
+
+```toml
+[backends]              # one name per stage, checked against the stage registries
+camera = "sim"          # nvp_hri.perception.cameras.CAMERAS (+ "sim": the simulated cell)
+pose = "skeleton"       # nvp_hri.posture.pose.POSE_ESTIMATORS (+ "skeleton": the simulated operator)
+asr = "text"            # nvp_hri.speech.RECOGNIZERS (+ "text": the scenario's timed utterances)
+segmenter = "geometric" # nvp_hri.perception.segmentation.SEGMENTERS
+planner = "grammar"     # nvp_hri.planning.PLANNERS
+robot = "sim"           # nvp_hri.robots.base.ROBOTS: sim, ur, dry-run
+tts = "print"           # nvp_hri.feedback.tts.SPEAKERS (+ "print", "none")
+
+[camera]                # for a real camera: its calibration (the simulated one knows its own)
+intrinsics = { width = 640, height = 480, fx = 615.0, fy = 615.0, cx = 320.0, cy = 240.0 }
+T_base_cam = [[...4 rows of 4...]]   # camera optical frame -> robot base frame, metres
+[camera.options]        # passed to the camera backend as keyword arguments
+[robot]                 # host, home_tcp, speed, acceleration, tcp_offset, payload, base_yaw_deg, record
+[robot.gripper]         # min_width, max_width (m), close_output, open_output, time_s
+[envelope]              # workspace_min/max, max_tcp_speed, ..., [[envelope.keep_out]] boxes
+[sim]                   # seed, scenario, realtime (simulated cell only)
+[live]                  # camera_timeout_s, person_timeout_s, max_commands
+```
+Units: metres, seconds, degrees (radians only inside ``robot.tcp_offset``'s rotation vector, as
+the UR controller takes it); frames as in the README (base: x forward, y left, z up).
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError, InputFileError
+from .geometry import CameraIntrinsics
+
+#: Where each stage's registry lives (module, attribute). A module not present in this install
+#: contributes no names; the live loop's own simulated-cell backends are added to each.
+STAGE_REGISTRIES: dict[str, tuple[str, str]] = {
+    "camera": ("nvp_hri.perception.cameras", "CAMERAS"),
+    "pose": ("nvp_hri.posture.pose", "POSE_ESTIMATORS"),
+    "asr": ("nvp_hri.speech", "RECOGNIZERS"),
+    "segmenter": ("nvp_hri.perception.segmentation", "SEGMENTERS"),
+    "planner": ("nvp_hri.planning", "PLANNERS"),
+    "robot": ("nvp_hri.robots.base", "ROBOTS"),
+    "tts": ("nvp_hri.feedback.tts", "SPEAKERS"),
+}
+#: Backends the live loop itself provides for the simulated cell (and the console speaker).
+BUILTIN_BACKENDS: dict[str, tuple[str, ...]] = {"camera": ("sim",), "pose": ("skeleton",), "asr": ("text",),
+                                                "tts": ("print", "none")}
+STAGES = tuple(STAGE_REGISTRIES)
+
+
+def stage_registry(stage: str) -> dict[str, str]:
+    """The registry of ``stage`` in this install ({} when its package is not present)."""
+    module, attr = STAGE_REGISTRIES[stage]
+    try:
+        return dict(getattr(importlib.import_module(module), attr))
+    except ModuleNotFoundError as exc:
+        if exc.name and module.startswith(exc.name):
+            return {}
+        raise
+    except AttributeError:
+        return {}
+
+
+def known_backends(stage: str) -> list[str]:
+    return sorted(set(stage_registry(stage)) | set(BUILTIN_BACKENDS.get(stage, ())))
+
+
+@dataclass(frozen=True)
+class Backends:
+    camera: str = "sim"
+    pose: str = "skeleton"
+    asr: str = "text"
+    segmenter: str = "geometric"
+    planner: str = "grammar"
+    robot: str = "sim"
+    tts: str = "print"
+
+
+@dataclass(frozen=True)
+class SimSection:
+    seed: int = 0
+    scenario: str = "S1"
+    scenarios_file: str | None = None
+    realtime: float = 1.0  # the simulated arm's pace: 1 = real time, 4 = four times faster
+    sigma_deg: float = 5.0
+
+
+@dataclass(frozen=True)
+class LiveSection:
+    camera_timeout_s: float = 1.0  # no new frame for this long during motion: stop
+    person_timeout_s: float = 1.0  # no operator skeleton for this long during motion: stop
+    max_commands: int = 0  # 0: until the script ends (sim) or Ctrl-C
+    tick_s: float = 1.0 / 30.0
+
+
+@dataclass(frozen=True)
+class CellFile:
+    """A validated cell file. ``options``: per-stage keyword arguments for the backend (``[camera.options]``...)."""
+
+    source: str
+    backends: Backends = field(default_factory=Backends)
+    intrinsics: CameraIntrinsics | None = None
+    T_base_cam: np.ndarray | None = None
+    robot: Any = None  # nvp_hri.robots.urscript.URConfig
+    home_tcp: tuple[float, float, float] = (0.22, 0.0, 0.48)
+    record: str | None = None  # dry-run: JSON-lines file of the commands
+    envelope: Any = None  # nvp_hri.safety.envelope.EnvelopeConfig
+    sim: SimSection = field(default_factory=SimSection)
+    live: LiveSection = field(default_factory=LiveSection)
+    options: dict = field(default_factory=dict)
+
+
+class _Reader:
+    """Reads one table, naming ``source: path.key`` in every error and refusing unknown keys."""
+
+    def __init__(self, source: str, path: str, data: Any):
+        self.source, self.path = source, path
+        if not isinstance(data, dict):
+            raise self.error("", "expected a table")
+        self.data = data
+        self.used: set[str] = set()
+
+    def where(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path and key else (self.path or key)
+
+    def error(self, key: str, msg: str) -> ConfigError:
+        return ConfigError(f"{self.source}: {self.where(key)}: {msg}")
+
+    def get(self, key: str, default: Any = None) -> Any:
+        self.used.add(key)
+        return self.data.get(key, default)
+
+    def table(self, key: str) -> _Reader:
+        return _Reader(self.source, self.where(key), self.get(key, {}))
+
+    def number(self, key: str, default: float, lo: float = -math.inf, hi: float = math.inf,
+               integer: bool = False) -> float:
+        v = self.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+            raise self.error(key, f"expected {'an integer' if integer else 'a number'}, got {v!r}")
+        if not math.isfinite(v) or not lo <= v <= hi:
+            raise self.error(key, f"{v} is outside {lo}..{hi}")
+        return v
+
+    def vec(self, key: str, default, n: int = 3) -> tuple[float, ...]:
+        v = self.get(key, default)
+        if (not isinstance(v, (list, tuple)) or len(v) != n
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)):
+            raise self.error(key, f"expected {n} finite numbers, got {v!r}")
+        return tuple(float(x) for x in v)
+
+    def text(self, key: str, default: str | None) -> str | None:
+        v = self.get(key, default)
+        if v is not None and not isinstance(v, str):
+            raise self.error(key, f"expected a string, got {v!r}")
+        return v
+
+    def done(self, allowed_extra: tuple[str, ...] = ()) -> None:
+        extra = set(self.data) - self.used - set(allowed_extra)
+        if extra:
+            raise self.error(sorted(extra)[0], f"unknown field; known: {', '.join(sorted(self.used | set(allowed_extra)))}")
+
+
+def parse_cell(data: dict, source: str = "cell") -> CellFile:
+    """Validate a parsed cell file (a dict as TOML gives it)."""
+    from .robots.urscript import GripperConfig, URConfig
+    from .safety.envelope import Box, EnvelopeConfig
+
+    top = _Reader(source, "", data)
+
+    b = top.table("backends")
+    names = {}
+    for stage in STAGES:
+        name = b.get(stage, getattr(Backends(), stage))
+        known = known_backends(stage)
+        if name not in known:
+            raise b.error(stage, f"unknown {stage} backend {name!r}; known: {', '.join(known)}")
+        names[stage] = name
+    b.done()
+    backends = Backends(**names)
+
+    cam = top.table("camera")
+    intrinsics = T = None
+    if cam.get("intrinsics") is not None:
+        k = cam.table("intrinsics")
+        values = (int(k.number("width", 0, 1, 10000, integer=True)), int(k.number("height", 0, 1, 10000, integer=True)),
+                  k.number("fx", 0.0, 1e-6), k.number("fy", 0.0, 1e-6), k.number("cx", 0.0), k.number("cy", 0.0))
+        k.done()
+        try:
+            intrinsics = CameraIntrinsics(*values)
+        except ConfigError as exc:
+            raise k.error("", str(exc)) from None
+    if cam.get("T_base_cam") is not None:
+        try:
+            T = np.asarray(cam.get("T_base_cam"), dtype=float)
+        except (TypeError, ValueError):
+            raise cam.error("T_base_cam", "expected a 4x4 matrix of numbers") from None
+        R = T[:3, :3] if T.shape == (4, 4) else None
+        if (R is None or not np.all(np.isfinite(T)) or not np.allclose(R @ R.T, np.eye(3), atol=1e-4)
+                or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1])):
+            raise cam.error("T_base_cam", "expected a rigid 4x4 transform (orthonormal rotation, last row 0 0 0 1)")
+    if backends.camera != "sim" and (intrinsics is None or T is None):
+        raise cam.error("intrinsics" if intrinsics is None else "T_base_cam",
+                        f"camera {backends.camera!r} needs its calibration: camera.intrinsics and camera.T_base_cam")
+    options = {"camera": dict(cam.get("options", {}) or {})}
+    cam.done()
+
+    r = top.table("robot")
+    g = r.table("gripper")
+    min_w = g.number("min_width", 0.0, 0.0, 0.3)
+    max_w = g.number("max_width", 0.085, 0.0, 0.3)
+    if min_w >= max_w:
+        raise g.error("max_width", f"must exceed min_width ({min_w} m)")
+    try:
+        gripper = GripperConfig(int(g.number("close_output", 0, 0, 1, integer=True)),
+                                int(g.number("open_output", 1, -1, 1, integer=True)), g.number("time_s", 0.5, 0, 5))
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    g.done()
+    host = r.text("host", "") or ""
+    if backends.robot == "ur" and not host:
+        raise r.error("host", "the 'ur' robot needs the arm's address (or pass --robot-host)")
+    try:
+        ur = URConfig(host=host, speed=r.number("speed", 0.25, 1e-6, 3.0),
+                      acceleration=r.number("acceleration", 1.2, 1e-6, 150.0),
+                      tcp_offset=r.vec("tcp_offset", (0.0, 0.0, 0.15, 0.0, 0.0, 0.0), 6),
+                      payload_kg=r.number("payload_kg", 1.0, 0.0, 20.0), payload_cog=r.vec("payload_cog", (0.0, 0.0, 0.05)),
+                      base_yaw_deg=r.number("base_yaw_deg", 180.0, -360.0, 360.0), gripper=gripper)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    home = r.vec("home_tcp", (0.22, 0.0, 0.48))
+    record = r.text("record", None)
+    options["robot"] = dict(r.get("options", {}) or {})
+    r.done()
+
+    e = top.table("envelope")
+    boxes = []
+    keep = e.get("keep_out", [])
+    if not isinstance(keep, list):
+        raise e.error("keep_out", "expected an array of tables ([[envelope.keep_out]])")
+    for i, raw in enumerate(keep):
+        kb = _Reader(source, f"envelope.keep_out[{i}]", raw)
+        name = kb.text("name", f"keep-out {i}")
+        lo, hi = kb.vec("min", None), kb.vec("max", None)
+        kb.done()
+        try:
+            boxes.append(Box(lo, hi, name))
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: envelope.keep_out[{i}]: {exc}") from None
+    defaults = EnvelopeConfig()
+    kw = {"workspace_min": e.vec("workspace_min", defaults.workspace_min),
+          "workspace_max": e.vec("workspace_max", defaults.workspace_max)}
+    for key in ("max_tcp_speed", "max_tcp_acceleration", "start_tolerance", "tool_radius", "person_pad", "torso_depth"):
+        kw[key] = e.number(key, getattr(defaults, key))
+    e.done()
+    try:
+        envelope = EnvelopeConfig(keep_out=tuple(boxes), gripper_min_width=min_w, gripper_max_width=max_w, **kw)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    if ur.speed > envelope.max_tcp_speed:
+        raise r.error("speed", f"{ur.speed} m/s exceeds envelope.max_tcp_speed ({envelope.max_tcp_speed} m/s)")
+
+    s = top.table("sim")
+    sim = SimSection(int(s.number("seed", 0, 0, 2**31 - 1, integer=True)), s.text("scenario", "S1"),
+                     s.text("scenarios_file", None), s.number("realtime", 1.0, 0.0, 1000.0),
+                     s.number("sigma_deg", 5.0, 0.0, 45.0))
+    s.done()
+    if "sim" in (backends.robot,) and backends.camera != "sim":
+        raise b.error("robot", "the 'sim' robot lives in the simulated cell: it needs camera = \"sim\"")
+    for stage in ("pose", "asr"):
+        if getattr(backends, stage) in BUILTIN_BACKENDS[stage] and backends.camera != "sim" \
+                and getattr(backends, stage) not in stage_registry(stage):
+            raise b.error(stage, f"{getattr(backends, stage)!r} is the simulated cell's; it needs camera = \"sim\"")
+
+    lv = top.table("live")
+    live = LiveSection(lv.number("camera_timeout_s", 1.0, 0.05, 60.0), lv.number("person_timeout_s", 1.0, 0.05, 60.0),
+                       int(lv.number("max_commands", 0, 0, 10000, integer=True)), lv.number("tick_s", 1 / 30, 0.005, 1.0))
+    lv.done()
+    for stage in ("pose", "asr", "tts", "segmenter", "planner"):
+        if stage in data:
+            t = top.table(stage)
+            options[stage] = dict(t.get("options", {}) or {})
+            t.done()
+    top.done()
+    return CellFile(source, backends, intrinsics, T, ur, home, record, envelope, sim, live, options)
+
+
+def load_cell(path: str | Path) -> CellFile:
+    """Read and validate a cell TOML file; InputFileError for an unreadable file, ConfigError for a bad field."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: file not found") from None
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputFileError(f"{path}: not valid TOML ({exc})") from None
+    return parse_cell(data, str(path))
