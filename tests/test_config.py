@@ -1,0 +1,72 @@
+"""The cell file: validated at load, every error naming the field."""
+
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from nvp_hri.config import known_backends, load_cell, parse_cell
+from nvp_hri.errors import ConfigError, InputFileError
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_shipped_sim_examples_load():
+    cell = load_cell(EXAMPLES / "cell-sim.toml")
+    assert cell.backends.robot == "sim" and cell.envelope.max_tcp_speed == 0.25
+    assert cell.envelope.keep_out[0].name == "camera tripod"
+    assert load_cell(EXAMPLES / "cell-dry-run.toml").backends.robot == "dry-run"
+
+
+def test_ur_example_is_valid_or_names_the_missing_backend():
+    try:
+        cell = load_cell(EXAMPLES / "cell-ur.toml")
+    except ConfigError as exc:  # camera/pose/asr backends of a real cell not installed here
+        assert "backends." in str(exc) and "known:" in str(exc)
+    else:
+        assert cell.robot.host == "192.168.0.10" and cell.robot.tcp_offset[2] == pytest.approx(0.174)
+    data = tomllib.loads((EXAMPLES / "cell-ur.toml").read_text())
+    data["backends"].update(camera="sim", pose="skeleton", asr="text")
+    cell = parse_cell(data, "cell-ur.toml")
+    assert cell.robot.payload_kg == pytest.approx(1.1) and cell.robot.gripper.close_output == 0
+
+
+@pytest.mark.parametrize("data, field", [
+    ({"backends": {"robot": "kuka"}}, "backends.robot: unknown robot backend 'kuka'; known: dry-run, sim, ur"),
+    ({"backends": {"planner": "gpt"}}, "backends.planner: unknown planner backend 'gpt'; known:"),
+    ({"backends": {"camera": "webcam"}}, "backends.camera: unknown camera backend"),
+    ({"backends": {"robot": "ur"}}, "robot.host"),
+    ({"robot": {"gripper": {"max_width": 0.5}}}, "robot.gripper.max_width"),
+    ({"robot": {"gripper": {"min_width": 0.09}}}, "robot.gripper.max_width: must exceed min_width"),
+    ({"robot": {"tcp_offset": [0, 0, 0.1]}}, "robot.tcp_offset: expected 6 finite numbers"),
+    ({"robot": {"speed": 0.5}}, "robot.speed: 0.5 m/s exceeds envelope.max_tcp_speed"),
+    ({"robot": {"colour": "red"}}, "robot.colour: unknown field"),
+    ({"envelope": {"max_tcp_speed": -1}}, "envelope.max_tcp_speed"),
+    ({"envelope": {"workspace_min": [0, 0, "a"]}}, "envelope.workspace_min: expected 3 finite numbers"),
+    ({"envelope": {"keep_out": [{"name": "bin", "min": [0, 0, 0], "max": [1, -1, 1]}]}},
+     "envelope.keep_out[0]: bin: min"),
+    ({"camera": {"T_base_cam": [[1, 0, 0, 0], [0, 2, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}}, "camera.T_base_cam: expected a rigid"),
+    ({"camera": {"intrinsics": {"width": 640, "height": 480, "fx": -1, "fy": 1, "cx": 0, "cy": 0}}}, "camera.intrinsics.fx"),
+    ({"sim": {"seed": 1.5}}, "sim.seed: expected an integer"),
+    ({"live": {"person_timeout_s": 0}}, "live.person_timeout_s"),
+    ({"lights": {}}, "lights: unknown field"),
+])
+def test_bad_fields_are_named(data, field):
+    with pytest.raises(ConfigError) as exc:
+        parse_cell(data, "cell.toml")
+    assert str(exc.value).startswith("cell.toml: ") and field in str(exc.value)
+
+
+def test_sim_backends_need_the_simulated_cell():
+    data = {"backends": {"camera": "sim", "robot": "sim"}}
+    assert parse_cell(data).backends.robot == "sim"
+    assert "sim" in known_backends("robot") and "skeleton" in known_backends("pose")
+
+
+def test_unreadable_files(tmp_path):
+    with pytest.raises(InputFileError, match="file not found"):
+        load_cell(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[backends\nrobot = 1")
+    with pytest.raises(InputFileError, match="not valid TOML"):
+        load_cell(bad)

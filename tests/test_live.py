@@ -1,0 +1,102 @@
+"""`nvp-hri run`: the live loop on the simulated cell's backends — end to end, and stopping the arm
+on the stop word, a lost operator and a lost camera while it moves."""
+
+import json
+import time
+
+import pytest
+
+from nvp_hri.app.live import LiveLoop
+from nvp_hri.cli import main
+from nvp_hri.config import parse_cell
+from nvp_hri.errors import PerceptionError
+
+SCRIPT = """
+[pick_then_stop]
+description = "pick a cup, say stop while the arm approaches it, then send it home"
+roles = { A = "cup" }
+segments = [
+  [ { at = 0.0, point = "A" }, { at = 0.1, say = "pick this", dur = 0.5 }, { at = 1.0, say = "confirm" },
+    { at = 1.5, say = "done" }, { at = 2.6, say = "stop" } ],
+  [ { at = 0.0, point = "none" }, { at = 0.2, say = "go home", dur = 0.5 }, { at = 1.0, say = "done" } ],
+]
+success = [{ home = true }]
+"""
+
+
+def cell(tmp_path, robot="sim", realtime=1.0, **live):
+    script = tmp_path / "script.toml"
+    script.write_text(SCRIPT)
+    return parse_cell({"backends": {"camera": "sim", "pose": "skeleton", "asr": "text", "robot": robot, "tts": "none"},
+                       "sim": {"seed": 1, "scenario": "pick_then_stop", "scenarios_file": str(script),
+                               "realtime": realtime},
+                       "live": {"person_timeout_s": 0.3, "camera_timeout_s": 0.6, **live}}, "test-cell")
+
+
+def test_stop_word_during_motion_halts_the_sim_arm_then_home_runs(tmp_path):
+    report = LiveLoop(cell(tmp_path)).run()
+    first, second = report.commands
+    assert first.stop_reason == "stop word" and first.result["stopped"] and not first.result["ok"]
+    assert first.result["steps_done"] < len(first.plan["steps"])
+    assert second.result["ok"] and second.plan["steps"][-1]["action"] == "home"
+    assert [r for _, r in report.stops] == ["stop word"]
+
+
+@pytest.mark.parametrize("lost", ["person", "camera"])
+def test_losing_the_operator_or_camera_stops_the_arm(tmp_path, lost):
+    loop = LiveLoop(cell(tmp_path, robot="dry-run", max_commands=1))
+    robot, pose, camera = loop.robot, loop.pose, loop.camera
+
+    class Flaky:
+        def __getattr__(self, name):
+            return getattr(pose if lost == "person" else camera, name)
+
+        def estimate(self, frame):
+            return [] if robot.commands_sent else pose.estimate(frame)
+
+        def read(self):
+            if robot.commands_sent:
+                raise PerceptionError("USB camera unplugged")
+            return camera.read()
+
+    if lost == "person":
+        loop.pose = Flaky()
+    else:
+        loop.camera = Flaky()
+    t0 = time.perf_counter()
+    report = loop.run()
+    (rec,) = report.commands
+    expected = "operator out of view" if lost == "person" else "camera lost"
+    assert rec.stop_reason.startswith(expected) and rec.result["stopped"]
+    assert rec.result["steps_done"] < len(rec.plan["steps"])
+    assert time.perf_counter() - t0 < 60
+
+
+def test_run_cli_with_the_dry_run_robot_prints_urscript(tmp_path, capsys):
+    path = tmp_path / "cell.toml"
+    path.write_text(f"""
+[backends]
+camera = "sim"
+robot = "sim"
+tts = "none"
+[robot]
+record = "{tmp_path / 'cmds.jsonl'}"
+[sim]
+seed = 1
+scenario = "home"
+realtime = 50.0
+""")
+    code = main(["run", "--config", str(path), "--robot", "dry-run", "--json", str(tmp_path / "report.json")])
+    out = capsys.readouterr()
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert code == 0 and report["ok"], out.err
+    assert "movel(p[" in out.err and json.loads(out.out)["ok"]
+    rows = [json.loads(line) for line in (tmp_path / "cmds.jsonl").read_text().splitlines()]
+    assert rows and rows[-1]["phase"] == "home"
+
+
+def test_run_cli_bad_config_exits_2_naming_the_field(tmp_path, capsys):
+    path = tmp_path / "cell.toml"
+    path.write_text('[backends]\nrobot = "kuka"\n')
+    assert main(["run", "--config", str(path)]) == 2
+    assert "backends.robot: unknown robot backend 'kuka'" in capsys.readouterr().err
