@@ -53,6 +53,8 @@ class SimRobot(Robot):
         self.gripper_time_s = float(gripper_time_s)
         self.stall_timeout_s = float(stall_timeout_s)
         self.phase: str | None = None  # what the arm is doing now (approach, grasp, ...); None when idle
+        self.control_steps = 0  # sub-steps applied so far (IK + contact check each)
+        self._reach_cache: tuple | None = None  # (plan + joints, checked with a scene) of the last pass
         self.cell = cell
         self.p = cell.p
         self.max_speed = max_speed
@@ -148,6 +150,10 @@ class SimRobot(Robot):
         With a ``scene``, each tilted pose's wrist links (the arm's own model) must also stay
         ``clearance`` away from every Γ box (untilted, the cross-check's tool box covers them)."""
         saved = self._joints()
+        key = (plan.to_json(), tuple(np.round(saved, 6)), round(self.yaw, 6), round(self.tilt, 6))
+        cached = self._reach_cache
+        if cached is not None and cached[0] == key and (cached[1] or scene is None):
+            return []  # this plan passed from these joints already (with the scene if asked now)
         yaw, tilt = self.yaw, self.tilt
         refused: list[tuple[int, str]] = []
         q_prev = saved
@@ -162,10 +168,10 @@ class SimRobot(Robot):
                     pos, yaw, tilt = goal, y1, t1
                 elif isinstance(step, Pour):
                     angles = np.linspace(tilt, step.angle_deg, max(2, int(abs(step.angle_deg - tilt) / 10) + 1))[1:]
-                    # ... and back: the pour ends untilted, where the next motion starts from.
-                    samples = [(pos, yaw, a) for a in (*angles, *angles[::-1][1:], tilt)]
+                    samples = [(pos, yaw, a) for a in angles]
                 else:
                     continue
+                q_step_start = q_prev
                 for p_s, y_s, t_s in samples:
                     q = self._ik(np.asarray(p_s), y_s, t_s)
                     if q is None:
@@ -183,10 +189,15 @@ class SimRobot(Robot):
                         break
                     q_prev = q
                 else:
+                    if isinstance(step, Pour):  # the pour tilts back the same way: the next motion starts untilted
+                        q_prev = q_step_start
+                        self._set_joints(q_step_start)
                     continue
                 break  # the rest of the plan starts from an unreachable pose: stop at the first refusal
         finally:
             self._set_joints(saved)
+        if not refused:
+            self._reach_cache = (key, scene is not None)
         return refused
 
     def _wrist_touches(self, scene, clearance: float, carried) -> str | None:
@@ -257,10 +268,10 @@ class SimRobot(Robot):
         rot_time = max(abs(yaw - yaw0), abs(tilt - tilt0)) / self.wrist_speed_deg
         step_time = max(dist / v, rot_time) / n  # robot seconds per sub-step at cruise
         q_prev = self._joints()
-        scale = self.realtime
         due = self._last_step_wall = time.perf_counter()
         braking: int | None = None  # sub-steps left to brake once a stop is seen
         for s in np.linspace(0.0, 1.0, n + 1)[1:]:
+            scale = self.realtime  # read every sub-step: the pace may change mid-motion
             if self._stop_event.is_set():
                 if braking is None:
                     # Braking from cruise at a constant deceleration along the same line: v/a seconds
@@ -295,6 +306,7 @@ class SimRobot(Robot):
             self.yaw, self.tilt = y, t
             self._carry()
             self._check_contacts(i, result)
+            self.control_steps += 1
             if scale > 0:
                 due = self._pace(due, i)
         if braking is not None:  # the segment ended while braking: at rest at its end
@@ -402,13 +414,22 @@ class SimRobot(Robot):
         body = self.held_body
         self.held_body, self.held_index, self._T_tcp_obj = None, None, None
         self._set_fingers(self.cell.config.gripper_max_opening)
-        self.cell.settle(0.8)
+        # The released object settles under physics while the arm waits; a stop meanwhile finds the
+        # arm already at rest (the world still finishes settling before the plan ends).
+        standstill, opened = None, time.perf_counter()
+        for _ in range(8):
+            self.cell.settle(0.1)
+            if standstill is None and self._stop_event.is_set():
+                standstill = max(opened, self.stop_requested_wall or opened)  # it was still already
         event = {"type": "release", "step": i, "body": body}
         if body is not None:
             lo, hi = self.cell.aabb(body)
             event["rest_aabb"] = [np.round(lo, 4).tolist(), np.round(hi, 4).tolist()]
         result.events.append(event)
         result.duration_s += 0.8
+        if standstill is not None:
+            result.stopped, result.stop_requested_wall, result.standstill_wall = True, self.stop_requested_wall, standstill
+            raise ExecutionError(f"step {i}: stopped on request")
 
     def _pour(self, i: int, step: Pour, result: ExecutionResult) -> None:
         if self.held_body is None:
