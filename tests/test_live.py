@@ -100,3 +100,15 @@ def test_run_cli_bad_config_exits_2_naming_the_field(tmp_path, capsys):
     path.write_text('[backends]\nrobot = "kuka"\n')
     assert main(["run", "--config", str(path)]) == 2
     assert "backends.robot: unknown robot backend 'kuka'" in capsys.readouterr().err
+
+
+def test_run_cli_robot_host_override_reaches_the_ur_backend(tmp_path, capsys, monkeypatch):
+    import sys
+
+    for name in ("rtde_control", "rtde_receive", "rtde_io"):
+        monkeypatch.setitem(sys.modules, name, None)  # ur_rtde not installed
+    path = tmp_path / "cell.toml"
+    path.write_text('[backends]\ncamera = "sim"\nrobot = "dry-run"\ntts = "none"\n[sim]\nscenario = "home"\n')
+    code = main(["run", "--config", str(path), "--robot", "ur", "--robot-host", "10.1.2.3"])
+    err = capsys.readouterr().err
+    assert code == 1 and "DependencyMissing" in err and "pip install ur_rtde" in err

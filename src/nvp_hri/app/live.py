@@ -369,8 +369,10 @@ class LiveLoop:
         tick = self.cell_file.live.tick_s
         while True:
             now = self.clock()
+            if self.world is None:  # a real camera: a new frame every tick (the simulated pose needs none)
+                frame = self.camera.read()
             for skel in self.pose.estimate(frame)[:1]:
-                skeleton = skel.to_base(frame.T_base_cam)
+                skeleton = replace(skel.to_base(frame.T_base_cam), timestamp=now)  # on the loop's clock
                 tracker.update(skeleton)
                 self.envelope.set_person(skeleton.joints)
             for utt in self.speech.poll(now):
