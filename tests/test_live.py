@@ -3,7 +3,9 @@ on the stop word, a lost operator and a lost camera while it moves."""
 
 import json
 import time
+from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from nvp_hri.app.live import LiveLoop
@@ -42,7 +44,7 @@ def test_stop_word_during_motion_halts_the_sim_arm_then_home_runs(tmp_path):
     assert [r for _, r in report.stops] == ["stop word"]
 
 
-@pytest.mark.parametrize("lost", ["person", "camera"])
+@pytest.mark.parametrize("lost", ["person", "camera", "leans in"])
 def test_losing_the_operator_or_camera_stops_the_arm(tmp_path, lost):
     loop = LiveLoop(cell(tmp_path, robot="dry-run", max_commands=1))
     robot, pose, camera = loop.robot, loop.pose, loop.camera
@@ -52,21 +54,29 @@ def test_losing_the_operator_or_camera_stops_the_arm(tmp_path, lost):
             return getattr(pose if lost == "person" else camera, name)
 
         def estimate(self, frame):
-            return [] if robot.commands_sent else pose.estimate(frame)
+            if not robot.commands_sent:
+                return pose.estimate(frame)
+            if lost == "person":
+                return []
+            skel = pose.estimate(frame)[0]  # the operator leans over the table, head first
+            base = skel.to_base(frame.T_base_cam)
+            shift = np.array([-0.45, 0.0, 0.0])
+            moved = {k: v + shift for k, v in base.joints.items()}
+            return [replace(base, joints=moved)]
 
         def read(self):
             if robot.commands_sent:
                 raise PerceptionError("USB camera unplugged")
             return camera.read()
 
-    if lost == "person":
+    if lost != "camera":
         loop.pose = Flaky()
     else:
         loop.camera = Flaky()
     t0 = time.perf_counter()
     report = loop.run()
     (rec,) = report.commands
-    expected = "operator out of view" if lost == "person" else "camera lost"
+    expected = {"person": "operator out of view", "camera": "camera lost", "leans in": "operator in the arm's path"}[lost]
     assert rec.stop_reason.startswith(expected) and rec.result["stopped"]
     assert rec.result["steps_done"] < len(rec.plan["steps"])
     assert time.perf_counter() - t0 < 60

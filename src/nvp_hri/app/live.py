@@ -18,8 +18,9 @@ the loop's clock), asr ``text`` (the scenario's utterances at their times), all 
 The loop: perceive the scene (the robot's own links and what it holds filtered out) → watch the
 skeleton and listen until a command sequence finishes → plan, cross-check, robot's kinematic and
 envelope check (refusals go back to the planner) → execute on a worker thread while watching for a
-stop: the stop word, Ctrl-C, no camera frame for ``live.camera_timeout_s``, or no operator for
-``live.person_timeout_s`` each call ``robot.stop()``. The operator's torso and head (from every
+stop: the stop word, Ctrl-C, no camera frame for ``live.camera_timeout_s``, no operator for
+``live.person_timeout_s``, or the operator's padded torso or head reaching into the plan's path
+each call ``robot.stop()``. The operator's torso and head (from every
 skeleton) are keep-out boxes of the envelope. Clock: seconds since the loop started (wall time).
 """
 
@@ -446,6 +447,7 @@ class LiveLoop:
                     if people:
                         last_person = self.clock()
                         self.envelope.set_person(people[0].to_base(frame.T_base_cam).joints)
+                        reason = self._person_in_the_way(checked)
                 if reason is None and self.clock() - last_person > cf.live.person_timeout_s:
                     reason = f"operator out of view for {cf.live.person_timeout_s:.1f} s"
                 if reason is not None and not self.robot.stop_requested:
@@ -465,6 +467,13 @@ class LiveLoop:
         if not result.ok and not result.stopped:
             self.say(f"the arm stopped: {result.failure}")
         return result
+
+    def _person_in_the_way(self, checked) -> str | None:
+        """The operator (padded) now overlaps the plan's path: conservative, the whole plan counts."""
+        start = checked.start_tcp
+        verdict = self.envelope.check(checked.plan, start, start, self.robot.home_tcp)
+        hits = [r for r in verdict.reasons if "operator" in r]
+        return f"operator in the arm's path ({hits[0]})" if hits else None
 
     def _track_carried(self, checked, scene, state, carried, carried_tcp):
         from ..planning import Grasp
