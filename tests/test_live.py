@@ -69,6 +69,8 @@ def test_losing_the_operator_or_camera_stops_the_arm(tmp_path, lost):
                 raise PerceptionError("USB camera unplugged")
             return camera.read()
 
+        read_watch = read
+
     if lost != "camera":
         loop.pose = Flaky()
     else:

@@ -259,7 +259,8 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
     defaults = EnvelopeConfig()
     kw = {"workspace_min": e.vec("workspace_min", defaults.workspace_min),
           "workspace_max": e.vec("workspace_max", defaults.workspace_max)}
-    for key in ("max_tcp_speed", "max_tcp_acceleration", "start_tolerance", "tool_radius", "person_pad", "torso_depth"):
+    for key in ("max_tcp_speed", "max_tcp_acceleration", "start_tolerance", "tool_radius", "person_pad", "torso_depth",
+                "person_motion_tolerance"):
         kw[key] = e.number(key, getattr(defaults, key))
     e.done()
     try:

@@ -137,6 +137,20 @@ class SimCamera:
         cfg = self.world.config
         return RGBDFrame(rgb, depth, cfg.intrinsics, cfg.T_base_cam, self.clock())
 
+    def read_watch(self):
+        """A 160×120 frame for watching while the arm moves: PyBullet holds the interpreter while it
+        renders, and a full frame (~200 ms) would hold up the simulated arm's control loop."""
+        from ..perception.frame import RGBDFrame
+
+        cell = self.world.cell
+        full = cell.config
+        cell.config = replace(full, image_width=160, image_height=120)
+        try:
+            rgb, depth, _ = cell.render()
+            return RGBDFrame(rgb, depth, cell.config.intrinsics, full.T_base_cam, self.clock())
+        finally:
+            cell.config = full
+
 
 class SimSkeletonPose:
     """The simulated operator's skeleton (camera frame) at the loop's clock, whatever the image."""
@@ -436,7 +450,7 @@ class LiveLoop:
                         reason = "stop word"
                 if reason is None and now - last_frame >= frame_every:
                     try:
-                        frame = self.camera.read()
+                        frame = getattr(self.camera, "read_watch", self.camera.read)()
                         last_frame = self.clock()
                     except NvpHriError as exc:
                         reason = f"camera lost ({exc})"
@@ -471,7 +485,7 @@ class LiveLoop:
     def _person_in_the_way(self, checked) -> str | None:
         """The operator (padded) now overlaps the plan's path: conservative, the whole plan counts."""
         start = checked.start_tcp
-        verdict = self.envelope.check(checked.plan, start, start, self.robot.home_tcp)
+        verdict = self.envelope.check(checked.plan, start, start, self.robot.home_tcp, moving=True)
         hits = [r for r in verdict.reasons if "operator" in r]
         return f"operator in the arm's path ({hits[0]})" if hits else None
 

@@ -86,6 +86,9 @@ class EnvelopeConfig:
     tool_radius: float = 0.05
     person_pad: float = 0.15
     torso_depth: float = 0.50
+    #: While the arm moves, the operator must come this much further into the pad before the arm
+    #: stops: hysteresis, so that a skeleton's joint noise near the edge does not stop it.
+    person_motion_tolerance: float = 0.05
 
     def __post_init__(self) -> None:
         lo = _vec3(self.workspace_min, "envelope.workspace_min")
@@ -102,10 +105,13 @@ class EnvelopeConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= top):
                 raise ConfigError(f"envelope.{name}: expected a number in (0, {top}], got {v!r}")
-        for name in ("start_tolerance", "tool_radius", "person_pad", "torso_depth", "gripper_min_width"):
+        for name in ("start_tolerance", "tool_radius", "person_pad", "torso_depth", "gripper_min_width",
+                     "person_motion_tolerance"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"envelope.{name}: expected a number >= 0, got {v!r}")
+        if self.person_motion_tolerance > self.person_pad:
+            raise ConfigError("envelope.person_motion_tolerance: must not exceed envelope.person_pad")
         if not 0 < self.gripper_max_width <= 0.3 or self.gripper_min_width >= self.gripper_max_width:
             raise ConfigError("envelope.gripper_max_width: expected min < max <= 0.3 m "
                               f"(got {self.gripper_min_width}..{self.gripper_max_width})")
@@ -234,22 +240,28 @@ class Envelope:
 
     def __post_init__(self) -> None:
         self._lock = threading.Lock()
-        self._person: tuple[Box, ...] = ()
+        self._joints: dict | None = None
 
     def set_person(self, joints: dict | None) -> None:
         """Joints of the operator's skeleton in the base frame (None: nobody in view, no boxes)."""
-        boxes = () if joints is None else tuple(person_keep_out(joints, self.config.person_pad,
-                                                                self.config.torso_depth))
         with self._lock:
-            self._person = boxes
+            self._joints = None if joints is None else dict(joints)
+
+    def person_boxes_for(self, moving: bool = False) -> tuple[Box, ...]:
+        with self._lock:
+            joints = self._joints
+        if joints is None:
+            return ()
+        pad = self.config.person_pad - (self.config.person_motion_tolerance if moving else 0.0)
+        return tuple(person_keep_out(joints, pad, self.config.torso_depth))
 
     @property
     def person_boxes(self) -> tuple[Box, ...]:
-        with self._lock:
-            return self._person
+        return self.person_boxes_for(False)
 
-    def check(self, plan: Plan, start_tcp, current_tcp, home_tcp, reach=None) -> EnvelopeVerdict:
-        return check_envelope(plan, start_tcp, current_tcp, self.config, home_tcp, self.person_boxes, reach)
+    def check(self, plan: Plan, start_tcp, current_tcp, home_tcp, reach=None, moving: bool = False) -> EnvelopeVerdict:
+        """``moving``: the plan is already running (the operator's pad shrinks by the motion tolerance)."""
+        return check_envelope(plan, start_tcp, current_tcp, self.config, home_tcp, self.person_boxes_for(moving), reach)
 
     def cap_speed(self, speed: float | None, default: float | None = None) -> float:
         """The speed a robot may command for a requested ``speed`` (m/s): never above the cap."""
