@@ -191,3 +191,22 @@ def test_stop_from_another_thread_while_idle_refuses_the_next_plan(arm):
         assert result.stopped and "moveL" not in arm.names()
         robot.resume()
         assert robot.execute(checked(pick_and_place())).ok
+
+
+def test_ctrl_c_during_a_blocking_execute_halts_the_arm_first(arm, monkeypatch):
+    import nvp_hri.robots.ur as ur
+
+    real_sleep = time.sleep
+
+    def interrupted(s):
+        if arm.moves >= 1:
+            raise KeyboardInterrupt
+        real_sleep(s)
+
+    with make_robot() as robot:
+        monkeypatch.setattr(ur.time, "sleep", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            robot.execute(checked(pick_and_place()))
+        monkeypatch.setattr(ur.time, "sleep", real_sleep)
+        names = arm.names()
+        assert names.count("moveL") == 1 and names[names.index("moveL") + 1:].count("stopL") == 1

@@ -223,6 +223,11 @@ class URRobot(Robot):
         except ExecutionError as exc:
             result.ok = False
             result.failure = str(exc)
+        except BaseException:  # Ctrl-C (or anything) while an async move may be running: halt it first
+            try:
+                self._c.stopL(self.config.stop_deceleration, False)
+            finally:
+                raise
         return result
 
     def _halted(self, cmd: URCommand, result: ExecutionResult, moving: bool) -> None:
