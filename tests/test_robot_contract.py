@@ -61,3 +61,20 @@ def test_contract(robot):
     result = robot.execute(sealed(up, here))
     assert result.ok, result.failure
     assert robot.state().tcp[2] == pytest.approx(here[2] - 0.05, abs=0.003)
+
+
+def test_dry_run_stopped_mid_move_ends_part_way():
+    import io
+    import time
+
+    out = io.StringIO()
+    with build_robot("dry-run", stream=out, realtime=1.0) as robot:
+        here = robot.state().tcp
+        run = robot.start(sealed(Plan((Move((0.5, 0.0, 0.3)),), 0.2), here))
+        time.sleep(0.4)
+        robot.stop()
+        result = run.wait(5)
+        assert result.stopped and not result.ok and result.steps_done == 0
+        tcp = robot.state().tcp
+        assert here[0] < tcp[0] < 0.5 and 0.3 < tcp[2] < here[2]
+    assert "stopL(" in out.getvalue().splitlines()[-1]

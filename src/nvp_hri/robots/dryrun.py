@@ -2,8 +2,9 @@
 exact URScript commands the ``ur`` backend would send for the plan, with their expected timings,
 after the same checks (seal, start state, envelope, IK of every waypoint on the UR5's kinematics).
 
-Its TCP is virtual: it starts at ``home_tcp`` and ends each plan where the plan ends (or where a
-stop left it), so the live loop plans the next command from there.
+Its TCP is virtual: it starts at ``home_tcp`` and ends each plan where the plan ends (or, with
+``realtime`` pacing, part way along the line a stop interrupted), so the live loop plans the next
+command from there.
 """
 
 from __future__ import annotations
@@ -93,6 +94,13 @@ class DryRunRobot(Robot):
                 fh.write(json.dumps({"t": round(self.clock, 4), **cmd.to_dict()}) + "\n")
         self.commands_sent.append(cmd)
 
+    def _stopped(self, cmd: URCommand, result: ExecutionResult) -> None:
+        result.ok, result.stopped = False, True
+        result.stop_requested_wall, result.standstill_wall = self.stop_requested_wall, time.perf_counter()
+        result.failure = f"step {cmd.step}: stopped on request ({cmd.phase})"
+        if self.stream is not None:
+            print(f"t={self.clock:8.3f} s  stopL({self.config.stop_deceleration:.1f})", file=self.stream, flush=True)
+
     def _execute(self, checked: CheckedPlan) -> ExecutionResult:
         result = ExecutionResult(ok=True, steps_done=0, first_command_wall=time.perf_counter())
         if self._stop_event.is_set():
@@ -103,19 +111,23 @@ class DryRunRobot(Robot):
         held = checked.start_held
         for k, cmd in enumerate(commands):
             if self._stop_event.is_set():
-                result.ok, result.stopped = False, True
-                result.stop_requested_wall, result.standstill_wall = self.stop_requested_wall, time.perf_counter()
-                result.failure = f"step {cmd.step}: stopped on request ({cmd.phase})"
-                if self.stream is not None:
-                    print(f"t={self.clock:8.3f} s  stopL({self.config.stop_deceleration:.1f})", file=self.stream)
+                self._stopped(cmd, result)
                 break
             self._emit(cmd)
+            done = 1.0  # fraction of the command carried out
             if self.realtime > 0 and cmd.duration_s > 0:
-                end = time.perf_counter() + cmd.duration_s / self.realtime
+                t0 = time.perf_counter()
+                end = t0 + cmd.duration_s / self.realtime
                 while time.perf_counter() < end and not self._stop_event.is_set():
                     time.sleep(min(0.005, max(0.0, end - time.perf_counter())))
-            self.clock += cmd.duration_s
-            result.duration_s += cmd.duration_s
+                done = min(1.0, (time.perf_counter() - t0) / (end - t0))
+            self.clock += cmd.duration_s * done
+            result.duration_s += cmd.duration_s * done
+            if done < 1.0:  # stopped mid-command: a move ends part way along its line
+                if cmd.kind == "movel":
+                    self.tcp = self.tcp + done * (np.asarray(cmd.tcp, float) - self.tcp)
+                self._stopped(cmd, result)
+                break
             if cmd.kind == "movel":
                 self.tcp = np.asarray(cmd.tcp, float)
                 step = plan.steps[cmd.step]
