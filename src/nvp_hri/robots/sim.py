@@ -6,6 +6,13 @@ joint jumps, and applied. A held object rides rigidly with the TCP. After every 
 simulator's own contact query runs: any contact of the arm, the gripper or the held object with
 something other than the held object is a *protective stop* — execution aborts, as a real UR would.
 Released objects fall and settle under physics. Durations are robot time at the commanded speed.
+
+``realtime`` > 0 paces the sub-steps on the wall clock (1.0: real time, 4.0: four times faster),
+which is how the arm is stopped *mid-motion*: ``stop()`` from another thread (or run the plan with
+``Robot.start``) is seen at the next sub-step, after which the TCP brakes along the same checked
+line at ``stop_deceleration`` (m/s², like ``stopL``) and stands still. Gripper actions take
+``gripper_time_s`` and are also interrupted by a stop. A sub-step that finishes more than
+``stall_timeout_s`` late (wall clock) is a stalled control loop: the arm stops with a RobotFault.
 """
 
 from __future__ import annotations
@@ -15,12 +22,13 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import ExecutionError
+from ..errors import ExecutionError, RobotFault
 from ..planning.base import RobotState
 from ..planning.language import Grasp, Home, Move, Pour, Release
 from ..safety.crosscheck import CheckedPlan, tool_rotation
+from ..safety.envelope import Envelope, EnvelopeConfig
 from ..sim.cell import REST_JOINTS, _quiet_c_stdout
-from .base import ExecutionResult, Robot
+from .base import ExecutionResult, Robot, phase_of
 
 
 class SimRobot(Robot):
@@ -29,8 +37,24 @@ class SimRobot(Robot):
     name = "sim"
 
     def __init__(self, cell, max_speed: float = 0.25, step_m: float = 0.005, step_deg: float = 2.0,
-                 ik_tolerance: float = 0.002, max_joint_jump: float = 0.35):
-        super().__init__()
+                 ik_tolerance: float = 0.002, max_joint_jump: float = 0.35, envelope: Envelope | None = None,
+                 realtime: float = 0.0, stop_deceleration: float = 10.0, wrist_speed_deg: float = 60.0,
+                 gripper_time_s: float = 0.5, stall_timeout_s: float = 1.0):
+        if envelope is None:
+            envelope = Envelope(EnvelopeConfig(gripper_max_width=cell.config.gripper_max_opening))
+        super().__init__(envelope)
+        if not realtime >= 0 or not stop_deceleration > 0:
+            raise ExecutionError("SimRobot: realtime must be >= 0 and stop_deceleration > 0")
+        self.home_tcp = tuple(cell.config.home_tcp)
+        self.realtime = float(realtime)
+        self.stop_deceleration = float(stop_deceleration)
+        self.wrist_speed_deg = float(wrist_speed_deg)
+        self.wrist_deceleration_deg = 600.0  # deg/s², about 10 rad/s² on the wrist
+        self.gripper_time_s = float(gripper_time_s)
+        self.stall_timeout_s = float(stall_timeout_s)
+        self.phase: str | None = None  # what the arm is doing now (approach, grasp, ...); None when idle
+        self.control_steps = 0  # sub-steps applied so far (IK + contact check each)
+        self._reach_cache: tuple | None = None  # (plan + joints, checked with a scene) of the last pass
         self.cell = cell
         self.p = cell.p
         self.max_speed = max_speed
@@ -44,7 +68,6 @@ class SimRobot(Robot):
         self.held_index: int | None = None
         self._T_tcp_obj: np.ndarray | None = None
         self._mouth_local: np.ndarray | None = None
-        self._stop = False
         self.home_joints: np.ndarray | None = None
 
     # -- lifecycle ------------------------------------------------------------------------------
@@ -61,13 +84,6 @@ class SimRobot(Robot):
 
     def state(self) -> RobotState:
         return RobotState(tuple(float(v) for v in self.tcp_position()), self.yaw, self.held_index)
-
-    def stop(self) -> None:
-        """Halt now and refuse further motion until :meth:`resume` (a stop heard while planning counts)."""
-        self._stop = True
-
-    def resume(self) -> None:
-        self._stop = False
 
     def self_filter_boxes(self, pad: float = 0.02) -> list[tuple[np.ndarray, np.ndarray]]:
         """Axis-aligned boxes (base frame, metres) around every link of the arm and gripper at the
@@ -134,6 +150,10 @@ class SimRobot(Robot):
         With a ``scene``, each tilted pose's wrist links (the arm's own model) must also stay
         ``clearance`` away from every Γ box (untilted, the cross-check's tool box covers them)."""
         saved = self._joints()
+        key = (plan.to_json(), tuple(np.round(saved, 6)), round(self.yaw, 6), round(self.tilt, 6))
+        cached = self._reach_cache
+        if cached is not None and cached[0] == key and (cached[1] or scene is None):
+            return []  # this plan passed from these joints already (with the scene if asked now)
         yaw, tilt = self.yaw, self.tilt
         refused: list[tuple[int, str]] = []
         q_prev = saved
@@ -151,6 +171,7 @@ class SimRobot(Robot):
                     samples = [(pos, yaw, a) for a in angles]
                 else:
                     continue
+                q_step_start = q_prev
                 for p_s, y_s, t_s in samples:
                     q = self._ik(np.asarray(p_s), y_s, t_s)
                     if q is None:
@@ -168,10 +189,15 @@ class SimRobot(Robot):
                         break
                     q_prev = q
                 else:
+                    if isinstance(step, Pour):  # the pour tilts back the same way: the next motion starts untilted
+                        q_prev = q_step_start
+                        self._set_joints(q_step_start)
                     continue
                 break  # the rest of the plan starts from an unreachable pose: stop at the first refusal
         finally:
             self._set_joints(saved)
+        if not refused:
+            self._reach_cache = (key, scene is not None)
         return refused
 
     def _wrist_touches(self, scene, clearance: float, carried) -> str | None:
@@ -185,11 +211,14 @@ class SimRobot(Robot):
 
     # -- execution --------------------------------------------------------------------------------
     def _execute(self, checked: CheckedPlan) -> ExecutionResult:
-        if self._stop:
-            return ExecutionResult(ok=False, steps_done=0, failure="stopped: say or press resume first")
+        if self._stop_event.is_set():
+            return ExecutionResult(ok=False, steps_done=0, failure="stopped: say or press resume first", stopped=True)
         result = ExecutionResult(ok=True, steps_done=0, first_command_wall=time.perf_counter())
         try:
             for i, step in enumerate(checked.plan.steps):
+                if self._stop_event.is_set():
+                    self._halt(i, result)
+                self.phase = phase_of(checked.plan, i)
                 if isinstance(step, Move):
                     self._move(i, np.asarray(step.position), step.yaw_deg, step.tilt_deg, step.speed, result)
                 elif isinstance(step, Home):
@@ -204,7 +233,29 @@ class SimRobot(Robot):
         except ExecutionError as exc:
             result.ok = False
             result.failure = str(exc)
+        finally:
+            self.phase = None
         return result
+
+    def _halt(self, i: int, result: ExecutionResult) -> None:
+        """The arm is at rest now: record it and end the plan here."""
+        result.stopped = True
+        result.stop_requested_wall = self.stop_requested_wall
+        result.standstill_wall = time.perf_counter()
+        raise ExecutionError(f"step {i}: stopped on request")
+
+    def _pace(self, due: float, i: int) -> float:
+        """Wait until wall time ``due`` (realtime mode) and return the next sub-step's reference.
+        A sub-step that took longer than ``stall_timeout_s`` since the previous one is a stalled
+        control loop; one merely late is not made up for by rushing the next ones."""
+        now = time.perf_counter()
+        if now - self._last_step_wall > self.stall_timeout_s:
+            raise RobotFault(f"step {i}: control loop stalled ({(now - self._last_step_wall) * 1000:.0f} ms "
+                             "between control steps); the arm was stopped and nothing is retried")
+        if now < due:
+            time.sleep(due - now)
+        self._last_step_wall = time.perf_counter()
+        return max(due, self._last_step_wall)
 
     def _move(self, i: int, goal: np.ndarray, yaw: float, tilt: float, speed: float | None,
               result: ExecutionResult) -> None:
@@ -213,11 +264,33 @@ class SimRobot(Robot):
         dist = float(np.linalg.norm(goal - start))
         n = max(1, int(np.ceil(dist / self.step_m)),
                 int(np.ceil(max(abs(yaw - yaw0), abs(tilt - tilt0)) / self.step_deg)))
-        v = min(speed or self.max_speed, self.max_speed)
+        v = min(self.envelope.cap_speed(speed, self.max_speed), self.max_speed)
+        rot_time = max(abs(yaw - yaw0), abs(tilt - tilt0)) / self.wrist_speed_deg
+        step_time = max(dist / v, rot_time) / n  # robot seconds per sub-step at cruise
         q_prev = self._joints()
+        due = self._last_step_wall = time.perf_counter()
+        braking: int | None = None  # sub-steps left to brake once a stop is seen
         for s in np.linspace(0.0, 1.0, n + 1)[1:]:
-            if self._stop:
-                raise ExecutionError(f"step {i}: stopped on request")
+            scale = self.realtime  # read every sub-step: the pace may change mid-motion
+            if self._stop_event.is_set():
+                if braking is None:
+                    # Braking from cruise at a constant deceleration along the same line: v/a seconds
+                    # over v²/2a metres (for a turn, the wrist's speed over the same time).
+                    t_brake = (v / self.stop_deceleration if dist / v >= rot_time
+                               else self.wrist_speed_deg / self.wrist_deceleration_deg)
+                    braking = int(np.ceil(0.5 * t_brake / step_time)) if step_time > 0 else 0
+                    brake_dt = t_brake / max(braking, 1)
+                    seen_at = self.tcp_position()
+                    result.events.append({"type": "stop", "step": i, "phase": self.phase,
+                                          "speed": round(v if dist / v >= rot_time else 0.0, 4),
+                                          "braking_m": 0.0})
+                if braking <= 0:
+                    result.events[-1]["braking_m"] = round(float(np.linalg.norm(self.tcp_position() - seen_at)), 5)
+                    self._halt(i, result)
+                braking -= 1
+                due += brake_dt / scale if scale > 0 else 0.0
+            else:
+                due += step_time / scale if scale > 0 else 0.0
             pos = start + s * (goal - start)
             y, t = yaw0 + s * (yaw - yaw0), tilt0 + s * (tilt - tilt0)
             q = self._ik(pos, y, t)
@@ -233,8 +306,25 @@ class SimRobot(Robot):
             self.yaw, self.tilt = y, t
             self._carry()
             self._check_contacts(i, result)
-        rot_time = max(abs(yaw - yaw0), abs(tilt - tilt0)) / 60.0  # wrist turns at 60 deg/s
+            self.control_steps += 1
+            if scale > 0:
+                due = self._pace(due, i)
+        if braking is not None:  # the segment ended while braking: at rest at its end
+            result.events[-1]["braking_m"] = round(float(np.linalg.norm(self.tcp_position() - seen_at)), 5)
+            self._halt(i, result)
         result.duration_s += max(dist / v, rot_time)
+
+    def _gripper_wait(self, i: int, result: ExecutionResult) -> None:
+        """The fingers' travel time in realtime mode, interrupted by a stop (they halt where they are)."""
+        if self.realtime <= 0:
+            if self._stop_event.is_set():
+                self._halt(i, result)
+            return
+        end = time.perf_counter() + self.gripper_time_s / self.realtime
+        while time.perf_counter() < end:
+            if self._stop_event.is_set():
+                self._halt(i, result)
+            time.sleep(min(0.005, max(0.0, end - time.perf_counter())))
 
     def _carry(self) -> None:
         if self.held_body is None:
@@ -287,6 +377,7 @@ class SimRobot(Robot):
                                   "reason": f"opening {step.width:.3f} m < object width {width:.3f} m"})
             raise ExecutionError(f"step {i}: the {o.name} ({width * 100:.1f} cm) does not fit an opening of "
                                  f"{step.width * 100:.1f} cm")
+        self._gripper_wait(i, result)
         self._set_fingers(width)
         pos, orn = self.p.getBasePositionAndOrientation(o.body)
         T_obj = np.eye(4)
@@ -319,16 +410,26 @@ class SimRobot(Robot):
         return float(proj.max() - proj.min())
 
     def _release(self, i: int, result: ExecutionResult) -> None:
+        self._gripper_wait(i, result)
         body = self.held_body
         self.held_body, self.held_index, self._T_tcp_obj = None, None, None
         self._set_fingers(self.cell.config.gripper_max_opening)
-        self.cell.settle(0.8)
+        # The released object settles under physics while the arm waits; a stop meanwhile finds the
+        # arm already at rest (the world still finishes settling before the plan ends).
+        standstill, opened = None, time.perf_counter()
+        for _ in range(8):
+            self.cell.settle(0.1)
+            if standstill is None and self._stop_event.is_set():
+                standstill = max(opened, self.stop_requested_wall or opened)  # it was still already
         event = {"type": "release", "step": i, "body": body}
         if body is not None:
             lo, hi = self.cell.aabb(body)
             event["rest_aabb"] = [np.round(lo, 4).tolist(), np.round(hi, 4).tolist()]
         result.events.append(event)
         result.duration_s += 0.8
+        if standstill is not None:
+            result.stopped, result.stop_requested_wall, result.standstill_wall = True, self.stop_requested_wall, standstill
+            raise ExecutionError(f"step {i}: stopped on request")
 
     def _pour(self, i: int, step: Pour, result: ExecutionResult) -> None:
         if self.held_body is None:
