@@ -10,6 +10,7 @@ intends and to score the run; no stage of the chain sees it.
 
 from __future__ import annotations
 
+import queue
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -30,6 +31,7 @@ from ..safety.crosscheck import CrossCheckConfig
 from ..scene import Scene, SceneObject
 from ..sim.cell import CellConfig, SimCell
 from ..sim.operator import OperatorConfig, SimulatedOperator
+from .events import EventBus, sequence_state
 from .scenarios import Scenario
 
 CAMERA_FPS = 30.0
@@ -42,6 +44,9 @@ class DemoConfig:
     segmenter: str = "geometric"
     planner: str = "grammar"
     max_attempts: int = 4
+    #: Pace the operator and the arm to the wall clock (1 = real time, 0 = as fast as the CPU goes),
+    #: so a person can follow a run in the operator view and press its buttons in time.
+    realtime: float = 0.0
 
 
 @dataclass
@@ -79,14 +84,29 @@ def _ms(seconds: float) -> float:
 
 
 class DemoSession:
-    """Runs scenarios in a fresh simulated cell per run (the seed fixes layout, noise and operator)."""
+    """Runs scenarios in a fresh simulated cell per run (the seed fixes layout, noise and operator).
 
-    def __init__(self, config: DemoConfig | None = None, out_dir: str | Path | None = None):
+    ``observers`` get every :class:`~nvp_hri.app.events.Event` of a run (records, operator view,
+    3D log, speech); :meth:`command` injects a word as if it were heard (the view's buttons).
+    """
+
+    def __init__(self, config: DemoConfig | None = None, out_dir: str | Path | None = None, observers=()):
         self.config = config or DemoConfig()
+        self.events = EventBus(observers)
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._robot: SimRobot | None = None
+        self._clock = 0.0
         self.out_dir = Path(out_dir) if out_dir else None
         self.segmenter = build_segmenter(self.config.segmenter)
         self.check = CrossCheckConfig(home_tcp=self.config.cell.home_tcp)
         self.planner = build_planner(self.config.planner, check=self.check)
+
+    def command(self, word: str) -> None:
+        """Hear ``word`` ("confirm", "cancel", "stop", ...) now; safe from another thread. A stop
+        halts the arm at once, mid-motion included."""
+        if word == "stop" and self._robot is not None:
+            self._robot.stop()
+        self._inbox.put(word)
 
     # -- helpers ----------------------------------------------------------------------------------
     def _roles(self, scenario: Scenario, cell: SimCell, rng: np.random.Generator) -> dict:
@@ -126,6 +146,7 @@ class DemoSession:
             idx = max((o.index for o in scene.objects), default=-1) + 1
             carried = SceneObject(idx, carried.centroid, carried.size, True, carried.center)
             scene = Scene(scene.objects + (carried,), scene.gripper_max_opening, scene.table_height)
+        self.events.emit("scene", t, {"frame": frame, "scene": scene}, gamma=[o.to_dict() for o in scene.objects])
         rec.latency_ms.setdefault("segmentation", []).append(_ms(t1 - t0))
         rec.latency_ms.setdefault("scene", []).append(_ms(t2 - t1))
         if not rec.perception:
@@ -153,26 +174,34 @@ class DemoSession:
         with SimCell(cfg.cell, seed) as cell:
             rng = np.random.default_rng([seed, sum(map(ord, scenario.name))])
             operator = SimulatedOperator(cfg.cell.T_base_cam, rng, cfg.operator)
-            robot = SimRobot(cell)
+            robot = SimRobot(cell, realtime=cfg.realtime)
             robot.connect()
+            self._robot = robot
+            while not self._inbox.empty():  # words pressed between runs do not carry over
+                self._inbox.get_nowait()
+            self.events.emit("run_start", 0.0, scenario=scenario.name, seed=seed)
             try:
                 roles = self._roles(scenario, cell, rng)
                 self._run_segments(scenario, cell, robot, operator, roles, rec)
             except NvpHriError as exc:
                 rec.failure = rec.failure or f"{type(exc).__name__}: {exc}"
             finally:
+                self._robot = None
                 robot.disconnect()
             if rec.failure is None:
                 self._judge(scenario, cell, robot, roles, rec)
         for key, values in list(rec.latency_ms.items()):
             if isinstance(values, list):
                 rec.latency_ms[key] = float(np.median(values)) if values else None
+        self.events.emit("run_end", self._clock, success=rec.success, failure=rec.failure,
+                         interaction_s=round(rec.interaction_s, 3), target_correct=rec.target_correct,
+                         targets=rec.targets, corrections=rec.corrections, latency_ms=rec.latency_ms)
         return rec
 
     def _run_segments(self, scenario, cell, robot, operator, roles, rec: RunRecord) -> None:
         carried: SceneObject | None = None  # what the gripper holds, where it is now (base frame)
         carried_tcp = None
-        clock = 0.0
+        clock = self._clock = 0.0
         self._events: list = []
         for seg_i, cues in enumerate(scenario.segments):
             scene, frame, masks = self._perceive(cell, robot, carried, rec, clock)
@@ -200,17 +229,23 @@ class DemoSession:
                                          lambda plan, scene=scene: robot.check_reachable(plan, scene))
             except PlanRejected as exc:
                 rec.attempts.append([_attempt_summary(a) for a in exc.attempts])
+                self.events.emit("plan", clock + duration, attempts=rec.attempts[-1], ok=False, plan=None)
                 raise
             rec.attempts.append([_attempt_summary(a) for a in outcome.attempts])
+            self.events.emit("plan", clock + duration, {"verdict": outcome.checked.verdict, "scene": scene},
+                             attempts=rec.attempts[-1], ok=True, plan=outcome.checked.plan.to_dict())
+            self.events.emit("execution_start", clock + duration, steps=len(outcome.checked.plan.steps))
             rec.latency_ms.setdefault("plan_check_reach", []).append(_ms(time.perf_counter() - t0))
             result = robot.execute(outcome.checked)
             rec.latency_ms.setdefault("finish_to_first_command", []).append(
                 _ms(result.first_command_wall - t_finish))
             rec.executions.append(result.to_dict())
+            self.events.emit("execution", clock + duration + result.duration_s, result=rec.executions[-1])
             self._save_image(frame, scene, skeleton, intent, outcome.checked.verdict, seg_i, rec)
             self._events.extend(result.events)
             rec.interaction_s += duration
             clock += duration + result.duration_s
+            self._clock = clock
             if not result.ok:
                 raise NvpHriError(f"segment {seg_i}: execution failed: {result.failure}")
             plan = outcome.checked.plan
@@ -256,9 +291,44 @@ class DemoSession:
         slots, last_skel, target_times = [], None, []
         duration = max(c.at + (c.dur if c.say else 0.0) for c in cues) + 0.2
         frame_i = 0
+        shown_before = None
+        wall0 = time.perf_counter()
+
+        def hear(utt: Utterance, said: float, source: str):
+            """Feed one utterance said at ``said`` (s from the sequence start); the intent if it finished."""
+            nonlocal approved
+            approved_before = [s.approved_at for s in fuser.current().steps]
+            t0 = time.perf_counter()
+            updates = fuser.feed_utterance(utt)
+            rec.latency_ms.setdefault("parse_fuse", []).append(_ms(time.perf_counter() - t0))
+            rec.prompts.extend(e.prompt for e in updates if e.prompt)
+            self.events.emit("utterance", utt.t_end, text=utt.text, t_start=utt.t_start, t_end=utt.t_end,
+                             source=source, state=updates[-1].state if updates else None,
+                             prompt=next((e.prompt for e in reversed(updates) if e.prompt), None))
+            if any(e.stop for e in updates):
+                robot.stop()  # always heard, wins over everything; a new finished command resumes
+                rec.stops += 1
+                self.events.emit("stop", utt.t_end)
+            if any(e.kind == "approval" for e in parse_utterance(utt)):
+                # An approval heard now may have been said while pointing at the previous object.
+                approved = approved or not point_log or point_log[-1][0] <= said
+                slots.append(next((r for pt, r in reversed(point_log) if pt <= said), None))
+            for k, s in enumerate(fuser.current().steps):
+                if s.approved_at is not None and (k >= len(approved_before) or approved_before[k] is None):
+                    self.events.emit("approval", utt.t_end, action=s.action, target=s.target)
+            return next((e.intent for e in updates if e.intent is not None), None)
+
+        def finished(done):
+            robot.resume()
+            rec.latency_ms.setdefault("target_per_frame", []).extend(_ms(x) for x in target_times)
+            self.events.emit("intent", clock + t, {"intent_obj": done}, intent=done.to_dict())
+            return done, slots, last_skel, time.perf_counter(), duration + delay
+
         while frame_i / CAMERA_FPS <= duration + delay:
             t = frame_i / CAMERA_FPS
             frame_i += 1
+            if self.config.realtime > 0:
+                time.sleep(max(0.0, wall0 + t / self.config.realtime - time.perf_counter()))
             for k, c in enumerate(cues):
                 if c.point is not None and k not in fired and c.at + delay <= t:
                     fired.add(k)
@@ -288,33 +358,33 @@ class DemoSession:
                     point_since, prev_point, new_gesture = t, None, True
                     next_check = t + ocfg.reach_time_s + ocfg.reaction_s
             skel = operator.skeleton(clock + t, aim, new_gesture=new_gesture)
+            skel_base = skel.to_base(cell.config.T_base_cam) if aim is not None or self.events else None
             if aim is not None:
                 t0 = time.perf_counter()
-                tracker.update(skel.to_base(cell.config.T_base_cam))
+                tracker.update(skel_base)
                 target_times.append(time.perf_counter() - t0)
                 last_skel = skel
+            if self.events:
+                action = awaited_action()
+                shown = tracker.target_at(clock + t, action, taken()) if action and aim is not None else None
+                if shown != shown_before:
+                    self.events.emit("target", clock + t, target=shown, previous=shown_before, action=action)
+                    shown_before = shown
+                self.events.emit("frame", clock + t, {"skeleton": skel_base}, target=shown, action=action,
+                                 state=sequence_state(fuser.current(), shown))
+            while not self._inbox.empty():  # a word from the operator view's buttons
+                word = self._inbox.get_nowait()
+                done = hear(Utterance(word, clock + t, clock + t + 0.3), t, "button")
+                if done is not None:
+                    return finished(done)
             for k, c in enumerate(cues):
                 if not c.say or k in fired or c.at + delay + c.dur > t:
                     continue
                 fired.add(k)
                 utt = Utterance(c.say, clock + c.at + delay, clock + c.at + delay + c.dur)
-                t0 = time.perf_counter()
-                updates = fuser.feed_utterance(utt)
-                rec.latency_ms.setdefault("parse_fuse", []).append(_ms(time.perf_counter() - t0))
-                rec.prompts.extend(e.prompt for e in updates if e.prompt)
-                if any(e.stop for e in updates):
-                    robot.stop()  # always heard, wins over everything; a new finished command resumes
-                    rec.stops += 1
-                if any(e.kind == "approval" for e in parse_utterance(utt)):
-                    said = c.at + delay
-                    # An approval heard now may have been said while pointing at the previous object.
-                    approved = approved or not point_log or point_log[-1][0] <= said
-                    slots.append(next((r for pt, r in reversed(point_log) if pt <= said), None))
-                done = next((e.intent for e in updates if e.intent is not None), None)
+                done = hear(utt, c.at + delay, "speech")
                 if done is not None:
-                    robot.resume()
-                    rec.latency_ms.setdefault("target_per_frame", []).extend(_ms(x) for x in target_times)
-                    return done, slots, last_skel, time.perf_counter(), duration + delay
+                    return finished(done)
         rec.prompts.extend(fuser.current().missing)
         return None, slots, last_skel, None, duration + delay
 

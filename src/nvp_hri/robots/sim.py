@@ -29,8 +29,10 @@ class SimRobot(Robot):
     name = "sim"
 
     def __init__(self, cell, max_speed: float = 0.25, step_m: float = 0.005, step_deg: float = 2.0,
-                 ik_tolerance: float = 0.002, max_joint_jump: float = 0.35):
+                 ik_tolerance: float = 0.002, max_joint_jump: float = 0.35, realtime: float = 0.0):
+        """``realtime``: pace motions to the wall clock (1 = real speed; 0 = as fast as IK runs)."""
         super().__init__()
+        self.realtime = realtime
         self.cell = cell
         self.p = cell.p
         self.max_speed = max_speed
@@ -215,7 +217,10 @@ class SimRobot(Robot):
                 int(np.ceil(max(abs(yaw - yaw0), abs(tilt - tilt0)) / self.step_deg)))
         v = min(speed or self.max_speed, self.max_speed)
         q_prev = self._joints()
+        sub_s = max(dist / v, max(abs(yaw - yaw0), abs(tilt - tilt0)) / 60.0) / n
         for s in np.linspace(0.0, 1.0, n + 1)[1:]:
+            if self.realtime > 0:
+                time.sleep(sub_s / self.realtime)
             if self._stop:
                 raise ExecutionError(f"step {i}: stopped on request")
             pos = start + s * (goal - start)

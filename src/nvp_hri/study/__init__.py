@@ -1,0 +1,1 @@
+"""Interaction records and the paper's user-study statistics (``nvp-hri study``)."""

@@ -1,0 +1,204 @@
+"""Interaction records and the study statistics."""
+
+import json
+from datetime import UTC, datetime, timedelta
+
+import numpy as np
+import pytest
+
+from nvp_hri.app.events import Event
+from nvp_hri.cli import main
+from nvp_hri.errors import ConfigError, InputFileError
+from nvp_hri.study.records import InteractionRecorder, Participant, prune_records, read_lines, read_sessions
+
+pd = pytest.importorskip("pandas")
+sm = pytest.importorskip("statsmodels.api")
+
+
+def test_statsmodels_anova_matches_the_nist_certified_longley_results():
+    # NIST Statistical Reference Datasets, "Longley" (linear regression, higher difficulty),
+    # certified ANOVA table: regression SS 184172401.944494 (df 6), residual SS 836424.055505915
+    # (df 9), F 330.285339234588, R² 0.995479004577296, B0 -3482258.63459582.
+    # https://www.itl.nist.gov/div898/strd/lls/data/Longley.shtml — the data set statsmodels ships.
+    data = sm.datasets.longley.load_pandas()
+    fit = sm.OLS(data.endog, sm.add_constant(data.exog)).fit()
+    assert (fit.df_model, fit.df_resid) == (6, 9)
+    assert fit.ess == pytest.approx(184172401.944494, rel=1e-9)
+    assert fit.ssr == pytest.approx(836424.055505915, rel=1e-9)
+    assert fit.fvalue == pytest.approx(330.285339234588, rel=1e-9)
+    assert fit.rsquared == pytest.approx(0.995479004577296, rel=1e-12)
+    assert fit.params.iloc[0] == pytest.approx(-3482258.63459582, rel=1e-8)
+
+
+def _design(age_effect, seed=0, n=24):
+    """Participant means in the paper's design: 3 age groups × 4 method orders, n participants."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in range(n):
+        g = "YMO"[i % 3]
+        order = (i // 3) % 4 + 1
+        rows.append({"participant": f"P{i}", "age_group": g, "method_order": order, "method": "NVP-HRI",
+                     "scenario": "S1", "duration_s": 2.0 + age_effect["YMO".index(g)] + rng.normal(0, 0.2)})
+    return pd.DataFrame(rows)
+
+
+def test_two_way_anova_is_the_type_ii_model_comparison_and_tukey_agrees_with_scipy():
+    from scipy import stats
+
+    from nvp_hri.study.analysis import tukey_age, two_way_anova
+
+    d = _design([0.0, 0.1, 0.6])
+    res = two_way_anova(d, "duration_s")
+    # By hand: SS(age | order) = RSS(order only) - RSS(age + order), F = (SS / 2) / (RSS / 18).
+    y = d["duration_s"].to_numpy()
+    dummies = lambda col: pd.get_dummies(d[col].astype(str), drop_first=True).to_numpy(float)  # noqa: E731
+    one = np.ones((len(d), 1))
+
+    def rss(*blocks):
+        X = np.hstack([one, *blocks])
+        beta, *_ = np.linalg.lstsq(X, y, rcond=None)
+        return float(np.sum((y - X @ beta) ** 2))
+
+    full = rss(dummies("age_group"), dummies("method_order"))
+    for factor, other, k in (("age_group", "method_order", 2), ("method_order", "age_group", 3)):
+        F = ((rss(dummies(other)) - full) / k) / (full / 18)
+        assert res[factor][:3] == (pytest.approx(F, rel=1e-9), k, 18)
+        assert res[factor][3] == pytest.approx(stats.f.sf(F, k, 18), rel=1e-9)
+    assert res["age_group"][3] < 0.001 and res["method_order"][3] > 0.05
+
+    post = tukey_age(d, "duration_s")
+    groups = {g: d[d["age_group"] == g]["duration_s"].to_numpy() for g in ("M", "O", "Y")}
+    ref = stats.tukey_hsd(groups["M"], groups["O"], groups["Y"])
+    assert list(post) == ["M vs O", "M vs Y", "O vs Y"]
+    for (a, b), (i, j) in zip([("M", "O"), ("M", "Y"), ("O", "Y")], [(0, 1), (0, 2), (1, 2)]):
+        assert post[f"{a} vs {b}"][0] == pytest.approx(ref.pvalue[i, j], abs=2e-3)
+    assert post["M vs O"][1] and post["O vs Y"][1] and not post["M vs Y"][1]
+
+
+def _write_session(rec, scenario, duration, correct, t0=0.0):
+    rec(Event("run_start", 0.0, {"scenario": scenario, "seed": 0}))
+    rec(Event("frame", 0.1, {"target": 3}, {"skeleton": object()}))  # per-frame: never written
+    rec(Event("utterance", 0.5, {"text": "pick this", "t_start": t0, "t_end": 0.5}))
+    rec(Event("intent", duration, {"intent": {"steps": []}}))
+    rec(Event("run_end", duration + 1, {"success": correct, "interaction_s": duration, "target_correct": correct,
+                                        "latency_ms": {"segmentation": 20.0}}))
+
+
+def test_records_hold_what_happened_and_nothing_else_unless_asked(tmp_path):
+    from nvp_hri.perception.frame import RGBDFrame
+    from nvp_hri.sim.cell import CellConfig
+
+    path = tmp_path / "r.jsonl"
+    rec = InteractionRecorder(path, Participant("P7", "O", method_order=2))
+    cfg = CellConfig()
+    frame = RGBDFrame(np.zeros((cfg.intrinsics.height, cfg.intrinsics.width, 3), np.uint8),
+                      np.ones((cfg.intrinsics.height, cfg.intrinsics.width), np.float32), cfg.intrinsics, cfg.T_base_cam)
+    rec(Event("scene", 0.0, {"gamma": []}, {"frame": frame}))
+    _write_session(rec, "S2", 3.5, True)
+    lines = read_lines(path)
+    assert [d["kind"] for d in lines] == ["scene", "run_start", "utterance", "intent", "run_end"]
+    assert not (tmp_path / "r_media").exists() and all("image" not in d for d in lines)
+    start = next(d for d in lines if d["kind"] == "run_start")
+    assert start["participant"] == {"id": "P7", "age_group": "O", "method": "NVP-HRI", "method_order": 2}
+    sessions, notes = read_sessions([path])
+    assert len(sessions) == 1 and sessions[0].duration_s == 3.5 and sessions[0].correct is True
+    assert len(notes) == 1 and "run_start" in notes[0]  # the scene line before run_start is its own session
+
+    with_images = InteractionRecorder(tmp_path / "m.jsonl", media=("images",))
+    with_images(Event("run_start", 0.0, {}))
+    with_images(Event("scene", 0.0, {"gamma": []}, {"frame": frame}))
+    scene_line = read_lines(tmp_path / "m.jsonl")[1]
+    assert (tmp_path / "m_media" / scene_line["image"]).is_file()
+
+    with pytest.raises(ConfigError, match="does not exist"):
+        InteractionRecorder(tmp_path / "nowhere" / "r.jsonl")
+    with pytest.raises(ConfigError, match="age_group"):
+        Participant("P1", "old")
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text(path.read_text() + "{not json\n")
+    with pytest.raises(InputFileError, match=r"bad.jsonl:\d+: not a JSON line"):
+        read_lines(bad)
+
+
+def test_prune_drops_only_old_sessions_and_only_when_asked(tmp_path):
+    path = tmp_path / "r.jsonl"
+    rec = InteractionRecorder(path, Participant("P1", "Y", method_order=1))
+    for _ in range(3):
+        _write_session(rec, "S1", 2.0, True)
+    lines = read_lines(path)
+    first = lines[0]["session"]
+    old = (datetime.now(UTC) - timedelta(days=40)).isoformat(timespec="seconds")
+    path.write_text("".join(json.dumps({**d, "wall": old} if d["session"] == first and d["kind"] == "run_start"
+                                       else d) + "\n" for d in lines))
+    assert prune_records(path, 30) == 1
+    left = read_lines(path)
+    assert first not in {d["session"] for d in left} and len({d["session"] for d in left}) == 2
+    assert prune_records(path, 30) == 0
+    assert main(["study", "prune", str(path), "--older-than-days", "0"]) == 0
+    assert read_lines(path) == []
+
+
+def test_analyze_gives_the_papers_tables_and_plots(tmp_path, capsys):
+    path = tmp_path / "study.jsonl"
+    rng = np.random.default_rng(1)
+    for i in range(24):
+        g, order = "YMO"[i % 3], (i // 3) % 4 + 1
+        rec = InteractionRecorder(path, Participant(f"P{i:02d}", g, method_order=order))
+        for scenario, base in (("S1", 2.2), ("S2", 4.0)):
+            for _ in range(2):
+                _write_session(rec, scenario, base + (0.8 if g == "O" else 0.0) + rng.normal(0, 0.15),
+                               bool(rng.random() < 0.9))
+    out = tmp_path / "report"
+    assert main(["study", "analyze", str(path), "--out", str(out)]) == 0
+    md = (out / "report.md").read_text()
+    assert "F(2, 18)" in md and "F(3, 18)" in md and "M vs O P_adj" in md
+    for name in ("duration.csv", "duration_anova.csv", "accuracy.csv", "accuracy_anova.csv", "trials.csv"):
+        assert (out / name).is_file()
+    anova = pd.read_csv(out / "duration_anova.csv")
+    assert list(anova["Scenario"]) == ["S1", "S2"]
+    age_p = anova.iloc[:, 3].astype(str)
+    assert all(p in ("0.000*",) or float(p) < 0.05 for p in age_p)  # O is slower: detected
+    assert list(anova["reject.1"]) == [False, False]  # M vs Y: same profile, no difference
+    desc = pd.read_csv(out / "duration.csv")
+    assert desc.columns[1:].tolist() == ["Y S1", "Y S2", "M S1", "M S2", "O S1", "O S2"]
+    for png in ("duration.png", "accuracy.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "Two-way ANOVA" in capsys.readouterr().out
+
+    assert main(["study", "analyze", str(tmp_path / "missing.jsonl")]) == 2
+
+
+def test_too_few_participants_are_reported_not_computed(tmp_path):
+    from nvp_hri.study.analysis import analyze
+
+    path = tmp_path / "r.jsonl"
+    for i in range(3):
+        _write_session(InteractionRecorder(path, Participant(f"P{i}", "YMO"[i], method_order=1)), "S1", 2.0 + i, True)
+    sessions, _ = read_sessions([path])
+    tests = analyze(sessions)["tests"]
+    dur = next(t for t in tests if t.measure == "duration_s")
+    assert dur.age_F is None and "Tukey" in dur.note
+
+
+def test_simulated_participants_run_through_the_session_into_records(tmp_path):
+    path = tmp_path / "sim.jsonl"
+    assert main(["study", "simulate", "--participants", "3", "--scenario", "S1", "--record", str(path)]) == 0
+    sessions, notes = read_sessions([path])
+    assert not notes and len(sessions) == 3
+    assert [s.age_group for s in sessions] == ["Y", "M", "O"]
+    assert all(s.scenario == "S1" and s.duration_s > 1.0 and s.correct is not None for s in sessions)
+    lines = read_lines(path)
+    kinds = {d["kind"] for d in lines}
+    assert {"run_start", "scene", "target", "utterance", "approval", "intent", "plan", "execution", "run_end"} <= kinds
+    utt = [d for d in lines if d["kind"] == "utterance"]
+    assert all(0 <= d["t_start"] <= d["t_end"] for d in utt)
+    # Slower speakers: every utterance of the older participant lasts longer than the younger one's.
+    by_session = {}
+    for d in utt:
+        by_session.setdefault(d["session"], []).append(d["t_end"] - d["t_start"])
+    first, _, last = by_session.values()
+    assert sum(last) > sum(first)
+    end = [d for d in lines if d["kind"] == "run_end"]
+    assert all({"segmentation", "plan_check_reach", "finish_to_first_command"} <= set(d["latency_ms"]) for d in end)
+    plan = next(d for d in lines if d["kind"] == "plan")
+    assert plan["ok"] and plan["attempts"][-1]["ok"]
