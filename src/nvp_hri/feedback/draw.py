@@ -22,9 +22,11 @@ RAY = (255, 40, 200)
 PATH = (0, 230, 255)
 
 
-def draw_interaction(frame, scene, skeleton=None, intent=None, verdict=None) -> Image.Image:
-    """RGB frame + scene masks/indices + skeleton ray (camera-frame skeleton) + intent targets +
-    the planned TCP path of a cross-check ``verdict`` (cyan, waypoints as dots, collisions red)."""
+def draw_interaction(frame, scene, skeleton=None, intent=None, verdict=None, highlight: int | None = None,
+                     highlight_label: str = "say confirm") -> Image.Image:
+    """RGB frame + scene masks/indices + skeleton ray (a camera- or base-frame skeleton) + intent
+    targets + the planned TCP path of a cross-check ``verdict`` (cyan, waypoints as dots,
+    collisions red) + the currently ``highlight``-ed object (a thick yellow-on-black frame)."""
     img = frame.rgb.copy()
     for o in scene.objects:
         if o.mask is None:
@@ -57,9 +59,28 @@ def draw_interaction(frame, scene, skeleton=None, intent=None, verdict=None) -> 
             draw.rectangle(box, outline=TARGET, width=4)
             draw.text((box[0], box[1] - 14), f"{step.action} #{o.index}", fill=TARGET, stroke_width=2,
                       stroke_fill=(0, 0, 0))
+    if highlight is not None and highlight in scene:
+        o = scene.get(highlight)
+        if o.mask is not None and o.mask.any():
+            rows, cols = np.nonzero(o.mask)
+            box = [cols.min() - 12, rows.min() - 12, cols.max() + 12, rows.max() + 12]
+        else:
+            (u, v), = to_px(o.box_center)
+            box = [u - 36, v - 36, u + 36, v + 36]
+        draw.rectangle(box, outline=(0, 0, 0), width=12)  # black under yellow: visible on any background
+        draw.rectangle([box[0] + 3, box[1] + 3, box[2] - 3, box[3] - 3], outline=TARGET, width=6)
+        font = _font(22)
+        label = f"#{o.index} {highlight_label}"
+        ty = box[1] - 30 if box[1] > 34 else box[3] + 4
+        draw.text((box[0], ty), label, fill=TARGET, font=font, stroke_width=3, stroke_fill=(0, 0, 0))
     if skeleton is not None and skeleton.has("right_elbow", "right_wrist"):
-        e = np.asarray(skeleton.joints["right_elbow"])
-        w = np.asarray(skeleton.joints["right_wrist"])
+        joints = skeleton.joints
+        if skeleton.frame == "base":
+            names = list(joints)
+            cam = transform_points(T_cam_base, np.array([joints[n] for n in names]))
+            joints = dict(zip(names, cam))
+        e = np.asarray(joints["right_elbow"])
+        w = np.asarray(joints["right_wrist"])
         d = (w - e) / np.linalg.norm(w - e)
         pts = np.array([e, w, w + 1.2 * d])  # camera frame already
         px = project(pts, K)
@@ -84,3 +105,16 @@ def draw_interaction(frame, scene, skeleton=None, intent=None, verdict=None) -> 
     draw.text((6, K.height - 18), f"{len(scene.objects)} objects: {n_g} graspable (green), "
                                   f"{len(scene.objects) - n_g} obstacles (orange)", fill=(255, 255, 255))
     return pil
+
+
+def _font(size: int):
+    """A scalable font when one is installed (DejaVu on Debian), else PIL's default at that size."""
+    from PIL import ImageFont
+
+    for name in ("DejaVuSans-Bold.ttf", "/usr/share/fonts/truetype/dejavu/DejaVuSans-Bold.ttf"):
+        try:
+            return ImageFont.truetype(name, size)
+        except OSError:
+            continue
+    return ImageFont.load_default(size)
+

@@ -1,0 +1,114 @@
+"""The operator view: its HTTP contract, and end to end in a real headless browser."""
+
+import json
+import os
+import shutil
+import threading
+import urllib.error
+import urllib.request
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from nvp_hri.app.events import Event
+from nvp_hri.errors import ConfigError
+from nvp_hri.feedback.web.server import OperatorView
+
+CHROMIUM = "/usr/bin/chromium"
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+def _get(url):
+    with urllib.request.urlopen(url, timeout=5) as r:
+        return r.status, r.read()
+
+
+def _post(url, body):
+    req = urllib.request.Request(url, data=json.dumps(body).encode(), method="POST",
+                                 headers={"Content-Type": "application/json"})
+    with urllib.request.urlopen(req, timeout=5) as r:
+        return r.status, json.loads(r.read())
+
+
+def test_every_url_needs_the_token_and_buttons_do_what_the_words_do():
+    pressed = []
+    with OperatorView(on_command=pressed.append) as view:
+        base = f"http://127.0.0.1:{view.port}"
+        assert view.url.startswith(base + "/?token=") and len(view.token) >= 20
+        for path in ("/", "/state", "/frame.png", "/events"):
+            with pytest.raises(urllib.error.HTTPError) as exc:
+                _get(base + path + "?token=wrong")
+            assert exc.value.code == 403
+        status, page = _get(view.url)
+        assert status == 200 and b'id="stop"' in page
+        assert _post(f"{base}/command?token={view.token}", {"word": "stop"}) == (200, {"ok": True, "word": "stop"})
+        with pytest.raises(urllib.error.HTTPError) as exc:
+            _post(f"{base}/command?token={view.token}", {"word": "launch"})
+        assert exc.value.code == 400
+        view(Event("utterance", 1.0, {"text": "pick this", "source": "speech", "prompt": "Point at it."}))
+        state = json.loads(_get(f"{base}/state?token={view.token}")[1])
+        assert state["heard"][-1]["text"] == "pick this" and state["commands"] == ["stop"]
+    assert pressed == ["stop"]
+    with pytest.raises(ConfigError):
+        OperatorView(port=70000)
+
+
+def test_a_wider_host_is_warned_about(capsys):
+    with OperatorView(host="127.0.0.2"):
+        pass
+    assert "WARNING" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium (apt-get install chromium)")
+def test_the_page_follows_a_run_and_its_stop_button_halts_the_arm(tmp_path):
+    sync_api = pytest.importorskip("playwright.sync_api")
+    from nvp_hri.app.scenarios import load_scenarios
+    from nvp_hri.app.session import DemoConfig, DemoSession
+
+    view = OperatorView().start()
+    session = DemoSession(replace(DemoConfig(), realtime=1.0), observers=[view])
+    view.on_command = session.command
+    result = {}
+    runner = threading.Thread(target=lambda: result.setdefault("rec", session.run(load_scenarios()["S2"], 3)))
+    args = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+    try:
+        with sync_api.sync_playwright() as p:
+            ctx = p.chromium.launch_persistent_context(str(tmp_path / "profile"), executable_path=CHROMIUM,
+                                                       args=args, headless=True, viewport={"width": 1280, "height": 800})
+            page = ctx.new_page()
+            page.goto(view.url)
+            page.wait_for_function("document.getElementById('conn').textContent === 'live'", timeout=15000)
+            page.evaluate("""() => { window.seen = [];
+                new MutationObserver(() => { const i = document.getElementById('target').dataset.index;
+                  if (i !== '' && window.seen[window.seen.length - 1] !== i) window.seen.push(i); })
+                .observe(document.getElementById('target'), {attributes: true, childList: true, subtree: true}); }""")
+            runner.start()
+            # The cup is highlighted: the page says "confirm" and draws the camera image.
+            page.wait_for_selector('#state[data-state="approval"]', timeout=30000)
+            page.wait_for_function("document.getElementById('camera').naturalWidth === 640", timeout=15000)
+            page.screenshot(path=str(tmp_path / "view.png"))
+            # Then the plate: the highlighted target changes, then the arm moves.
+            page.wait_for_selector('#state[data-state="executing"]', timeout=30000)
+            seen = page.evaluate("window.seen")
+            assert len(seen) >= 2 and len(set(seen)) >= 2, seen
+            heard = page.inner_text("#heard")
+            assert "and put it there" in heard and "pick this" in heard
+            assert "cross-check passed" in page.inner_text("#verdict")
+            page.screenshot(path=str(tmp_path / "view-executing.png"))
+            page.click("#stop")
+            runner.join(60)
+            page.wait_for_function("document.getElementById('execution').dataset.ok === 'false'", timeout=15000)
+            assert "stopped" in page.inner_text("#execution")
+            ctx.close()
+    finally:
+        view.close()
+        runner.join(60)
+    rec = result["rec"]
+    assert not rec.success and "stopped on request" in (rec.failure or "")
+    steps = rec.executions[-1]["steps_done"]
+    assert steps < 9  # halted partway: the S2 plan has more steps than that
+    if os.environ.get("NVP_HRI_UPDATE_DOCS"):  # refresh the README's screenshots
+        shutil.copy(tmp_path / "view.png", DOCS / "operator-view.png")
+        shutil.copy(tmp_path / "view-executing.png", DOCS / "operator-view-executing.png")
