@@ -202,3 +202,14 @@ def test_simulated_participants_run_through_the_session_into_records(tmp_path):
     assert all({"segmentation", "plan_check_reach", "finish_to_first_command"} <= set(d["latency_ms"]) for d in end)
     plan = next(d for d in lines if d["kind"] == "plan")
     assert plan["ok"] and plan["attempts"][-1]["ok"]
+
+
+def test_demo_writes_a_record_only_when_asked(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    path = tmp_path / "demo.jsonl"
+    assert main(["demo", "--scenario", "home", "--out", "", "--record", str(path), "--participant", "P3",
+                 "--age-group", "M", "--method-order", "2"]) == 0
+    sessions, _ = read_sessions([path])
+    assert [(s.scenario, s.participant, s.age_group, s.method_order) for s in sessions] == [("home", "P3", "M", 2)]
+    assert list(tmp_path.iterdir()) == [path]  # nothing else written: no images, no media folder
+    assert main(["demo", "--scenario", "home", "--out", "", "--age-group", "M"]) == 2

@@ -149,6 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sigma", type=float, default=5.0, help="operator's pointing error, degrees (1-sigma)")
     p.add_argument("--no-feedback", action="store_true",
                    help="the operator does not watch the highlighted target (no re-aiming)")
+    from .feedback.options import add_feedback_arguments
+    add_feedback_arguments(p, simulated=True)  # --record, --web, --rerun/--save, --speak, --realtime
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("bench", help="per-stage medians over repeated runs")

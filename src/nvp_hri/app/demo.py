@@ -11,6 +11,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..errors import InputFileError
+from ..feedback.options import open_feedback
 from .scenarios import load_scenarios
 from .session import DemoConfig, DemoSession
 
@@ -23,8 +24,11 @@ def run_demo(args) -> int:
         raise InputFileError(f"unknown scenario(s) {unknown}; known: {', '.join(scenarios)}")
     config = DemoConfig()
     config = replace(config, operator=replace(config.operator, sigma_deg=args.sigma,
-                                              uses_feedback=not args.no_feedback))
-    session = DemoSession(config, out_dir=args.out or None)
+                                              uses_feedback=not args.no_feedback),
+                     realtime=getattr(args, "realtime", 0.0))
+    feedback = open_feedback(args)  # records, operator view, 3D log, speech: only what was asked for
+    session = DemoSession(config, out_dir=args.out or None, observers=feedback.observers)
+    feedback.connect(session.command)
     records = []
     total = len(names) * args.seeds
     t_start = time.perf_counter()
@@ -36,6 +40,7 @@ def run_demo(args) -> int:
             print(f"[{len(records):>3}/{total}] {mark} {name:<26} seed {seed:<3} "
                   f"targets {'right' if rec.target_correct else 'WRONG'}"
                   + (f"  — {rec.failure}" if rec.failure else ""), file=sys.stderr, flush=True)
+    feedback.close()
     print_summary(records, sys.stderr)
     print(f"{len(records)} runs in {time.perf_counter() - t_start:.1f} s"
           + (f"; images in {args.out}/" if args.out else ""), file=sys.stderr)

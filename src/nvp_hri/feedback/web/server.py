@@ -64,6 +64,7 @@ class OperatorView:
         self._png = b""
         self._frame = self._scene = self._skeleton = self._verdict = None
         self._last_render = 0.0
+        self._dirty = False
         self._names: dict[int, str] = {}
         self._server: ThreadingHTTPServer | None = None
         self._thread: threading.Thread | None = None
@@ -87,6 +88,7 @@ class OperatorView:
         self.port = self._server.server_address[1]
         self._thread = threading.Thread(target=self._server.serve_forever, name="operator-view", daemon=True)
         self._thread.start()
+        threading.Thread(target=self._draw_loop, name="operator-view-draw", daemon=True).start()
         return self
 
     @property
@@ -119,18 +121,32 @@ class OperatorView:
         self._cond.notify_all()
 
     def _render(self) -> None:
-        if self._frame is None or self._scene is None:
-            return
+        """Ask the drawing thread for a new image (drawing never delays the interaction loop)."""
+        self._dirty = True
+        self._cond.notify_all()
+
+    def _draw_loop(self) -> None:
         from ..draw import draw_interaction
 
-        s = self._state
-        img = draw_interaction(self._frame, self._scene, self._skeleton, None, self._verdict,
-                               highlight=s["target"] if s["state"] in ("target", "approval") else None)
-        buf = io.BytesIO()
-        img.save(buf, format="PNG", compress_level=1)
-        self._png = buf.getvalue()
-        s["image"] += 1
-        self._last_render = time.monotonic()
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._dirty or self._closing)
+                if self._closing:
+                    return
+                self._dirty = False
+                frame, scene, skeleton, verdict = self._frame, self._scene, self._skeleton, self._verdict
+                s = self._state
+                highlight = s["target"] if s["state"] in ("target", "approval") else None
+            if frame is None or scene is None:
+                continue
+            img = draw_interaction(frame, scene, skeleton, None, verdict, highlight=highlight)
+            buf = io.BytesIO()
+            img.save(buf, format="PNG", compress_level=1)
+            with self._cond:
+                self._png = buf.getvalue()
+                self._state["image"] += 1
+                self._last_render = time.monotonic()
+                self._changed()
 
     def __call__(self, event) -> None:
         k, d = event.kind, event.data
