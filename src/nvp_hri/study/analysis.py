@@ -55,7 +55,7 @@ def participant_means(trials):
     import pandas as pd
 
     t = trials[trials["participant"].notna()].copy()
-    t["correct"] = t["correct"].map(lambda v: None if v is None else float(bool(v))).astype(float)
+    t["correct"] = t["correct"].map(lambda v: float("nan") if v is None or v != v else float(bool(v))).astype(float)
     keys = ["participant", "age_group", "method", "method_order", "scenario"]
     g = t.groupby(keys, dropna=False)
     out = pd.DataFrame({"duration_s": g["duration_s"].mean(), "accuracy_pct": g["correct"].mean() * 100.0,
