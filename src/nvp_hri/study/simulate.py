@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, NvpHriError
 from .records import AGE_GROUPS, InteractionRecorder, Participant
 
 
@@ -96,8 +96,17 @@ def simulate_study(record_path, n_participants: int = 12, scenarios=("S1", "S2",
         for s_i, name in enumerate(scenarios):
             scenario = at_speaking_rate(known[name], rate)
             for rep in range(repeats):
-                run_seed = seed * 100_000 + k * 1000 + s_i * 100 + rep
-                rec = session.run(scenario, run_seed)
+                run_seed = seed * 100_000 + k * 1000 + s_i * 100 + rep * 10
+                for _ in range(10):  # a layout the cell cannot set up is re-laid, as the table would be
+                    try:
+                        rec = session.run(scenario, run_seed)
+                        break
+                    except NvpHriError as exc:
+                        if progress:
+                            progress(f"seed {run_seed}: {exc}; next seed")
+                        run_seed += 1
+                else:
+                    raise NvpHriError(f"{person.id} {name}: ten layouts in a row could not be set up")
                 runs += 1
                 if progress:
                     progress(f"[{runs:>3}/{total}] {person.id} ({person.age_group}, order {person.method_order}) "
