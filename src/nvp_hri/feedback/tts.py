@@ -127,7 +127,7 @@ def describe_objects(scene, frame) -> dict[int, str]:
 class SpokenFeedback:
     """Event observer that speaks short confirmations on a worker thread.
 
-    ``close()`` waits for the phrase being spoken and drops the rest.
+    ``close()`` lets what is queued be said, then stops the worker (waiting at most ``timeout`` s).
     """
 
     def __init__(self, speaker: Speaker, say_prompts: bool = True):

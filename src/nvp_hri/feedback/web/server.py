@@ -62,7 +62,7 @@ class OperatorView:
                        "target_name": None, "action": None, "verdict": None, "plan_steps": [], "execution": None,
                        "prompt": None, "scenario": None, "locked": [], "image": 0, "commands": []}
         self._png = b""
-        self._frame = self._scene = self._skeleton = self._verdict = None
+        self._frame = self._scene = self._skeleton = self._verdict = self._intent = None
         self._last_render = 0.0
         self._dirty = False
         self._names: dict[int, str] = {}
@@ -134,12 +134,13 @@ class OperatorView:
                 if self._closing:
                     return
                 self._dirty = False
-                frame, scene, skeleton, verdict = self._frame, self._scene, self._skeleton, self._verdict
+                frame, scene, skeleton, verdict, intent = (self._frame, self._scene, self._skeleton, self._verdict,
+                                                           self._intent)
                 s = self._state
                 highlight = s["target"] if s["state"] in ("target", "approval") else None
             if frame is None or scene is None:
                 continue
-            img = draw_interaction(frame, scene, skeleton, None, verdict, highlight=highlight)
+            img = draw_interaction(frame, scene, skeleton, intent, verdict, highlight=highlight)
             buf = io.BytesIO()
             img.save(buf, format="PNG", compress_level=1)
             with self._cond:
@@ -156,9 +157,10 @@ class OperatorView:
             if k == "run_start":
                 s.update(heard=[], locked=[], verdict=None, plan_steps=[], execution=None, prompt=None,
                          scenario=d.get("scenario"), target=None, target_name=None)
-                self._verdict = None
+                self._verdict = self._intent = None
             elif k == "scene" and "frame" in event.objects:
                 self._frame, self._scene = event.objects["frame"], event.objects["scene"]
+                self._verdict = self._intent = None
                 from ..tts import describe_objects
 
                 self._names = describe_objects(self._scene, self._frame)
@@ -184,6 +186,9 @@ class OperatorView:
                                               "name": self._names.get(d.get("target"))}]
             elif k == "stop":
                 s["prompt"] = "Stopped."
+            elif k == "intent":
+                self._intent = event.objects.get("intent_obj")
+                render = True
             elif k == "plan":
                 self._verdict = event.objects.get("verdict")
                 attempts = d.get("attempts") or []
