@@ -103,7 +103,7 @@ def simulate_study(record_path, n_participants: int = 12, scenarios=("S1", "S2",
                         break
                     except NvpHriError as exc:
                         if progress:
-                            progress(f"seed {run_seed}: {exc}; next seed")
+                            progress(f"{person.id} {name}: {exc}; trying the next seed")
                         run_seed += 1
                 else:
                     raise NvpHriError(f"{person.id} {name}: ten layouts in a row could not be set up")
