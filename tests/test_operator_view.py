@@ -113,3 +113,29 @@ def test_the_page_follows_a_run_and_its_stop_button_halts_the_arm(tmp_path):
     if os.environ.get("NVP_HRI_UPDATE_DOCS"):  # refresh the README's screenshots
         shutil.copy(tmp_path / "view.png", DOCS / "operator-view.png")
         shutil.copy(tmp_path / "view-executing.png", DOCS / "operator-view-executing.png")
+
+
+@pytest.mark.parametrize("word", ["confirm", "cancel"])
+def test_the_confirm_and_cancel_buttons_are_heard_like_the_words(word):
+    from nvp_hri.app.scenarios import load_scenarios
+    from nvp_hri.app.session import DemoSession
+
+    events = []
+    session = DemoSession()
+
+    def press_on_first_target(ev):
+        events.append(ev)
+        if ev.kind == "target" and ev.data["target"] is not None and not any(
+                e.kind == "utterance" and e.data["source"] == "button" for e in events):
+            session.command(word)
+
+    session.events.add(press_on_first_target)
+    rec = session.run(load_scenarios()["S1"], 2)
+    heard = [(e.data["text"], e.data["source"]) for e in events if e.kind == "utterance"]
+    assert heard[:2] == [("pick this up", "speech"), (word, "button")]
+    kinds = [e.kind for e in events]
+    button = next(i for i, e in enumerate(events) if e.kind == "utterance" and e.data["source"] == "button")
+    if word == "confirm":  # the button locked the target before the spoken "confirm" came
+        assert kinds[button + 1] == "approval" and rec.success
+    else:  # what was said so far is dropped: the spoken "confirm" and "done" find no action
+        assert "approval" not in kinds and not rec.success and "never completed" in rec.failure
