@@ -213,3 +213,24 @@ def test_demo_writes_a_record_only_when_asked(tmp_path, monkeypatch):
     assert [(s.scenario, s.participant, s.age_group, s.method_order) for s in sessions] == [("home", "P3", "M", 2)]
     assert list(tmp_path.iterdir()) == [path]  # nothing else written: no images, no media folder
     assert main(["demo", "--scenario", "home", "--out", "", "--age-group", "M"]) == 2
+
+
+def test_prune_also_deletes_the_media_of_the_sessions_it_drops(tmp_path):
+    from nvp_hri.perception.frame import RGBDFrame
+    from nvp_hri.sim.cell import CellConfig
+
+    cfg = CellConfig()
+    h, w = cfg.intrinsics.height, cfg.intrinsics.width
+    frame = RGBDFrame(np.zeros((h, w, 3), np.uint8), np.ones((h, w), np.float32), cfg.intrinsics, cfg.T_base_cam)
+    path = tmp_path / "r.jsonl"
+    rec = InteractionRecorder(path, media=("images",))
+    rec(Event("run_start", 0.0, {"scenario": "S1"}))
+    rec(Event("scene", 0.0, {"gamma": []}, {"frame": frame}))
+    rec(Event("run_end", 1.0, {"interaction_s": 1.0}))
+    image = tmp_path / "r_media" / read_lines(path)[1]["image"]
+    assert image.is_file()
+    assert prune_records(path, 1.0) == 0 and image.is_file()  # recent: kept
+    assert prune_records(path, 0.0, now=datetime.now(UTC) + timedelta(seconds=5)) == 1
+    assert not image.exists() and read_lines(path) == []
+    with pytest.raises(ConfigError):
+        prune_records(path, -1)
