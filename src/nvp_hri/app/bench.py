@@ -42,6 +42,7 @@ def _median(xs):
 # returns JSON-able figures. Modules import nothing heavy at module level.
 SECTION_MODULES: tuple[str, ...] = (
     "nvp_hri.robots.bench",
+    "nvp_hri.feedback.bench",
 )
 
 
