@@ -30,6 +30,22 @@ class PerceptionError(NvpHriError, RuntimeError):
     """The scene could not be built from the frame (no table plane, empty depth, ...)."""
 
 
+class CameraError(NvpHriError, RuntimeError):
+    """A camera could not be opened or gave no usable frame; the message names the camera."""
+
+
+class FrameTimeout(CameraError):
+    """No new frame arrived within the camera's timeout."""
+
+
+class StaleFrame(CameraError):
+    """The camera returned a frame it had already delivered (same number or timestamp)."""
+
+
+class EndOfStream(CameraError):
+    """A recording or playback file has no more frames."""
+
+
 class NoPersonInView(PerceptionError):
     """No usable skeleton: the operator's upper body is not visible."""
 

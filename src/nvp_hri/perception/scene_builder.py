@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..errors import ConfigError, PerceptionError
-from ..geometry import deproject, transform_points
+from ..geometry import transform_points
 from ..scene import GRASP_MARGIN, Scene, SceneObject, fits_gripper
 from .frame import RGBDFrame
 
@@ -73,7 +73,9 @@ def build_scene(frame: RGBDFrame, masks: Sequence[np.ndarray], gripper_max_openi
         v, u = np.divmod(np.flatnonzero(mask & valid), width)
         if v.size < MIN_POINTS:
             continue
-        pts = transform_points(frame.T_base_cam, deproject(frame.depth, frame.intrinsics, np.column_stack([u, v])))
+        z = frame.depth[v, u].astype(np.float64)
+        xr, yr = frame.pixel_rays()
+        pts = transform_points(frame.T_base_cam, np.column_stack([xr[v, u] * z, yr[v, u] * z, z]))
         pts = pts[consistent_points(pts)]
         if len(pts) < MIN_POINTS:
             continue

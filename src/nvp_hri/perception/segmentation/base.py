@@ -11,12 +11,11 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
 from ...errors import ConfigError
-from ...geometry import CameraIntrinsics, invert_transform, project, transform_points
+from ...geometry import invert_transform, project, transform_points
 from ...registry import build_backend
 from ..frame import RGBDFrame
 
@@ -45,6 +44,12 @@ class SegmenterConfig:
     depth_edge_threshold: two neighbouring pixels whose 3D points are further apart than
         ``depth_edge_threshold * depth`` (metres, i.e. this value at 1 m, growing linearly with depth)
         belong to different surfaces.
+    colour_edge_threshold: two neighbouring pixels whose chromaticities ``255 (r, g, b) / (r + g + b)``
+        differ by more than this (Euclidean; brightness and shading ignored) are a colour edge; 0
+        turns colour edges off.
+        Colour edges cut like depth edges; the parts of one object they cut are joined again
+        (``merge_gap``) unless both have ``min_pixels`` and their mean colours differ by more than
+        this: two objects of one height touching are told apart by colour where depth cannot.
     merge_gap: image-adjacent components whose points come this close in 3D (metres) are merged:
         the parts of one object split by self-occlusion. Objects closer than this become one mask.
     min_pixels: masks with fewer pixels are dropped as specks.
@@ -59,6 +64,7 @@ class SegmenterConfig:
     roi_max: tuple[float, float, float] = (0.95, 0.60, 0.40)
     min_height_above_table: float = 0.008
     depth_edge_threshold: float = 0.015
+    colour_edge_threshold: float = 40.0
     merge_gap: float = 0.02
     min_pixels: int = 150
     max_depth: float = 2.5
@@ -87,6 +93,9 @@ class SegmenterConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not low < value <= high:
                 raise ConfigError(f"SegmenterConfig.{name}: expected a number in ({low}, {high}], got {value!r}")
+        ce = self.colour_edge_threshold
+        if isinstance(ce, bool) or not isinstance(ce, (int, float)) or not 0 <= ce <= 442:
+            raise ConfigError(f"SegmenterConfig.colour_edge_threshold: expected a number in [0, 442], got {ce!r}")
         for name, low in (("min_pixels", 1), ("plane_samples", 50), ("seed", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
@@ -98,27 +107,18 @@ class SegmenterConfig:
         return (np.asarray(self.roi_min) + np.asarray(self.roi_max)) / 2
 
 
-@lru_cache(maxsize=8)
-def _pixel_rays(intrinsics: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
-    """(H, W) float32 normalised image coordinates (u - cx)/fx and (v - cy)/fy."""
-    u = (np.arange(intrinsics.width, dtype=np.float64) - intrinsics.cx) / intrinsics.fx
-    v = (np.arange(intrinsics.height, dtype=np.float64) - intrinsics.cy) / intrinsics.fy
-    xr = np.broadcast_to(u.astype(np.float32)[None, :], (intrinsics.height, intrinsics.width))
-    yr = np.broadcast_to(v.astype(np.float32)[:, None], (intrinsics.height, intrinsics.width))
-    return xr, yr
-
-
 def frame_points_base(frame: RGBDFrame, max_depth: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
     """Deproject every pixel of ``frame`` into the base frame, kept on the image grid.
 
     Returns ``(points, valid)``: points (3, H, W) float32 metres, base frame, *planar* (``points[0]``
     is x, ``points[1]`` y, ``points[2]`` z; NaN where invalid) so each axis is one contiguous image;
     valid (H, W) bool, depth finite and in (0, max_depth].
-    Same values as :func:`nvp_hri.geometry.deproject` + ``transform_points`` (float32).
+    Same values as :func:`nvp_hri.geometry.deproject` + ``transform_points`` (float32), with the
+    frame's lens distortion (if any) undone.
     """
     valid = frame.valid_depth(max_depth)
     z = np.where(valid, frame.depth, np.float32(np.nan))
-    xr, yr = _pixel_rays(frame.intrinsics)
+    xr, yr = frame.pixel_rays()
     R = frame.T_base_cam[:3, :3].astype(np.float32)
     t = frame.T_base_cam[:3, 3].astype(np.float32)
     points = np.empty((3, *z.shape), dtype=np.float32)
@@ -177,7 +177,8 @@ def workspace_mask(points: np.ndarray, valid: np.ndarray, config: SegmenterConfi
     for lo, hi in validate_boxes(exclude_boxes):
         if np.any(lo > roi_hi) or np.any(hi < roi_lo):
             continue  # disjoint from the ROI: its points are out already
-        win = (slice(None), slice(None)) if frame is None else _box_window(lo, hi, frame)
+        # The window comes from the pinhole projection: with lens distortion, test the whole image.
+        win = None if frame is None or frame.distortion is not None else _box_window(lo, hi, frame)
         if win is None:
             win = (slice(None), slice(None))
         keep[win] &= ~_in_box(points[(slice(None), *win)], lo, hi)

@@ -23,6 +23,8 @@ _MIN_PLANE_POINTS = 200
 _MIN_INLIER_FRACTION = 0.3
 #: How many rounds edge pixels are handed to a neighbouring component (the edge band's width).
 _REASSIGN_ROUNDS = 8
+#: An unreadable pixel is bridged when at least this many of its 8 neighbours have a reading ...
+_FILL_MIN_NEIGHBOURS = 3
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,54 @@ class TablePlane:
     def tilt_deg(self) -> float:
         """Angle between the plane and the horizontal, degrees."""
         return float(np.degrees(np.arccos(np.clip(self.normal[2], -1.0, 1.0))))
+
+
+#: Pixels darker than this (sum of the 8-bit channels) have no reliable colour.
+_MIN_BRIGHTNESS = 45
+
+
+def _chromaticity(rgb: np.ndarray) -> np.ndarray:
+    """(h, w, 3) float32 ``255 * (r, g, b) / (r + g + b)``: colour without brightness, so shading and
+    shadows are not colour edges; NaN where the pixel is too dark to have a colour."""
+    c = rgb.astype(np.float32)
+    total = c.sum(axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = 255.0 * c / total
+    out[total[..., 0] < _MIN_BRIGHTNESS] = np.nan
+    return out
+
+
+def _bridge_holes(points: np.ndarray, valid: np.ndarray, depth: np.ndarray, edge_threshold: float):
+    """Give unreadable pixels amid a continuous surface the mean point of their readable neighbours.
+
+    Only for connectivity: with 30-50 % of the pixels unreadable a surface falls apart into specks.
+    A hole pixel is bridged when at least ``_FILL_MIN_NEIGHBOURS`` of its 8 neighbours have a reading
+    and their depths agree within ``edge_threshold * depth`` (a hole on an occlusion edge, where
+    stereo cameras lose depth, is left alone). The scene builder reads the frame's own depth, so
+    bridged pixels never become points of Γ. Returns (points, valid, depth) with the bridges in.
+    """
+    holes = ~valid
+    if not holes.any():
+        return points, valid, depth
+    z = np.where(valid, depth, 0.0).astype(np.float32)
+    w = valid.astype(np.float32)
+    box = np.ones((3, 3), dtype=np.float32)
+    count = ndimage.convolve(w, box, mode="constant")
+    near = holes & (count >= _FILL_MIN_NEIGHBOURS)
+    if not near.any():
+        return points, valid, depth
+    hi = ndimage.maximum_filter(np.where(valid, z, -np.inf), size=3)
+    lo = ndimage.minimum_filter(np.where(valid, z, np.inf), size=3)
+    mean_z = ndimage.convolve(z, box, mode="constant") / np.maximum(count, 1)
+    bridge = near & (hi - lo <= edge_threshold * mean_z)
+    if not bridge.any():
+        return points, valid, depth
+    points = points.copy()
+    for axis in points:
+        vals = np.where(valid, axis, 0.0).astype(np.float32)
+        axis[bridge] = (ndimage.convolve(vals, box, mode="constant") / np.maximum(count, 1))[bridge]
+    depth = np.where(bridge, mean_z, depth).astype(np.float32)
+    return points, valid | bridge, depth
 
 
 class GeometricSegmenter(Segmenter):
@@ -96,8 +146,9 @@ class GeometricSegmenter(Segmenter):
         cfg = self.config
         boxes = validate_boxes(exclude_boxes)
         points, valid = frame_points_base(frame, cfg.max_depth)
+        plane = self.fit_table_plane(points, workspace_mask(points, valid, cfg, boxes, frame))
+        points, valid, z = _bridge_holes(points, valid, frame.depth, cfg.depth_edge_threshold)
         workspace = workspace_mask(points, valid, cfg, boxes, frame)
-        plane = self.fit_table_plane(points, workspace)
         self.last_plane = plane
 
         with np.errstate(invalid="ignore"):
@@ -109,9 +160,10 @@ class GeometricSegmenter(Segmenter):
         cols = np.flatnonzero(fg.any(axis=0))
         crop = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
         P = np.ascontiguousarray(points[(slice(None), *crop)])
-        depth = frame.depth[crop]
-        labels = self._label(P, depth, fg[crop])
-        labels = self._merge_parts(P, labels, depth, max(frame.intrinsics.fx, frame.intrinsics.fy))
+        depth = z[crop]
+        chroma = _chromaticity(frame.rgb[crop]) if cfg.colour_edge_threshold > 0 else None
+        labels = self._label(P, depth, fg[crop], chroma)
+        labels = self._merge_parts(P, labels, depth, max(frame.intrinsics.fx, frame.intrinsics.fy), chroma)
 
         keep = np.bincount(labels.ravel()) >= cfg.min_pixels
         keep[0] = False
@@ -178,9 +230,11 @@ class GeometricSegmenter(Segmenter):
                 f"(> max_table_tilt_deg = {cfg.max_table_tilt_deg}); check T_base_cam")
         return plane
 
-    def _label(self, P: np.ndarray, depth: np.ndarray, fg: np.ndarray) -> np.ndarray:
-        """(h, w) int32 component labels (0 = none) of the foreground ``fg``; P is (3, h, w) planar."""
-        k = np.float32(self.config.depth_edge_threshold)
+    def _label(self, P: np.ndarray, depth: np.ndarray, fg: np.ndarray, rgb: np.ndarray | None = None) -> np.ndarray:
+        """(h, w) int32 component labels (0 = none) of the foreground ``fg``; P is (3, h, w) planar,
+        rgb (h, w, 3) the :func:`_chromaticity` image (None: depth edges only)."""
+        cfg = self.config
+        k = np.float32(cfg.depth_edge_threshold)
         z = depth.astype(np.float32, copy=False)
         # Squared 3D distances between horizontal (v, u)-(v, u+1) and vertical (v, u)-(v+1, u)
         # neighbours, +inf unless both pixels are foreground.
@@ -193,6 +247,17 @@ class GeometricSegmenter(Segmenter):
         d_v[~(fg[1:] & fg[:-1])] = np.inf
         thr_h = np.square(k * np.minimum(z[:, 1:], z[:, :-1]))
         thr_v = np.square(k * np.minimum(z[1:], z[:-1]))
+        if rgb is not None and cfg.colour_edge_threshold > 0:
+            # A colour edge cuts too, however smooth the depth (two objects of one height touching);
+            # the parts of one object it cuts are joined again in _merge_parts unless both are large
+            # and differ in mean colour. Only continuous foreground pairs can change their verdict.
+            ct = np.float32(cfg.colour_edge_threshold) ** 2
+            for d, thr, a, b in ((d_h, thr_h, rgb[:, 1:], rgb[:, :-1]), (d_v, thr_v, rgb[1:], rgb[:-1])):
+                cand = np.nonzero(d <= thr)
+                diff = a[cand] - b[cand]
+                with np.errstate(invalid="ignore"):
+                    colour_edge = np.einsum("ij,ij->i", diff, diff) > ct
+                thr[cand[0][colour_edge], cand[1][colour_edge]] = -1.0
         jump_h = np.isfinite(d_h) & (d_h > thr_h)
         jump_v = np.isfinite(d_v) & (d_v > thr_v)
 
@@ -235,14 +300,18 @@ class GeometricSegmenter(Segmenter):
                 break
         return labels
 
-    def _merge_parts(self, P: np.ndarray, labels: np.ndarray, depth: np.ndarray, focal: float) -> np.ndarray:
+    def _merge_parts(self, P: np.ndarray, labels: np.ndarray, depth: np.ndarray, focal: float,
+                     rgb: np.ndarray | None = None) -> np.ndarray:
         """Merge image-adjacent components whose surfaces come within ``merge_gap`` in 3D.
 
         Self-occlusion splits one object into components (a duck's head over its body, a mug
         handle behind the mug, the arms of a cross-shaped part); they still touch in 3D, while
         separate objects that only overlap in the image are far apart.
         P: (3, h, w) planar points, labels: (h, w) int components, depth: (h, w) metres, focal: the
-        larger focal length (pixels). Returns relabelled components (consecutive labels from 1).
+        larger focal length (pixels), rgb: (h, w, 3) colours or None. Two parts that both have at
+        least ``min_pixels`` pixels and whose mean colours differ by more than
+        ``colour_edge_threshold`` stay apart however close they are: two objects that touch.
+        Returns relabelled components (consecutive labels from 1).
         """
         from scipy.spatial import cKDTree
 
@@ -274,6 +343,13 @@ class GeometricSegmenter(Segmenter):
             return cache[lab]
 
         parent = list(range(n + 1))
+        colour = None
+        if rgb is not None and self.config.colour_edge_threshold > 0:
+            index = np.arange(1, n + 1)
+            colour = np.zeros((n + 1, 3))
+            for ch in range(3):
+                colour[1:, ch] = ndimage.mean(np.nan_to_num(rgb[..., ch], nan=1 / 3 * 255), labels, index)
+        big_part = counts >= self.config.min_pixels
 
         def root(i: int) -> int:
             while parent[i] != i:
@@ -303,6 +379,9 @@ class GeometricSegmenter(Segmenter):
             gaps = np.full(len(parts), np.inf)
             np.minimum.at(gaps, owner, dist)
             for part in np.asarray(parts)[gaps <= gap_max].tolist():
+                if colour is not None and big_part[part] and big_part[host] and \
+                        np.linalg.norm(colour[part] - colour[host]) > self.config.colour_edge_threshold:
+                    continue
                 ra, rb = root(part), root(host)
                 if ra != rb:
                     parent[max(ra, rb)] = min(ra, rb)

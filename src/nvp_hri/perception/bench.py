@@ -1,0 +1,233 @@
+"""``nvp-hri bench --only perception``: segmentation speed and accuracy against the simulator.
+
+* time per frame of every available segmenter at 640x480 and 1024x768 (median, this CPU);
+* over ``--perception-scenes`` random scenes (seeds 0..N-1, 640x480): mask IoU, box-centre error
+  (mm), size error (mm), and objects missed / split / merged, per segmenter;
+* the share of graspable objects found with a box-centre error <= 1 cm (goal: >= 95 %);
+* the Middlebury motorcycle of ``skimage.data.stereo_motorcycle()`` (real RGB + ground-truth
+  disparity, shipped inside scikit-image): clusters and time, and a picture with ``--perception-out``.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+
+import numpy as np
+
+SECTION = "perception"
+
+#: A mask covering at least this share of two objects' ground truth merged them.
+MERGE_SHARE = 0.3
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--perception-scenes", type=int, default=50, metavar="N",
+                        help="random simulated scenes scored per segmenter (perception section; default 50)")
+    parser.add_argument("--perception-out", default=None, metavar="PNG",
+                        help="write the motorcycle segmentation picture here (perception section)")
+    parser.add_argument("--sam-checkpoint", default=None, metavar="PATH",
+                        help="include the sam segmenter with these weights (perception section)")
+    parser.add_argument("--sam-model", default="vit_b", help="SAM model type for --sam-checkpoint")
+
+
+def split_merge(masks, gt_ids: np.ndarray, bodies) -> dict:
+    """Per-object failure counts: split (>= 2 masks mostly on one object), merged (one mask holding
+    >= MERGE_SHARE of two objects' pixels, each such object counted)."""
+    areas = {b: int(np.count_nonzero(gt_ids == b)) for b in bodies}
+    owners: dict[int, int] = {}
+    merged: set[int] = set()
+    for m in masks:
+        ids, counts = np.unique(gt_ids[m], return_counts=True)
+        share = {int(i): c / areas[int(i)] for i, c in zip(ids, counts) if int(i) in areas and areas[int(i)]}
+        if ids.size:
+            major = int(ids[np.argmax(counts)])
+            if major in areas:
+                owners[major] = owners.get(major, 0) + 1
+        big = [b for b, s in share.items() if s >= MERGE_SHARE]
+        if len(big) >= 2:
+            merged.update(big)
+    return {"split": sum(1 for n in owners.values() if n >= 2), "merged": len(merged)}
+
+
+def score_scene(cell, frame, gt_ids, segmenter) -> dict:
+    from ..perception.scene_builder import build_scene
+    from ..perception.scoring import score_segmentation
+    from ..scene import fits_gripper
+
+    t0 = time.perf_counter()
+    masks = segmenter.segment(frame)
+    seg_s = time.perf_counter() - t0
+    scene = build_scene(frame, masks, cell.config.gripper_max_opening, segmenter.table_height)
+    bodies = {o.body: o.name for o in cell.objects}
+    score = score_segmentation([o.mask for o in scene.objects], gt_ids, bodies, min_visible_px=1)
+    out = {"seg_ms": seg_s * 1000, "iou": [], "centre_mm": [], "size_mm": [], "graspable_ok": 0, "graspable": 0,
+           "missed": len(score["misses"]), "objects": len(bodies)}
+    out.update(split_merge([o.mask for o in scene.objects], gt_ids, bodies))
+    for body, r in score["objects"].items():
+        lo, hi = cell.aabb(body)
+        if r["gt_pixels"] == 0:
+            continue
+        out["iou"].append(r["iou"])
+        ok = False
+        if r["mask"] is not None:
+            obj = scene.objects[r["mask"]]
+            err = float(np.linalg.norm(obj.box_center - (lo + hi) / 2))
+            out["centre_mm"].append(err * 1000)
+            out["size_mm"].extend((np.abs(obj.size - (hi - lo)) * 1000).tolist())
+            ok = err <= 0.01
+        if fits_gripper(hi - lo, cell.config.gripper_max_opening):
+            out["graspable"] += 1
+            out["graspable_ok"] += int(ok)
+    return out
+
+
+def _segmenters(args) -> dict:
+    from ..perception.segmentation import SEGMENTERS, build_segmenter
+
+    out = {}
+    for name in SEGMENTERS:
+        if name in ("sam", "mobilesam"):
+            ckpt = getattr(args, "sam_checkpoint", None)
+            if name == "sam" and ckpt:
+                from ..perception.segmentation.sam import SamSegmenter
+
+                out[name] = SamSegmenter(model_type=args.sam_model, checkpoint=ckpt)
+            continue
+        out[name] = build_segmenter(name)
+    return out
+
+
+def motorcycle(segmenter_name: str = "geometric", out_png: str | None = None) -> dict:
+    """Segment skimage's Middlebury motorcycle: depth from its ground-truth disparity and calibration."""
+    from skimage import data
+
+    from ..geometry import CameraIntrinsics
+    from ..perception.frame import RGBDFrame
+    from ..perception.segmentation import SegmenterConfig, build_segmenter
+    from ..perception.support import level_camera
+
+    left, _, disp = data.stereo_motorcycle()
+    # Calibration from the docstring (valid for the 4x down-sampled images shipped).
+    f, cx, cy, doffs, baseline = 994.978, 311.193, 254.877, 31.086, 0.193001
+    disp = np.asarray(disp, dtype=np.float64)
+    if disp.ndim == 3:
+        disp = disp[..., 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        depth = np.where(np.isfinite(disp) & (disp > 0), baseline * f / (disp + doffs), 0.0)
+    h, w = depth.shape
+    K = CameraIntrinsics(w, h, f, f, cx, cy)
+    rgb = np.ascontiguousarray(left[..., :3]).astype(np.uint8)
+    # No robot here: put the floor at z = 0 with a frame levelled on the dominant plane below the camera.
+    T, plane_info = level_camera(RGBDFrame(rgb, depth.astype(np.float32), K, np.eye(4)))
+    frame = RGBDFrame(rgb, depth.astype(np.float32), K, T)
+    span = plane_info["extent"]
+    cfg = SegmenterConfig(roi_min=(span[0][0], span[1][0], -0.05), roi_max=(span[0][1], span[1][1], 2.0),
+                          min_height_above_table=0.02, min_pixels=400, plane_inlier_threshold=0.015)
+    seg = build_segmenter(segmenter_name, cfg)
+    t0 = time.perf_counter()
+    masks = seg.segment(frame)
+    ms = (time.perf_counter() - t0) * 1000
+    areas = sorted((int(m.sum()) for m in masks), reverse=True)
+    result = {"image": [w, h], "valid_depth": round(float((depth > 0).mean()), 3), "clusters": len(masks),
+              "largest_px": areas[:5], "seg_ms": round(ms, 1)}
+    if out_png:
+        _draw_masks(rgb, masks, out_png)
+        result["picture"] = out_png
+    return result
+
+
+def _draw_masks(rgb: np.ndarray, masks, path: str) -> None:
+    from PIL import Image
+    from scipy import ndimage
+
+    img = rgb.astype(np.float32).copy()
+    rng = np.random.default_rng(3)
+    for m in masks:
+        colour = rng.uniform(60, 255, 3)
+        img[m] = 0.45 * img[m] + 0.55 * colour
+        edge = m & ~ndimage.binary_erosion(m, iterations=2)
+        img[edge] = colour
+    Image.fromarray(img.clip(0, 255).astype(np.uint8)).save(path)
+
+
+def _time_backends(segmenters: dict, sizes, repeat: int) -> dict:
+    from ..perception.frame import RGBDFrame
+    from ..sim.cell import CellConfig, SimCell
+
+    out: dict = {}
+    for w, h in sizes:
+        cfg = CellConfig(image_width=w, image_height=h)
+        frames = []
+        for seed in range(repeat):
+            with SimCell(cfg, 1000 + seed) as cell:
+                rgb, depth, _ = cell.render()
+                frames.append(RGBDFrame(rgb, depth, cfg.intrinsics, cfg.T_base_cam))
+        for name, seg in segmenters.items():
+            times = []
+            for frame in frames:
+                t0 = time.perf_counter()
+                seg.segment(frame)
+                times.append((time.perf_counter() - t0) * 1000)
+            out.setdefault(name, {})[f"{w}x{h}"] = round(statistics.median(times), 1)
+    return out
+
+
+def run(args) -> dict:
+    from ..perception.frame import RGBDFrame
+    from ..sim.cell import CellConfig, SimCell
+
+    n = max(1, getattr(args, "perception_scenes", 50))
+    segmenters = _segmenters(args)
+    print(f"perception: timing {', '.join(segmenters)} at 640x480 and 1024x768 ...", file=sys.stderr)
+    timing = _time_backends(segmenters, [(640, 480), (1024, 768)], max(1, min(args.repeat, 10)))
+    cfg = CellConfig()
+    acc: dict[str, dict] = {name: {"seg_ms": [], "iou": [], "centre_mm": [], "size_mm": [], "graspable": 0,
+                                   "graspable_ok": 0, "missed": 0, "split": 0, "merged": 0, "objects": 0,
+                                   "failed_frames": 0} for name in segmenters}
+    print(f"perception: scoring {n} scenes ...", file=sys.stderr)
+    for seed in range(n):
+        with SimCell(cfg, seed) as cell:
+            rgb, depth, gt = cell.render()
+            frame = RGBDFrame(rgb, depth, cfg.intrinsics, cfg.T_base_cam)
+            for name, seg in segmenters.items():
+                try:
+                    r = score_scene(cell, frame, gt, seg)
+                except Exception as exc:  # a frame a backend cannot segment is a failure, counted
+                    acc[name]["failed_frames"] += 1
+                    print(f"  seed {seed} {name}: {exc}", file=sys.stderr)
+                    continue
+                a = acc[name]
+                for k in ("iou", "centre_mm", "size_mm"):
+                    a[k].extend(r[k])
+                a["seg_ms"].append(r["seg_ms"])
+                for k in ("graspable", "graspable_ok", "missed", "split", "merged", "objects"):
+                    a[k] += r[k]
+    results = {}
+    print(f"\n{'segmenter':<11} {'640x480':>8} {'1024x768':>9} {'mIoU':>6} {'centre mm':>10} {'p95':>6} "
+          f"{'size mm':>8} {'grasp<=1cm':>10} {'missed':>7} {'split':>6} {'merged':>7}")
+    for name, a in acc.items():
+        r = {
+            "time_ms": timing.get(name, {}),
+            "scenes": n, "objects": a["objects"], "failed_frames": a["failed_frames"],
+            "mean_iou": round(float(np.mean(a["iou"])), 4) if a["iou"] else None,
+            "centre_error_mm_median": round(float(np.median(a["centre_mm"])), 2) if a["centre_mm"] else None,
+            "centre_error_mm_p95": round(float(np.percentile(a["centre_mm"], 95)), 2) if a["centre_mm"] else None,
+            "size_error_mm_median": round(float(np.median(a["size_mm"])), 2) if a["size_mm"] else None,
+            "graspable_within_1cm": round(a["graspable_ok"] / a["graspable"], 4) if a["graspable"] else None,
+            "graspable_objects": a["graspable"],
+            "missed": a["missed"], "split": a["split"], "merged": a["merged"],
+        }
+        results[name] = r
+        t = r["time_ms"]
+        print(f"{name:<11} {t.get('640x480', float('nan')):>8} {t.get('1024x768', float('nan')):>9} "
+              f"{r['mean_iou']:>6} {r['centre_error_mm_median']:>10} {r['centre_error_mm_p95']:>6} "
+              f"{r['size_error_mm_median']:>8} {r['graspable_within_1cm']:>10} {r['missed']:>7} "
+              f"{r['split']:>6} {r['merged']:>7}")
+    try:
+        moto = motorcycle(out_png=getattr(args, "perception_out", None))
+    except Exception as exc:
+        moto = {"error": f"{type(exc).__name__}: {exc}"}
+    print(f"\nmotorcycle (skimage.data.stereo_motorcycle, geometric): {moto}")
+    return {"segmenters": results, "motorcycle": moto}

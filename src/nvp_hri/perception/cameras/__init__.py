@@ -1,0 +1,5 @@
+"""RGB-D cameras behind one interface: ``build_camera("sim" | "recording" | "realsense", ...)``."""
+
+from .base import CAMERAS, Camera, build_camera
+
+__all__ = ["CAMERAS", "Camera", "build_camera"]
