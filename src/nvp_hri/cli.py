@@ -26,6 +26,7 @@ from .errors import NvpHriError
 # Commands that live beside their stage. Each module defines ``register(subparsers)`` and imports
 # nothing heavy at module level (the parser is built on every call).
 COMMAND_MODULES: tuple[str, ...] = (
+    "nvp_hri.perception.commands",
 )
 
 
