@@ -214,6 +214,8 @@ class Segmenter(ABC):
 #: Backend name -> "module:Class". Modules are imported only when built.
 SEGMENTERS: dict[str, str] = {
     "geometric": "nvp_hri.perception.segmentation.geometric:GeometricSegmenter",
+    "sam": "nvp_hri.perception.segmentation.sam:SamSegmenter",
+    "mobilesam": "nvp_hri.perception.segmentation.sam:MobileSamSegmenter",
 }
 
 
