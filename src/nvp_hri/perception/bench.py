@@ -30,6 +30,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--sam-checkpoint", default=None, metavar="PATH",
                         help="include the sam segmenter with these weights (perception section)")
     parser.add_argument("--sam-model", default="vit_b", help="SAM model type for --sam-checkpoint")
+    parser.add_argument("--sam-timing", nargs="*", default=None, metavar="MODEL",
+                        help="time SAM-family models with UNTRAINED weights (encoder, everything mode): "
+                             "any of vit_b vit_l vit_h mobilesam (needs the [sam] extra)")
 
 
 def split_merge(masks, gt_ids: np.ndarray, bodies) -> dict:
@@ -174,6 +177,43 @@ def _time_backends(segmenters: dict, sizes, repeat: int) -> dict:
     return out
 
 
+def sam_timings(models, sizes=((640, 480), (1024, 768)), points_per_side: int = 32) -> dict:
+    """Seconds per frame of randomly initialised SAM-family models on this machine.
+
+    encoder_s: the image encoder alone (``set_image``, which resizes to 1024 on the long side);
+    everything_s: the automatic mask generator with ``points_per_side``² prompts (encoder included).
+    Untrained weights give meaningless masks and nearly all are filtered out, so the mask
+    post-processing of a trained model (more masks kept) comes on top.
+    """
+    import torch
+
+    from ..perception.segmentation.sam import MobileSamSegmenter, SamSegmenter
+
+    rng = np.random.default_rng(0)
+    out: dict = {}
+    torch.manual_seed(0)
+    for name in models:
+        seg = (MobileSamSegmenter(random_init=True, points_per_side=points_per_side) if name == "mobilesam"
+               else SamSegmenter(model_type=name, random_init=True, points_per_side=points_per_side))
+        predictor_cls = type(seg.generator.predictor)
+        predictor = predictor_cls(seg.model)
+        r: dict = {"threads": torch.get_num_threads()}
+        for w, h in sizes:
+            img = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
+            with torch.inference_mode():
+                t0 = time.perf_counter()
+                predictor.set_image(img)
+                enc = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                n = len(seg.generator.generate(img))
+                full = time.perf_counter() - t0
+            r[f"{w}x{h}"] = {"encoder_s": round(enc, 2), "everything_s": round(full, 2), "masks": n}
+        out[name] = r
+        print(f"{name}: {r}", flush=True)
+        del seg, predictor
+    return out
+
+
 def run(args) -> dict:
     from ..perception.frame import RGBDFrame
     from ..sim.cell import CellConfig, SimCell
@@ -230,4 +270,7 @@ def run(args) -> dict:
     except Exception as exc:
         moto = {"error": f"{type(exc).__name__}: {exc}"}
     print(f"\nmotorcycle (skimage.data.stereo_motorcycle, geometric): {moto}")
-    return {"segmenters": results, "motorcycle": moto}
+    out = {"segmenters": results, "motorcycle": moto}
+    if getattr(args, "sam_timing", None) is not None:
+        out["sam_untrained_timing"] = sam_timings(args.sam_timing or ["vit_b", "vit_l"])
+    return out

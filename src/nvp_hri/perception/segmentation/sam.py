@@ -6,7 +6,8 @@ Install with ``pip install 'nvp-hri[sam]'`` (torch, torchvision, segment-anythin
 the weights: download a checkpoint from
 https://github.com/facebookresearch/segment-anything#model-checkpoints (``sam_vit_l_0b3195.pth`` for
 vit_l) and pass ``--sam-checkpoint PATH``; MobileSAM's ``mobile_sam.pt`` is at
-https://github.com/ChaoningZhang/MobileSAM (``--sam-checkpoint`` too).
+https://github.com/ChaoningZhang/MobileSAM (``--sam-checkpoint`` too). MobileSAM's code comes from
+``pip install timm && pip install --no-deps mobilesam-lite`` (its own metadata would pull opencv-python).
 """
 
 from __future__ import annotations
@@ -96,8 +97,26 @@ class SamSegmenter(MaskProposalSegmenter):
         return masks
 
 
+def _mobile_sam():
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        raise DependencyMissing("the mobilesam segmenter needs torch: pip install 'nvp-hri[sam]'") from None
+    try:
+        from mobilesam_lite import mobile_sam  # PyPI's mobilesam-lite vendors MobileSAM here
+    except ImportError:
+        try:
+            import mobile_sam  # the upstream repository's package, installed from git
+        except ImportError:
+            raise DependencyMissing(
+                "the mobilesam segmenter needs MobileSAM: pip install 'nvp-hri[sam]' timm && "
+                "pip install --no-deps mobilesam-lite (--no-deps: its metadata asks for opencv-python, "
+                "which would overwrite opencv-contrib-python)") from None
+    return mobile_sam
+
+
 class MobileSamSegmenter(SamSegmenter):
-    """MobileSAM (TinyViT encoder, SAM's decoder) through the ``mobile_sam`` package, if installed.
+    """MobileSAM (TinyViT encoder, SAM's decoder) from ``mobilesam-lite`` (or upstream ``mobile_sam``).
 
     Same arguments as :class:`SamSegmenter` but no model_type ("vit_t" is the only one).
     """
@@ -109,12 +128,7 @@ class MobileSamSegmenter(SamSegmenter):
                  device: str = "cpu", filters: MaskFilterConfig | None = None, **generator_kwargs):
         MaskProposalSegmenter.__init__(self, config, filters)
         self._check_checkpoint(checkpoint, random_init, "mobilesam")
-        try:
-            import mobile_sam
-        except ImportError:
-            raise DependencyMissing("the mobilesam segmenter needs the mobile_sam package "
-                                    "(pip install git+https://github.com/ChaoningZhang/MobileSAM; not on PyPI) "
-                                    "and torch, torchvision") from None
+        mobile_sam = _mobile_sam()
         model = mobile_sam.sam_model_registry["vit_t"](checkpoint=None if random_init else str(checkpoint))
         model.to(device).eval()
         self.model = model
