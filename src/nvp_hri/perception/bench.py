@@ -168,12 +168,15 @@ def _time_backends(segmenters: dict, sizes, repeat: int) -> dict:
                 rgb, depth, _ = cell.render()
                 frames.append(RGBDFrame(rgb, depth, cfg.intrinsics, cfg.T_base_cam))
         for name, seg in segmenters.items():
-            times = []
+            times, cpu = [], []
             for frame in frames:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 seg.segment(frame)
                 times.append((time.perf_counter() - t0) * 1000)
+                cpu.append((time.process_time() - c0) * 1000)
             out.setdefault(name, {})[f"{w}x{h}"] = round(statistics.median(times), 1)
+            # CPU time of this process: what the frame costs, less sensitive to a shared machine's load.
+            out[name][f"{w}x{h}_cpu"] = round(statistics.median(cpu), 1)
     return out
 
 
@@ -221,7 +224,7 @@ def run(args) -> dict:
     n = max(1, getattr(args, "perception_scenes", 50))
     segmenters = _segmenters(args)
     print(f"perception: timing {', '.join(segmenters)} at 640x480 and 1024x768 ...", file=sys.stderr)
-    timing = _time_backends(segmenters, [(640, 480), (1024, 768)], max(1, min(args.repeat, 10)))
+    timing = _time_backends(segmenters, [(640, 480), (1024, 768)], max(3, min(args.repeat, 10)))
     cfg = CellConfig()
     acc: dict[str, dict] = {name: {"seg_ms": [], "iou": [], "centre_mm": [], "size_mm": [], "graspable": 0,
                                    "graspable_ok": 0, "missed": 0, "split": 0, "merged": 0, "objects": 0,
@@ -245,6 +248,9 @@ def run(args) -> dict:
                 for k in ("graspable", "graspable_ok", "missed", "split", "merged", "objects"):
                     a[k] += r[k]
     results = {}
+    for name, t in timing.items():
+        print(f"{name}: median wall / CPU ms per frame: " +
+              ", ".join(f"{k} {t[k]} / {t[k + '_cpu']}" for k in t if not k.endswith("_cpu")))
     print(f"\n{'segmenter':<11} {'640x480':>8} {'1024x768':>9} {'mIoU':>6} {'centre mm':>10} {'p95':>6} "
           f"{'size mm':>8} {'grasp<=1cm':>10} {'missed':>7} {'split':>6} {'merged':>7}")
     for name, a in acc.items():

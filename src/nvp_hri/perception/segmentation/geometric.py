@@ -25,6 +25,7 @@ _MIN_INLIER_FRACTION = 0.3
 _REASSIGN_ROUNDS = 8
 #: An unreadable pixel is bridged when at least this many of its 8 neighbours have a reading ...
 _FILL_MIN_NEIGHBOURS = 3
+_NEIGHBOURS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
 
 
 @dataclass(frozen=True)
@@ -85,25 +86,35 @@ def _bridge_holes(points: np.ndarray, valid: np.ndarray, depth: np.ndarray, edge
     holes = ~valid
     if not holes.any():
         return points, valid, depth
-    z = np.where(valid, depth, 0.0).astype(np.float32)
-    w = valid.astype(np.float32)
-    box = np.ones((3, 3), dtype=np.float32)
-    count = ndimage.convolve(w, box, mode="constant")
-    near = holes & (count >= _FILL_MIN_NEIGHBOURS)
-    if not near.any():
+    h, w = valid.shape
+    pv = np.pad(valid, 1)
+    count = np.zeros((h, w), dtype=np.uint8)
+    for dv, du in _NEIGHBOURS:
+        count += pv[1 + dv:1 + dv + h, 1 + du:1 + du + w]
+    cv, cu = np.nonzero(holes & (count >= _FILL_MIN_NEIGHBOURS))
+    if cv.size == 0:
         return points, valid, depth
-    hi = ndimage.maximum_filter(np.where(valid, z, -np.inf), size=3)
-    lo = ndimage.minimum_filter(np.where(valid, z, np.inf), size=3)
-    mean_z = ndimage.convolve(z, box, mode="constant") / np.maximum(count, 1)
-    bridge = near & (hi - lo <= edge_threshold * mean_z)
+    # Sparse from here on: only the hole pixels next to readings (few, usually).
+    zp = np.pad(np.where(valid, depth, np.nan).astype(np.float32), 1, constant_values=np.nan)
+    nz = np.stack([zp[cv + 1 + dv, cu + 1 + du] for dv, du in _NEIGHBOURS], axis=1)  # (n, 8)
+    ok = np.isfinite(nz)
+    with np.errstate(invalid="ignore"):
+        mean_z = np.nansum(nz, axis=1) / ok.sum(axis=1)
+        spread = np.nanmax(nz, axis=1) - np.nanmin(nz, axis=1)
+        bridge = spread <= edge_threshold * mean_z
     if not bridge.any():
         return points, valid, depth
+    cv, cu, ok, mean_z = cv[bridge], cu[bridge], ok[bridge], mean_z[bridge]
     points = points.copy()
     for axis in points:
-        vals = np.where(valid, axis, 0.0).astype(np.float32)
-        axis[bridge] = (ndimage.convolve(vals, box, mode="constant") / np.maximum(count, 1))[bridge]
-    depth = np.where(bridge, mean_z, depth).astype(np.float32)
-    return points, valid | bridge, depth
+        ap = np.pad(axis, 1, constant_values=np.nan)
+        vals = np.stack([ap[cv + 1 + dv, cu + 1 + du] for dv, du in _NEIGHBOURS], axis=1)
+        axis[cv, cu] = np.nansum(np.where(ok, vals, 0.0), axis=1) / ok.sum(axis=1)
+    depth = depth.copy()
+    depth[cv, cu] = mean_z
+    valid = valid.copy()
+    valid[cv, cu] = True
+    return points, valid, depth
 
 
 class GeometricSegmenter(Segmenter):
@@ -345,10 +356,11 @@ class GeometricSegmenter(Segmenter):
         parent = list(range(n + 1))
         colour = None
         if rgb is not None and self.config.colour_edge_threshold > 0:
-            index = np.arange(1, n + 1)
+            flat = labels.ravel()
             colour = np.zeros((n + 1, 3))
             for ch in range(3):
-                colour[1:, ch] = ndimage.mean(np.nan_to_num(rgb[..., ch], nan=1 / 3 * 255), labels, index)
+                colour[:, ch] = np.bincount(flat, weights=np.nan_to_num(rgb[..., ch], nan=255 / 3).ravel(),
+                                            minlength=n + 1) / np.maximum(counts, 1)
         big_part = counts >= self.config.min_pixels
 
         def root(i: int) -> int:
