@@ -212,3 +212,26 @@ def test_masks_project_back_onto_their_objects():
     (obj,) = build_scene(frame, seg.segment(frame), GRIPPER, seg.table_height).objects
     uv = project(transform_points(invert_transform(T_BASE_CAM), obj.points), K)
     assert obj.mask[np.round(uv[:, 1]).astype(int), np.round(uv[:, 0]).astype(int)].mean() > 0.99
+
+
+def test_bleeding_duplicated_masks_of_a_simulated_scene_give_the_true_objects():
+    """The simulator's ground-truth masks, grown 4 px onto the table and proposed twice each, as a
+    coarse image segmenter would: the shared path recovers each object."""
+    from scipy import ndimage
+
+    from nvp_hri.perception.scoring import centroid_errors, score_segmentation
+    from nvp_hri.sim.cell import CellConfig, SimCell
+
+    with SimCell(CellConfig(), 5) as cell:
+        rgb, depth, gt = cell.render()
+        frame = RGBDFrame(rgb, depth, cell.config.intrinsics, cell.config.T_base_cam)
+        bodies = {o.body: o.name for o in cell.objects}
+        grown = [ndimage.binary_dilation(gt == b, iterations=4) for b in bodies]
+        seg = ListProposer(grown + [g.copy() for g in grown])
+        masks = seg.segment(frame)
+        scene = build_scene(frame, masks, cell.config.gripper_max_opening, seg.table_height)
+        score = score_segmentation(masks, gt, bodies)
+        errors = centroid_errors(scene, cell, gt)
+    assert len(masks) == len(bodies) and not score["misses"], seg.last_stats
+    assert score["mean_iou"] > 0.9
+    assert np.median([e["error"] for e in errors.values()]) < 0.008

@@ -45,3 +45,26 @@ def test_randomly_initialised_vit_b_runs_the_everything_mode_through_the_shared_
     for m in masks:
         union += m
     assert union.max() <= 1  # disjoint
+
+
+def _mobilesam_importable() -> str | None:
+    try:
+        from nvp_hri.perception.segmentation.sam import _mobile_sam
+
+        _mobile_sam()
+        import torchvision  # noqa: F401
+    except Exception as exc:
+        return f"MobileSAM / torchvision not usable here ({type(exc).__name__}: {exc})"
+    return None
+
+
+@pytest.mark.skipif(_mobilesam_importable() is not None, reason=str(_mobilesam_importable()))
+def test_randomly_initialised_mobilesam_runs_through_the_shared_path():
+    from nvp_hri.perception.segmentation.sam import MobileSamSegmenter
+    from test_perception_masks import BOX_A, coloured_frame
+
+    frame = coloured_frame([(BOX_A, (200, 40, 40))])
+    seg = MobileSamSegmenter(random_init=True, points_per_side=4)
+    masks = seg.segment(frame)
+    assert seg.last_stats is not None
+    assert sum(m.astype(int) for m in masks).max(initial=0) <= 1 if masks else True
