@@ -33,6 +33,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--sam-timing", nargs="*", default=None, metavar="MODEL",
                         help="time SAM-family models with UNTRAINED weights (encoder, everything mode): "
                              "any of vit_b vit_l vit_h mobilesam (needs the [sam] extra)")
+    parser.add_argument("--sam-points", type=int, default=8, help="prompt grid side for --sam-timing (default 8)")
 
 
 def split_merge(masks, gt_ids: np.ndarray, bodies) -> dict:
@@ -180,39 +181,37 @@ def _time_backends(segmenters: dict, sizes, repeat: int) -> dict:
     return out
 
 
-def sam_timings(models, sizes=((640, 480), (1024, 768)), points_per_side: int = 32) -> dict:
-    """Seconds per frame of randomly initialised SAM-family models on this machine.
+def sam_timings(models, points_per_side: int = 8) -> dict:
+    """Seconds per 640x480 frame of randomly initialised SAM-family models on this machine.
 
-    encoder_s: the image encoder alone (``set_image``, which resizes to 1024 on the long side);
-    everything_s: the automatic mask generator with ``points_per_side``² prompts (encoder included).
-    Untrained weights give meaningless masks and nearly all are filtered out, so the mask
-    post-processing of a trained model (more masks kept) comes on top.
+    encoder_s: the image encoder alone (``set_image``; SAM resizes every image to 1024 on the long
+    side, so this does not depend on the camera's resolution); everything_s: the automatic mask
+    generator with ``points_per_side``² prompts, encoder included (SAM's default grid is 32², i.e.
+    16x the prompts of 8²). Untrained weights give meaningless masks and most are filtered out, so
+    a trained model's mask post-processing (more masks kept) comes on top.
     """
     import torch
 
     from ..perception.segmentation.sam import MobileSamSegmenter, SamSegmenter
 
-    rng = np.random.default_rng(0)
+    img = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
     out: dict = {}
     torch.manual_seed(0)
     for name in models:
         seg = (MobileSamSegmenter(random_init=True, points_per_side=points_per_side) if name == "mobilesam"
                else SamSegmenter(model_type=name, random_init=True, points_per_side=points_per_side))
-        predictor_cls = type(seg.generator.predictor)
-        predictor = predictor_cls(seg.model)
-        r: dict = {"threads": torch.get_num_threads()}
-        for w, h in sizes:
-            img = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
-            with torch.inference_mode():
-                t0 = time.perf_counter()
-                predictor.set_image(img)
-                enc = time.perf_counter() - t0
-                t0 = time.perf_counter()
-                n = len(seg.generator.generate(img))
-                full = time.perf_counter() - t0
-            r[f"{w}x{h}"] = {"encoder_s": round(enc, 2), "everything_s": round(full, 2), "masks": n}
-        out[name] = r
-        print(f"{name}: {r}", flush=True)
+        predictor = seg.generator.predictor
+        with torch.inference_mode():
+            predictor.set_image(img)  # warm-up
+            t0 = time.perf_counter()
+            predictor.set_image(img)
+            enc = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            n = len(seg.generator.generate(img))
+            full = time.perf_counter() - t0
+        out[name] = {"encoder_s": round(enc, 2), "everything_s": round(full, 2), "points_per_side": points_per_side,
+                     "masks": n, "threads": torch.get_num_threads()}
+        print(f"{name} (untrained): {out[name]}", flush=True)
         del seg, predictor
     return out
 
@@ -278,5 +277,5 @@ def run(args) -> dict:
     print(f"\nmotorcycle (skimage.data.stereo_motorcycle, geometric): {moto}")
     out = {"segmenters": results, "motorcycle": moto}
     if getattr(args, "sam_timing", None) is not None:
-        out["sam_untrained_timing"] = sam_timings(args.sam_timing or ["vit_b", "vit_l"])
+        out["sam_untrained_timing"] = sam_timings(args.sam_timing or ["vit_b", "vit_l"], args.sam_points)
     return out
