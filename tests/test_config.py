@@ -70,3 +70,20 @@ def test_unreadable_files(tmp_path):
     bad.write_text("[backends\nrobot = 1")
     with pytest.raises(InputFileError, match="not valid TOML"):
         load_cell(bad)
+
+
+def test_a_calibrated_cell_file_still_loads(tmp_path):
+    """``nvp-hri calibrate`` writes T_base_cam and its residuals into [camera]; the loader takes both."""
+    import numpy as np
+
+    from nvp_hri.perception.calibration import write_camera_config
+
+    path = tmp_path / "cell.toml"
+    path.write_text((EXAMPLES / "cell-dry-run.toml").read_text())
+    T = np.eye(4)
+    T[:3, 3] = [1.2, -0.6, 0.7]
+    write_camera_config(path, T, {"calibration_residual_mm": 0.5, "calibration_residual_deg": 0.17,
+                                  "calibration_views": 10})
+    cell = load_cell(path)
+    assert np.allclose(cell.T_base_cam, T)
+    assert cell.backends.robot == "dry-run"

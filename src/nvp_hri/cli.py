@@ -28,6 +28,7 @@ from .errors import NvpHriError
 COMMAND_MODULES: tuple[str, ...] = (
     "nvp_hri.app.live",
     "nvp_hri.study.cli",
+    "nvp_hri.perception.commands",
 )
 
 

@@ -212,7 +212,8 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
         raise cam.error("intrinsics" if intrinsics is None else "T_base_cam",
                         f"camera {backends.camera!r} needs its calibration: camera.intrinsics and camera.T_base_cam")
     options = {"camera": dict(cam.get("options", {}) or {})}
-    cam.done()
+    # What ``nvp-hri calibrate`` writes beside T_base_cam: a record of how good it is, not read here.
+    cam.done(allowed_extra=("calibration_residual_mm", "calibration_residual_deg", "calibration_views"))
 
     r = top.table("robot")
     g = r.table("gripper")

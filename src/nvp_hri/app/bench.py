@@ -43,6 +43,7 @@ def _median(xs):
 SECTION_MODULES: tuple[str, ...] = (
     "nvp_hri.robots.bench",
     "nvp_hri.feedback.bench",
+    "nvp_hri.perception.bench",
 )
 
 
