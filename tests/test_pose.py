@@ -1,0 +1,159 @@
+"""Pose backends: MediaPipe on real photos that ship offline, lifting with aligned depth, the skeleton
+backend, and choosing the operator among several people."""
+
+import json
+
+import numpy as np
+import pytest
+
+from nvp_hri.errors import ConfigError, InputFileError
+from nvp_hri.geometry import CameraIntrinsics
+from nvp_hri.perception.frame import RGBDFrame
+from nvp_hri.posture.lifting import LiftConfig, joint_depth, lift_landmarks
+from nvp_hri.posture.pose import SkeletonSource, build_pose_estimator, choose_person, load_skeletons
+from nvp_hri.posture.skeleton import Skeleton
+
+skdata = pytest.importorskip("skimage.data")
+
+
+@pytest.fixture(scope="module")
+def mp_pose():
+    pytest.importorskip("mediapipe")
+    est = build_pose_estimator("mediapipe", static_image_mode=True)
+    yield est
+    est.close()
+
+
+def _frame(rgb, depth):
+    h, w = depth.shape
+    return RGBDFrame(rgb, depth.astype(np.float32), CameraIntrinsics.from_fov(w, h, 45.0), np.eye(4))
+
+
+def test_mediapipe_finds_the_astronaut_where_she_is(mp_pose):
+    img = skdata.astronaut()  # 512x512, a person from the chest up, face in the upper middle
+    marks = mp_pose.detect(img)
+    assert marks is not None
+    (u, v), vis = marks.of("nose")
+    assert vis > 0.9 and 170 < u < 270 and 90 < v < 170
+    (lu, lv), lvis = marks.of("left_shoulder")
+    (ru, rv), rvis = marks.of("right_shoulder")
+    assert lvis > 0.9 and rvis > 0.9
+    assert lu > u > ru  # facing the camera: her left shoulder is on the image's right
+    assert v < lv and v < rv  # shoulders below the nose
+
+
+def test_mediapipe_finds_nobody_in_a_photo_without_people(mp_pose):
+    assert mp_pose.detect(skdata.coffee()) is None
+    depth = np.full(skdata.coffee().shape[:2], 1.0)
+    assert mp_pose.estimate(_frame(skdata.coffee(), depth)) == []
+
+
+def test_mediapipe_lifts_landmarks_with_the_depth_and_drops_holes(mp_pose):
+    img = skdata.astronaut()
+    depth = np.full(img.shape[:2], 1.2)
+    (u, v), _ = mp_pose.detect(img).of("nose")
+    depth[int(v) - 10:int(v) + 10, int(u) - 10:int(u) + 10] = 0.0  # a hole at the nose
+    (skel,) = mp_pose.estimate(_frame(img, depth))
+    assert skel.frame == "camera"
+    assert "nose" not in skel.joints  # no depth there: left out, not guessed
+    for name in ("left_shoulder", "right_shoulder"):
+        assert skel.joint(name)[2] == pytest.approx(1.2, abs=1e-6)
+    assert skel.joint("left_shoulder")[0] > skel.joint("right_shoulder")[0]
+
+
+def test_mediapipe_refuses_models_it_would_download():
+    pytest.importorskip("mediapipe")
+    from nvp_hri.posture import mediapipe_pose
+
+    if (mediapipe_pose.Path(mediapipe_pose._mediapipe().__file__).parent / "modules/pose_landmark"
+            / "pose_landmark_heavy.tflite").exists():
+        pytest.skip("the heavy model was installed by hand here")
+    with pytest.raises(ConfigError, match="model_complexity=2 needs pose_landmark_heavy.tflite.*model_path"):
+        build_pose_estimator("mediapipe", model_complexity=2)
+    with pytest.raises(ConfigError, match="not a file"):
+        build_pose_estimator("mediapipe", model_complexity=0, model_path="/nonexistent/pose_landmark_lite.tflite")
+    with pytest.raises(ConfigError, match="0, 1 or 2"):
+        build_pose_estimator("mediapipe", model_complexity=3)
+
+
+def test_unknown_pose_backend_lists_the_known():
+    with pytest.raises(ConfigError, match="mediapipe, skeleton"):
+        build_pose_estimator("openpose")
+
+
+# -- lifting --------------------------------------------------------------------------------------
+
+def test_joint_depth_is_robust_to_holes_and_edges():
+    depth = np.full((100, 100), 2.0)
+    depth[40:60, 40:60] = 0.8  # an arm in front of a wall
+    noisy = depth + np.random.default_rng(0).normal(0, 0.003, depth.shape)
+    assert joint_depth(noisy, 50, 50) == pytest.approx(0.8, abs=0.003)
+    # On the arm's silhouette the background pixels are another surface, not averaged in.
+    assert joint_depth(depth, 41, 50) == pytest.approx(0.8)
+    holes = depth.copy()
+    holes[45:55, 45:55] = np.nan
+    holes[44:56, 44:56][::2, ::2] = 0.0
+    assert np.isnan(joint_depth(holes, 50, 50))  # the window is mostly holes: no depth
+    partial = depth.copy()
+    partial[48:52, 48:52] = 0.0
+    assert joint_depth(partial, 50, 50) == pytest.approx(0.8)  # a few holes: the rest is enough
+    assert np.isnan(joint_depth(depth, -1, 50)) and np.isnan(joint_depth(depth, 50, 100))
+    assert np.isnan(joint_depth(depth, np.nan, 50))
+
+
+def test_lift_landmarks_deprojects_and_respects_visibility():
+    K = CameraIntrinsics(100, 100, 50.0, 50.0, 50.0, 50.0)
+    depth = np.full((100, 100), 1.0)
+    pts = lift_landmarks([[50, 50], [100, 50], [75, 50], [75, 50]], [1.0, 1.0, 1.0, 0.2], depth, K)
+    assert np.allclose(pts[0], [0, 0, 1])
+    assert np.isnan(pts[1]).all()  # outside the image
+    assert np.allclose(pts[2], [0.5, 0, 1])
+    assert np.isnan(pts[3]).all()  # not visible enough
+    with pytest.raises(ConfigError):
+        LiftConfig(window_px=4)
+
+
+# -- skeleton backend and choosing the operator -------------------------------------------------
+
+def person(x, facing_camera=True, dz=2.0):
+    """A camera-frame upper body ``dz`` m in front of the camera (camera frame: y down)."""
+    s = 1.0 if facing_camera else -1.0
+    c = np.array([x, 0.0, dz])
+    return {"right_shoulder": c + [-0.19 * s, 0, 0], "left_shoulder": c + [0.19 * s, 0, 0],
+            "nose": c + [0, -0.22, -0.08 * s], "right_elbow": c + [-0.2 * s, 0.28, 0],
+            "right_wrist": c + [-0.2 * s, 0.3, -0.25 * s]}
+
+
+def test_choose_person_prefers_facing_and_close_and_says_so():
+    near_back = Skeleton(person(0.0, facing_camera=False, dz=1.2))
+    far_facing = Skeleton(person(0.5, dz=2.5))
+    near_facing = Skeleton(person(-0.5, dz=1.8))
+    choice = choose_person([near_back, far_facing, near_facing])
+    assert choice.index == 2 and choice.people == 3
+    assert "facing the camera and closest" in choice.status
+    assert choose_person([near_back]).index == 0  # alone: taken even from behind
+    assert choose_person([]).skeleton is None and "nobody" in choose_person([]).status
+    headless = Skeleton({"nose": np.zeros(3)})
+    assert choose_person([headless]).skeleton is None
+
+
+def test_skeleton_backend_from_file_callable_and_nan(tmp_path):
+    path = tmp_path / "people.json"
+    two = [Skeleton(person(0.0)).to_dict(), Skeleton(person(0.6, dz=3.0)).to_dict()]
+    path.write_text(json.dumps({"people": two}))
+    est = build_pose_estimator("skeleton", source=str(path))
+    frame = _frame(np.zeros((4, 4, 3), np.uint8), np.ones((4, 4)))
+    got = est.estimate(frame)
+    assert len(got) == 2 and choose_person(got).index == 0
+    assert len(load_skeletons(path)) == 2
+    (tmp_path / "bad.json").write_text(json.dumps({"people": [{"joints": {"elbow": [0, 0, 0]}}]}))
+    with pytest.raises(InputFileError, match=r"people\[0\].*joints.elbow"):
+        build_pose_estimator("skeleton", source=str(tmp_path / "bad.json"))
+    joints = person(0.0)
+    joints["right_wrist"] = np.array([np.nan, 0.0, 1.0])
+    est = SkeletonSource(lambda f: Skeleton(joints))
+    (skel,) = est.estimate(frame)
+    assert not skel.has("right_wrist") and skel.has("right_elbow")
+    assert SkeletonSource(lambda f: None).estimate(frame) == []
+    with pytest.raises(ConfigError):
+        SkeletonSource()
