@@ -1,9 +1,18 @@
 import numpy as np
 import pytest
 
-from nvp_hri.errors import NoPersonInView
+from nvp_hri.errors import ConfigError, NoPersonInView, NotPointing
 from nvp_hri.geometry import look_at
-from nvp_hri.posture.pointing import TargetTracker, pointing_ray, select_target
+from nvp_hri.intent import IntentFuser
+from nvp_hri.language.grammar import Utterance
+from nvp_hri.posture.pointing import (
+    AmbiguousTarget,
+    TargetTracker,
+    TrackerConfig,
+    active_arm,
+    pointing_ray,
+    select_target,
+)
 from nvp_hri.posture.skeleton import Skeleton
 from nvp_hri.scene import Scene, SceneObject
 from nvp_hri.sim.operator import OperatorConfig, SimulatedOperator
@@ -44,7 +53,7 @@ def test_missing_arm_is_no_person():
 
 
 def test_tracker_locks_what_was_pointed_when_the_word_was_said():
-    tracker = TargetTracker(SCENE)
+    tracker = TargetTracker(SCENE, TrackerConfig.paper())
     for k in range(60):
         t = k / 30.0
         aim = [0.45, -0.20, 0.045] if t < 1.0 else [0.45, 0.10, 0.045]
@@ -55,14 +64,118 @@ def test_tracker_locks_what_was_pointed_when_the_word_was_said():
 
 
 def test_simulated_operator_points_within_its_error():
+    """The aim error sits on the line the operator aims with: eye → fingertip by default (the
+    forearm is then offset from it), the forearm in the paper's model."""
     T = look_at([1.2, -0.62, 0.72], [0.5, 0.0, 0.0])
-    op = SimulatedOperator(T, np.random.default_rng(0), OperatorConfig(sigma_deg=5.0, joint_noise_m=0.0, tremor_deg=0.0))
     target = np.array([0.5, 0.0, 0.04])
-    errors = []
-    for g in range(200):
-        skel = op.skeleton(float(g), target, new_gesture=True).to_base(T)
-        ray = pointing_ray(skel)
-        to_target = target - ray.p1  # the forearm's direction error, seen from the elbow
-        errors.append(np.degrees(np.arccos(ray.direction @ to_target / np.linalg.norm(to_target))))
-    assert 3.0 < np.sqrt(np.mean(np.square(errors))) < 7.5  # ~ sigma; a broken model lands far from it
-    assert set(skel.joints) >= {"nose", "right_shoulder", "right_elbow", "right_wrist", "right_index", "left_wrist"}
+    for aim_line, ray_kind in (("eye_index", "eye_index"), ("forearm", "forearm")):
+        op = SimulatedOperator(T, np.random.default_rng(0), OperatorConfig(
+            sigma_deg=5.0, joint_noise_m=0.0, tremor_deg=0.0, aim_line=aim_line))
+        errors = []
+        for g in range(200):
+            skel = op.skeleton(float(g), target, new_gesture=True).to_base(T)
+            ray = pointing_ray(skel, ray_kind)
+            to_target = target - ray.p1  # the direction error, seen from the proximal joint
+            errors.append(np.degrees(np.arccos(ray.direction @ to_target / np.linalg.norm(to_target))))
+        assert 3.0 < np.sqrt(np.mean(np.square(errors))) < 7.5  # ~ sigma; a broken model lands far from it
+    assert set(skel.joints) >= {"nose", "right_eye", "left_eye", "right_shoulder", "right_elbow", "right_wrist",
+                                "right_index", "left_wrist"}
+
+
+def full_body(point, side="right", t=0.0, straight=True):
+    """A base-frame upper body at the operator's seat with one arm towards ``point``."""
+    s = 1.0 if side == "right" else -1.0
+    j = {"right_shoulder": np.array([1.08, 0.37, 0.32]), "left_shoulder": np.array([1.08, -0.01, 0.32]),
+         "right_eye": np.array([1.0, 0.21, 0.58]), "left_eye": np.array([1.0, 0.15, 0.58]),
+         "nose": np.array([0.98, 0.18, 0.54])}
+    for k, other in (("right", 1.0), ("left", -1.0)):  # both resting, forearms on the table edge
+        sh = j[f"{k}_shoulder"]
+        j[f"{k}_elbow"], j[f"{k}_wrist"] = sh + [0.06, 0, -0.27], sh + [-0.16, -other * 0.14, -0.27]
+    sh, eye = j[f"{side}_shoulder"], j["right_eye"]
+    d = np.asarray(point, float) - eye
+    d /= np.linalg.norm(d)
+    b = d @ (eye - sh)  # the fingertip on the line of sight, 0.70 m from the shoulder
+    tip = eye + (-b + np.sqrt(b * b - (eye - sh) @ (eye - sh) + 0.70 ** 2)) * d
+    u = (tip - sh) / np.linalg.norm(tip - sh)
+    elbow = sh + 0.29 * u + (0 if straight else np.array([0, 0, -0.12]))
+    j[f"{side}_elbow"], j[f"{side}_wrist"], j[f"{side}_index"] = elbow, tip - 0.17 * u, tip
+    assert s
+    return Skeleton(j, "base", t)
+
+
+def test_auto_arm_takes_the_extended_one_and_rays_start_at_the_hand():
+    for side in ("right", "left"):
+        skel = full_body([0.45, -0.20, 0.045], side)
+        assert active_arm(skel) == side
+        for kind in ("forearm", "eye_index", "shoulder_wrist"):
+            ray = pointing_ray(skel, kind, "auto")
+            assert ray.arm == side and np.allclose(ray.origin, ray.p2)
+        assert select_target(pointing_ray(skel, "eye_index", "auto"), SCENE, metric="angle").target == 0
+    resting = full_body([0.45, -0.2, 0.045])
+    resting.joints["right_elbow"], resting.joints["right_wrist"] = (resting.joints["right_shoulder"] + [0.06, 0, -0.27],
+                                                                    resting.joints["right_shoulder"] + [-0.16, -0.14, -0.27])
+    with pytest.raises(NotPointing, match="no arm is pointing"):
+        pointing_ray(resting, "forearm", "auto")
+
+
+def test_bad_skeletons_give_no_target_and_a_status_not_a_crash():
+    tracker = TargetTracker(SCENE)
+    nan = full_body([0.45, -0.20, 0.045])
+    nan.joints["right_index"] = np.array([np.nan, 0.0, 0.0])  # e.g. a depth hole at the hand
+    est = tracker.update(nan)
+    assert est.target is None and "right_index" in est.status
+    gone = full_body([0.45, -0.20, 0.045], t=0.1)
+    for n in ("right_elbow", "right_wrist", "right_index", "left_elbow", "left_wrist"):
+        del gone.joints[n]  # both arms out of the frame
+    assert tracker.update(gone).target is None and "out of the frame" in tracker.status
+    assert tracker.update(None, 0.2).target is None and tracker.status == "nobody in view"
+    assert tracker.target_at(0.1, "pick") is None
+    with pytest.raises(ConfigError, match="known: forearm, eye_index, shoulder_wrist"):
+        TrackerConfig(ray="nose")
+
+
+def test_highlight_does_not_flicker_between_two_close_objects():
+    tracker = TargetTracker(SCENE, TrackerConfig(dwell_frames=5, ambiguity_margin=None))
+    shown = []
+    for k in range(40):  # alternating frames towards 0 and 1 (a shaky hand between them)
+        aim = [0.45, -0.20, 0.045] if (k // 2) % 2 else [0.45, 0.10, 0.045]
+        shown.append(tracker.update(full_body(aim, t=k / 30)).target)
+    assert len(set(shown)) == 1  # the first winner stays: no challenger held 5 frames in a row
+    for k in range(40, 50):
+        shown.append(tracker.update(full_body([0.45, -0.20, 0.045], t=k / 30)).target)
+    assert shown[-1] == 0
+
+
+def test_two_objects_too_close_to_call_are_asked_about_not_guessed():
+    pair = Scene((obj(0, [0.45, -0.05, 0.045]), obj(1, [0.45, 0.02, 0.045])), 0.085)
+    between = [0.45, -0.015, 0.045]
+    tracker = TargetTracker(pair, TrackerConfig(ambiguity_margin=2.0))
+    for k in range(30):
+        tracker.update(full_body(between, t=k / 30))
+    got = tracker.target_at(0.8, "pick")
+    assert isinstance(got, AmbiguousTarget) and set(got.candidates) == {0, 1}
+    assert "the left one or the right one" in got.question
+    fuser = IntentFuser(tracker.target_at)
+    fuser.feed_utterance(Utterance("pick this", 0.2, 0.5))
+    (update,) = fuser.feed_utterance(Utterance("confirm", 0.8, 1.0))
+    assert update.ambiguous and "left one or the right one" in update.prompt
+    assert update.state == "awaiting_target"  # nothing bound: the user points again
+    # Pointing clearly at one of them resolves it.
+    for k in range(30, 60):
+        tracker.update(full_body([0.45, 0.02, 0.045], t=k / 30))
+    (update,) = fuser.feed_utterance(Utterance("confirm", 1.8, 2.0))
+    assert not update.ambiguous and fuser.current().steps[0].target == 1
+    # Without ambiguity handling the same frames give a guess.
+    assert isinstance(TargetTracker(pair, TrackerConfig(ambiguity_margin=None)).select(
+        pointing_ray(full_body(between), "eye_index"), "pick").target, int)
+
+
+def test_filtered_lock_weights_the_frames_around_the_word():
+    tracker = TargetTracker(SCENE, TrackerConfig(ambiguity_margin=None))
+    for k in range(60):
+        t = k / 30.0
+        aim = [0.45, -0.20, 0.045] if t < 1.0 else [0.45, 0.10, 0.045]
+        tracker.update(full_body(aim, t=t))
+    assert tracker.target_at(0.8, "pick") == 0
+    assert tracker.target_at(1.5, "pick") == 1
+    assert tracker.target_at(5.0, "pick") is None

@@ -34,6 +34,10 @@ class NoPersonInView(PerceptionError):
     """No usable skeleton: the operator's upper body is not visible."""
 
 
+class NotPointing(PerceptionError):
+    """A person is in view, but no arm is raised and extended: nobody is pointing."""
+
+
 class NoTargetFound(NvpHriError, RuntimeError):
     """The pointing ray passes near no candidate object."""
 

@@ -7,6 +7,7 @@ word was said: the operator says "pick this", moves the arm onto the object, the
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -169,6 +170,8 @@ class FusionUpdate:
     intent: Intent | None  # set only when a finish word completed a valid intent
     stop: bool = False
     cancelled: bool = False
+    #: the candidates when the approval could not tell which object was meant (the prompt asks)
+    ambiguous: tuple[int, ...] = ()
 
 
 @dataclass
@@ -191,7 +194,9 @@ class IntentFuser:
     """Stateful fusion of command events with a pointing oracle.
 
     ``target_at(t, action)`` returns the index of the object pointed at at time ``t`` (seconds) for
-    ``action``, or None; ``target_at=None`` means no camera: approvals bind slots by time only and
+    ``action``, or None, or an object with ``candidates`` and ``question`` when two objects are too
+    close to call (:class:`nvp_hri.posture.pointing.AmbiguousTarget`): the approval then binds
+    nothing and the question is the prompt; ``target_at=None`` means no camera: approvals bind slots by time only and
     their targets stay None. ``holding`` (settable) says the robot already holds an object.
     """
 
@@ -345,6 +350,8 @@ class IntentFuser:
             target = self.target_at(event.t, step.action)
             if target is None:
                 return self._update(_NOT_SEEN)
+            if not isinstance(target, numbers.Integral):  # two candidates too close to call: ask
+                return self._update(target.question, ambiguous=tuple(target.candidates))
             step.target = int(target)
         step.approved_at = event.t
         return self._update()

@@ -1,114 +1,367 @@
-"""Deictic posture → pointing ray → target: I_t = argmin_k d_k (the paper's point-to-line distance).
+"""Deictic posture → pointing ray → target, with filtering, a steady highlight and ambiguity.
 
-Only objects in front of the hand count (the ray is a half-line from the wrist), and actions that
-pick restrict the candidates to graspable objects. The target is computed every frame; a
-:class:`TargetTracker` keeps the recent frames so the approval word can lock the target that was
-pointed at *when it was said* (majority over a short window, which also filters jitter).
+Rays (``RAYS``; every one is a half-line starting at the hand, so objects behind it never count):
+
+* ``forearm`` — elbow → wrist, the paper's (its users pointed with the right forearm);
+* ``eye_index`` — dominant eye → index fingertip: people put the fingertip on their line of sight
+  to the target (Taylor & McCloskey 1988; Henriques & Crawford 2002; Mayer et al. CHI 2015), so
+  this line carries the aim, while the forearm is offset from it;
+* ``shoulder_wrist`` — shoulder → wrist, a long baseline that is robust to joint noise.
+
+``arm="auto"`` takes the extended arm (raised and nearly straight) instead of always the right.
+
+Target: I_t = the candidate nearest the ray among objects in front of the hand, by ``metric``
+``"angle"`` (angle between the ray and the direction to the object centre from the ray's proximal
+joint — the eye, elbow or shoulder —, degrees) or ``"line"``
+(the paper's point-to-line distance d_k, metres); actions that pick only consider graspable objects.
+When the best two are within ``ambiguity_margin`` (same unit as the metric) the estimate is
+ambiguous: :meth:`TargetTracker.target_at` returns an :class:`AmbiguousTarget` with a question for
+the user ("the left one or the right one?") instead of guessing.
+
+:class:`TargetTracker` keeps the recent frames: the target locks at the approval word from the
+frames around it, weighted by their distance in time to the word (a Gaussian); the per-frame
+highlight changes only after a new object has won ``dwell_frames`` frames in a row (hysteresis).
 """
 
 from __future__ import annotations
 
 from collections import Counter, deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import NoPersonInView
+from ..errors import ConfigError, NoPersonInView, NotPointing, PerceptionError
 from ..geometry import point_line_distance
 from ..scene import Scene
 from .skeleton import Skeleton
 
 PICKING_ACTIONS = frozenset({"pick", "give"})
+#: ray kind → (proximal joint, distal joint), without the side ("right_"/"left_")
+RAYS = {"forearm": ("elbow", "wrist"), "eye_index": ("eye", "index"), "shoulder_wrist": ("shoulder", "wrist")}
+ARMS = ("right", "left", "auto")
+METRICS = ("angle", "line")
 
 
 @dataclass(frozen=True)
 class PointingRay:
-    """Half-line ``origin + s * direction`` (s ≥ 0), base frame, metres; ``direction`` is unit."""
+    """Half-line ``origin + s * direction`` (s ≥ 0), base frame, metres; ``direction`` is unit.
+
+    ``p1``, ``p2``: the two joints it is drawn through (the paper's l1, l2); ``origin`` is the distal
+    one (the hand). ``kind`` and ``arm`` say which ray of which arm it is.
+    """
 
     origin: np.ndarray
     direction: np.ndarray
-    p1: np.ndarray  # the two joints the ray is drawn through (the paper's l1, l2)
+    p1: np.ndarray
     p2: np.ndarray
+    kind: str = "forearm"
+    arm: str = "right"
 
 
-RAYS = {"forearm": ("right_elbow", "right_wrist")}  # the paper's ray: the extended right forearm
+def arm_extension(skeleton: Skeleton, side: str) -> tuple[float, float]:
+    """(straightness, elevation) of one arm; NaN if a joint is missing. Base frame (z up).
+
+    straightness = |shoulder → wrist| / (|shoulder → elbow| + |elbow → wrist|) (1 = straight);
+    elevation = (wrist z − shoulder z) / the arm's length (a hand resting on the table: about −0.55).
+    """
+    names = (f"{side}_shoulder", f"{side}_elbow", f"{side}_wrist")
+    if not skeleton.has(*names):
+        return float("nan"), float("nan")
+    s, e, w = (skeleton.joint(n) for n in names)
+    length = np.linalg.norm(e - s) + np.linalg.norm(w - e)
+    if length < 1e-6:
+        return float("nan"), float("nan")
+    return float(np.linalg.norm(w - s) / length), float((w - s)[2] / length)
 
 
-def pointing_ray(skeleton: Skeleton, kind: str = "forearm") -> PointingRay:
-    """The ray through two joints of a base-frame skeleton; raises NoPersonInView if they are missing."""
+def active_arm(skeleton: Skeleton, min_straightness: float = 0.68, min_elevation: float = -1.0) -> str:
+    """The pointing arm: of the arms that are raised and straight enough, the straighter one.
+
+    Raises NotPointing when neither visible arm is raised, NoPersonInView when no arm is visible.
+    """
+    ext = {side: arm_extension(skeleton, side) for side in ("right", "left")}
+    seen = {s: v for s, v in ext.items() if np.isfinite(v[0])}
+    if not seen:
+        raise NoPersonInView("no arm in view: the skeleton lacks a shoulder, elbow or wrist on both sides "
+                             "(is the pointing arm out of the frame?)")
+    ok = {s: v for s, v in seen.items() if v[0] >= min_straightness and v[1] >= min_elevation}
+    if not ok:
+        desc = ", ".join(f"{s} arm {v[0]:.2f} straight, elevation {v[1]:.2f}" for s, v in seen.items())
+        raise NotPointing(f"no arm is pointing ({desc}; need ≥ {min_straightness} and ≥ {min_elevation})"
+                          + ("" if len(seen) == 2 else "; the other arm is not in view"))
+    return max(ok, key=lambda s: ok[s][0])
+
+
+def pointing_ray(skeleton: Skeleton, kind: str = "forearm", arm: str = "right", eye: str = "right") -> PointingRay:
+    """The ``kind`` ray of ``arm`` ("right", "left" or "auto") of a base-frame skeleton.
+
+    ``eye``: the sighting eye for ``eye_index`` ("right", "left", or "mid" for the midpoint); if it
+    is not visible the other eye is used. Raises NoPersonInView when a joint is missing or NaN.
+    """
     if skeleton.frame != "base":
         raise ValueError("pointing_ray: convert the skeleton to the base frame first (Skeleton.to_base)")
+    if kind not in RAYS:
+        raise ConfigError(f"unknown ray {kind!r}; known: {', '.join(RAYS)}")
+    if arm not in ARMS:
+        raise ConfigError(f"unknown arm {arm!r}; known: {', '.join(ARMS)}")
+    side = active_arm(skeleton) if arm == "auto" else arm
     a, b = RAYS[kind]
-    if not skeleton.has(a, b):
-        raise NoPersonInView(f"no {kind} pointing ray: the skeleton lacks '{a}' or '{b}' "
-                             "(is the upper body in view?)")
-    p1, p2 = skeleton.joint(a), skeleton.joint(b)
+    distal = f"{side}_{b}"
+    if a == "eye":
+        order = {"right": ("right_eye", "left_eye"), "left": ("left_eye", "right_eye"), "mid": ()}[eye]
+        if eye == "mid" and skeleton.has("right_eye", "left_eye"):
+            p1 = (skeleton.joint("right_eye") + skeleton.joint("left_eye")) / 2
+        else:
+            name = next((n for n in order or ("right_eye", "left_eye") if skeleton.has(n)), None)
+            if name is None:
+                raise NoPersonInView(f"no {kind} pointing ray: no eye is visible")
+            p1 = skeleton.joint(name)
+        proximal = "eye"
+    else:
+        proximal = f"{side}_{a}"
+        if not skeleton.has(proximal):
+            raise NoPersonInView(f"no {kind} pointing ray: the skeleton has no usable '{proximal}' "
+                                 "(out of the frame, or no depth there?)")
+        p1 = skeleton.joint(proximal)
+    if not skeleton.has(distal):
+        raise NoPersonInView(f"no {kind} pointing ray: the skeleton has no usable '{distal}' "
+                             "(out of the frame, or no depth there?)")
+    p2 = skeleton.joint(distal)
     d = p2 - p1
     n = np.linalg.norm(d)
     if n < 0.05:
-        raise NoPersonInView(f"no pointing ray: {a} and {b} are {n * 100:.1f} cm apart")
-    return PointingRay(p2, d / n, p1, p2)
+        raise NoPersonInView(f"no pointing ray: {proximal} and {distal} are {n * 100:.1f} cm apart")
+    return PointingRay(p2, d / n, p1, p2, kind, side)
 
 
 @dataclass(frozen=True)
 class TargetEstimate:
-    """The object nearest the ray (None if none is in front), with d_k for every candidate (metres)."""
+    """The object nearest the ray (None if none qualifies), with every candidate's distances.
+
+    ``distances``: d_k (m, point-to-line) and ``angles``: degrees, for objects in front of the hand.
+    ``runner_up``: the second-best candidate; ``margin``: its score minus the best's (metric's unit);
+    ``ambiguous``: the margin is below the configured threshold. ``status`` says why there is no
+    target when there is none.
+    """
 
     target: int | None
     distances: dict
     timestamp: float = 0.0
+    angles: dict = field(default_factory=dict)
+    runner_up: int | None = None
+    margin: float | None = None
+    ambiguous: bool = False
+    status: str = ""
 
     def to_dict(self) -> dict:
-        return {"target": self.target, "timestamp": self.timestamp,
-                "distances": [{"index": k, "distance": round(float(v), 5)} for k, v in sorted(self.distances.items())]}
+        return {"target": self.target, "timestamp": self.timestamp, "ambiguous": self.ambiguous,
+                "runner_up": self.runner_up, "margin": None if self.margin is None else round(self.margin, 5),
+                "status": self.status,
+                "distances": [{"index": k, "distance": round(float(v), 5),
+                               "angle_deg": round(float(self.angles[k]), 3) if k in self.angles else None}
+                              for k, v in sorted(self.distances.items())]}
+
+
+@dataclass(frozen=True)
+class AmbiguousTarget:
+    """Two candidates too close to call; ``question`` is what to ask the user."""
+
+    candidates: tuple[int, int]
+    question: str
+    margin: float
 
 
 def select_target(ray: PointingRay, scene: Scene, action: str | None = None, max_distance: float = 0.25,
-                  timestamp: float = 0.0, exclude: frozenset = frozenset()) -> TargetEstimate:
+                  timestamp: float = 0.0, exclude: frozenset = frozenset(), metric: str = "line",
+                  max_angle_deg: float = 25.0, ambiguity_margin: float | None = None) -> TargetEstimate:
     """Nearest object to the ray among objects in front of the hand (and graspable ones when picking).
 
-    ``max_distance``: objects further than this from the ray (metres) are not candidates.
-    ``exclude``: indices that cannot be this target (e.g. the object being carried, when placing).
+    ``max_distance`` (m) and ``max_angle_deg``: objects further than these from the ray are not
+    candidates. ``metric``: "line" ranks by d_k (the paper's), "angle" by the angle at the hand.
+    ``ambiguity_margin``: flag the estimate when the runner-up is within this much (metres for
+    "line", degrees for "angle"); None: never. ``exclude``: indices that cannot be this target.
     """
+    if metric not in METRICS:
+        raise ConfigError(f"unknown target metric {metric!r}; known: {', '.join(METRICS)}")
     objs = [o for o in scene.objects if (action not in PICKING_ACTIONS or o.graspable) and o.index not in exclude]
     if not objs:
-        return TargetEstimate(None, {}, timestamp)
+        return TargetEstimate(None, {}, timestamp, status="no candidate object in the scene")
     centres = np.array([o.box_center for o in objs])
-    ahead = (centres - ray.origin) @ ray.direction > 0.0
+    rel = centres - ray.origin
+    along = rel @ ray.direction
     d = point_line_distance(centres, ray.origin, ray.origin + ray.direction)
+    # The angle is taken at the ray's proximal joint (the eye, elbow or shoulder): seen from the
+    # fingertip, a near object's angle would swing with every centimetre the hand moves.
+    along_p1 = (centres - ray.p1) @ ray.direction
+    ang = np.degrees(np.arctan2(d, np.maximum(along_p1, 1e-9)))
+    ahead = along > 0.0
     distances = {o.index: float(dk) for o, dk, a in zip(objs, d, ahead) if a}
-    candidates = {k: v for k, v in distances.items() if v <= max_distance}
-    target = min(candidates, key=candidates.get) if candidates else None
-    return TargetEstimate(target, distances, timestamp)
+    angles = {o.index: float(ak) for o, ak, a in zip(objs, ang, ahead) if a}
+    score = angles if metric == "angle" else distances
+    cands = sorted((k for k in distances if distances[k] <= max_distance and angles[k] <= max_angle_deg),
+                   key=score.get)
+    if not cands:
+        return TargetEstimate(None, distances, timestamp, angles,
+                              status="the ray passes near no candidate object in front of the hand")
+    runner = cands[1] if len(cands) > 1 else None
+    margin = score[runner] - score[cands[0]] if runner is not None else None
+    ambiguous = ambiguity_margin is not None and margin is not None and margin < ambiguity_margin
+    return TargetEstimate(cands[0], distances, timestamp, angles, runner, margin, ambiguous)
+
+
+def describe_pair(ray: PointingRay, scene: Scene, a: int, b: int) -> str:
+    """Ask which of two objects is meant, in the user's terms (their left/right, nearer/farther)."""
+    pa, pb = scene.get(a).box_center, scene.get(b).box_center
+    fwd = np.array([ray.direction[0], ray.direction[1], 0.0])
+    if np.linalg.norm(fwd) < 1e-6:
+        fwd = np.array([1.0, 0.0, 0.0])
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])  # the user's right, facing along the ray
+    lateral, depth = (pb - pa) @ right, (pb - pa) @ fwd
+    if abs(lateral) >= abs(depth):
+        return "Which one: the left one or the right one? Point again and say 'confirm'."
+    return "Which one: the nearer one or the farther one? Point again and say 'confirm'."
+
+
+def mean_ray(rays: list[PointingRay], weights) -> PointingRay:
+    """Weighted mean of rays (origins and unit directions averaged, then renormalised)."""
+    w = np.asarray(weights, float)
+    w = w / w.sum()
+    origin = np.einsum("i,ij->j", w, np.array([r.origin for r in rays]))
+    d = np.einsum("i,ij->j", w, np.array([r.direction for r in rays]))
+    d /= np.linalg.norm(d)
+    p1 = np.einsum("i,ij->j", w, np.array([r.p1 for r in rays]))
+    return PointingRay(origin, d, p1, origin, rays[-1].kind, rays[-1].arm)
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """How rays are made, compared, filtered and locked (seconds, metres, degrees).
+
+    Defaults: the eye → index fingertip ray of the extended arm, angular distance, a Gaussian of
+    ``sigma_s`` around the approval word over [t − before, t + after], a highlight that changes
+    after ``dwell_frames`` consecutive frames, and ambiguity below ``ambiguity_margin``.
+    ``filtered=False`` gives the paper's behaviour: a majority over the per-frame targets.
+    """
+
+    ray: str = "eye_index"
+    arm: str = "auto"
+    eye: str = "right"
+    metric: str = "angle"
+    max_distance: float = 0.25
+    max_angle_deg: float = 25.0
+    ambiguity_margin: float | None = 1.5
+    filtered: bool = True
+    window_before: float = 0.40
+    window_after: float = 0.15
+    sigma_s: float = 0.15
+    dwell_frames: int = 5
+    history_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.ray not in RAYS:
+            raise ConfigError(f"TrackerConfig.ray: unknown ray {self.ray!r}; known: {', '.join(RAYS)}")
+        if self.arm not in ARMS:
+            raise ConfigError(f"TrackerConfig.arm: unknown arm {self.arm!r}; known: {', '.join(ARMS)}")
+        if self.eye not in ("right", "left", "mid"):
+            raise ConfigError("TrackerConfig.eye: expected 'right', 'left' or 'mid'")
+        if self.metric not in METRICS:
+            raise ConfigError(f"TrackerConfig.metric: unknown metric {self.metric!r}; known: {', '.join(METRICS)}")
+        if self.ambiguity_margin is not None and not self.ambiguity_margin >= 0:
+            raise ConfigError("TrackerConfig.ambiguity_margin must be >= 0 (or None to never ask)")
+        if not (self.window_before >= 0 and self.window_after >= 0 and self.sigma_s > 0):
+            raise ConfigError("TrackerConfig: windows must be >= 0 s and sigma_s > 0 s")
+        if self.dwell_frames < 1:
+            raise ConfigError("TrackerConfig.dwell_frames must be >= 1")
+
+    @classmethod
+    def paper(cls) -> TrackerConfig:
+        """The paper's: right forearm, point-to-line distance, majority vote, never asks."""
+        return cls(ray="forearm", arm="right", metric="line", ambiguity_margin=None, filtered=False,
+                   window_before=0.30, window_after=0.10, dwell_frames=1)
 
 
 class TargetTracker:
-    """Per-frame targets for each action over the last ``history_s`` seconds of the session clock."""
+    """Per-frame rays over the last ``history_s`` seconds; the target at a given time for an action."""
 
-    def __init__(self, scene: Scene, ray_kind: str = "forearm", window_before: float = 0.30,
-                 window_after: float = 0.10, history_s: float = 10.0):
+    def __init__(self, scene: Scene, config: TrackerConfig | None = None, **overrides):
         self.scene = scene
-        self.ray_kind = ray_kind
-        self.window_before = window_before
-        self.window_after = window_after
-        self.history_s = history_s
-        self._frames: deque = deque()  # (t, ray)
+        self.config = config or TrackerConfig(**overrides)
+        if config is not None and overrides:
+            raise ConfigError("TargetTracker: give a TrackerConfig or keyword overrides, not both")
+        self._frames: deque = deque()  # (t, ray or None)
+        self.highlight: int | None = None  # the steady per-frame target, for display
+        self._challenger: tuple[int | None, int] = (None, 0)
+        self.status = "no frame yet"
 
-    def update(self, skeleton_base: Skeleton) -> TargetEstimate:
-        """Add one frame; returns this frame's target for a generic action (for display)."""
-        ray = pointing_ray(skeleton_base, self.ray_kind)
-        t = skeleton_base.timestamp
+    def ray_of(self, skeleton_base: Skeleton) -> PointingRay:
+        c = self.config
+        return pointing_ray(skeleton_base, c.ray, c.arm, c.eye)
+
+    def select(self, ray: PointingRay, action: str | None, timestamp: float = 0.0,
+               exclude: frozenset = frozenset()) -> TargetEstimate:
+        c = self.config
+        return select_target(ray, self.scene, action, c.max_distance, timestamp, exclude, c.metric,
+                             c.max_angle_deg, c.ambiguity_margin)
+
+    def update(self, skeleton_base: Skeleton | None, timestamp: float | None = None) -> TargetEstimate:
+        """Add one frame; returns this frame's estimate for a generic action, with ``target`` the steady
+        highlight. A frame without a usable pointing arm gives no target and a status, not an error."""
+        t = skeleton_base.timestamp if skeleton_base is not None else float(timestamp or 0.0)
+        try:
+            if skeleton_base is None:
+                raise NoPersonInView("nobody in view")
+            ray = self.ray_of(skeleton_base)
+        except PerceptionError as exc:
+            ray, self.status = None, str(exc)
         self._frames.append((t, ray))
-        while self._frames and self._frames[0][0] < t - self.history_s:
+        while self._frames and self._frames[0][0] < t - self.config.history_s:
             self._frames.popleft()
-        return select_target(ray, self.scene, None, timestamp=t)
+        if ray is None:
+            self.highlight, self._challenger = None, (None, 0)
+            return TargetEstimate(None, {}, t, status=self.status)
+        est = self.select(ray, None, t)
+        self.status = est.status or ("ambiguous" if est.ambiguous else "pointing")
+        self._dwell(est.target)
+        return TargetEstimate(self.highlight, est.distances, t, est.angles, est.runner_up, est.margin,
+                              est.ambiguous, est.status)
 
-    def target_at(self, t: float, action: str, exclude: frozenset = frozenset()) -> int | None:
-        """The majority target for ``action`` over frames in [t - before, t + after]; None if none."""
-        votes = Counter()
-        for ft, ray in self._frames:
-            if t - self.window_before <= ft <= t + self.window_after:
-                est = select_target(ray, self.scene, action, timestamp=ft, exclude=exclude)
+    def _dwell(self, winner: int | None) -> None:
+        if winner == self.highlight:
+            self._challenger = (None, 0)
+            return
+        who, n = self._challenger
+        n = n + 1 if who == winner else 1
+        self._challenger = (winner, n)
+        if self.highlight is None or n >= self.config.dwell_frames:
+            self.highlight, self._challenger = winner, (None, 0)
+
+    def window(self, t: float) -> list[tuple[float, PointingRay]]:
+        c = self.config
+        return [(ft, r) for ft, r in self._frames if r is not None and t - c.window_before <= ft <= t + c.window_after]
+
+    def estimate_at(self, t: float, action: str | None, exclude: frozenset = frozenset()) -> TargetEstimate | None:
+        """The filtered estimate at ``t`` (weighted mean ray of the window); None without frames."""
+        frames = self.window(t)
+        if not frames:
+            return None
+        w = [np.exp(-0.5 * ((ft - t) / self.config.sigma_s) ** 2) for ft, _ in frames]
+        return self.select(mean_ray([r for _, r in frames], w), action, t, exclude)
+
+    def target_at(self, t: float, action: str, exclude: frozenset = frozenset()) -> int | AmbiguousTarget | None:
+        """The target for ``action`` at time ``t``: an index, an :class:`AmbiguousTarget`, or None."""
+        if not self.config.filtered:
+            votes = Counter()
+            for ft, ray in self.window(t):
+                est = self.select(ray, action, ft, exclude)
                 if est.target is not None:
                     votes[est.target] += 1
-        return votes.most_common(1)[0][0] if votes else None
+            return votes.most_common(1)[0][0] if votes else None
+        est = self.estimate_at(t, action, exclude)
+        if est is None or est.target is None:
+            return None
+        if est.ambiguous:
+            frames = self.window(t)
+            return AmbiguousTarget((est.target, est.runner_up),
+                                   describe_pair(frames[-1][1], self.scene, est.target, est.runner_up), est.margin)
+        return est.target
