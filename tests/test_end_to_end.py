@@ -53,15 +53,18 @@ def test_stop_word_wins_and_nothing_is_picked(session):
 
 
 def test_operator_watching_the_feedback_fixes_a_wrong_highlight():
-    """Seed 1's jenga block stands right behind a cup from the operator's seat: the first gesture
-    highlights the cup. Watching the screen, the operator re-aims; without it, the cup is picked."""
+    """With the paper's ray (right forearm, point-to-line, majority) and an operator who aims the
+    forearm, seed 7's first gesture highlights the wrong object. Watching the screen, the operator
+    re-aims; without it, the wrong object is picked."""
     from dataclasses import replace
 
     from nvp_hri.app.session import DemoConfig
+    from nvp_hri.posture.pointing import TrackerConfig
+    from nvp_hri.sim.operator import OperatorConfig
 
     s1 = load_scenarios()["S1"]
-    watching = DemoSession().run(s1, 1)
+    config = DemoConfig(tracker=TrackerConfig.paper(), operator=OperatorConfig(aim_line="forearm"))
+    watching = DemoSession(config).run(s1, 7)
     assert watching.corrections >= 1 and watching.target_correct and watching.success
-    config = DemoConfig()
-    blind = DemoSession(replace(config, operator=replace(config.operator, uses_feedback=False))).run(s1, 1)
+    blind = DemoSession(replace(config, operator=replace(config.operator, uses_feedback=False))).run(s1, 7)
     assert blind.corrections == 0 and not blind.target_correct and not blind.success

@@ -157,3 +157,13 @@ def test_skeleton_backend_from_file_callable_and_nan(tmp_path):
     assert SkeletonSource(lambda f: None).estimate(frame) == []
     with pytest.raises(ConfigError):
         SkeletonSource()
+
+
+def test_pointing_bench_runs_on_a_tiny_study():
+    from nvp_hri.posture.bench import accuracy_study
+
+    out = accuracy_study(1, seed0=1000, verbose=False)
+    assert out["layouts"] == 1
+    cell = out["tables"]["eye_index"]["eye_index"]["filtered+ask"]["5/S1"]
+    assert cell["trials"] == 1 and 0.0 <= cell["answered_pct"] <= 100.0
+    assert set(out["margin_sweep"]) == {"0.5", "1.0", "1.5", "2.0", "3.0", "4.0"}

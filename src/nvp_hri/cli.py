@@ -65,10 +65,11 @@ def cmd_target(args) -> int:
     if skel.frame == "camera":
         T = _rigid_transform(args.T_base_cam) if args.T_base_cam else CellConfig().T_base_cam
         skel = skel.to_base(T)
-    ray = pointing_ray(skel)
-    est = select_target(ray, scene, args.action)
+    ray = pointing_ray(skel, args.ray, args.arm)
+    est = select_target(ray, scene, args.action, metric=args.metric, ambiguity_margin=args.margin)
     out = est.to_dict()
-    out["ray"] = {"origin": [round(float(v), 4) for v in ray.origin], "direction": [round(float(v), 4) for v in ray.direction]}
+    out["ray"] = {"origin": [round(float(v), 4) for v in ray.origin], "direction": [round(float(v), 4) for v in ray.direction],
+                  "kind": ray.kind, "arm": ray.arm}
     _print(out)
     return 0
 
@@ -165,6 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", required=True)
     p.add_argument("--skeleton", required=True)
     p.add_argument("--action", default=None, help="restrict to graspable objects for pick/give")
+    p.add_argument("--ray", default="forearm", choices=["forearm", "eye_index", "shoulder_wrist"],
+                   help="elbow→wrist (the paper's), eye→index fingertip, or shoulder→wrist")
+    p.add_argument("--arm", default="right", choices=["right", "left", "auto"], help="auto: the extended arm")
+    p.add_argument("--metric", default="line", choices=["line", "angle"],
+                   help="point-to-line distance (m, the paper's) or angle at the proximal joint (degrees)")
+    p.add_argument("--margin", type=float, default=None,
+                   help="flag 'ambiguous' when the runner-up is within this much (metric's unit)")
     p.add_argument("--T-base-cam", dest="T_base_cam", default=None,
                    help="4x4 JSON matrix for a camera-frame skeleton (default: the simulated cell's)")
     p.set_defaults(func=cmd_target)

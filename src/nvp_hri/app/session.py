@@ -24,13 +24,13 @@ from ..perception.scene_builder import build_scene
 from ..perception.scoring import centroid_errors, score_segmentation
 from ..perception.segmentation import build_segmenter
 from ..planning import Grasp, Home, Move, PlanRequest, build_planner, plan_and_check
-from ..posture.pointing import TargetTracker
+from ..posture.pointing import TargetTracker, TrackerConfig
 from ..robots.sim import SimRobot
 from ..safety.crosscheck import CrossCheckConfig
 from ..scene import Scene, SceneObject
 from ..sim.cell import CellConfig, SimCell
 from ..sim.operator import OperatorConfig, SimulatedOperator
-from .scenarios import Scenario
+from .scenarios import Cue, Scenario
 
 CAMERA_FPS = 30.0
 
@@ -39,6 +39,7 @@ CAMERA_FPS = 30.0
 class DemoConfig:
     cell: CellConfig = field(default_factory=CellConfig)
     operator: OperatorConfig = field(default_factory=OperatorConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)  # TrackerConfig.paper(): the paper's ray
     segmenter: str = "geometric"
     planner: str = "grammar"
     max_attempts: int = 4
@@ -233,7 +234,8 @@ class DemoSession:
         sequence. Returns (intent or None, the role pointed at for each approval, the last pointing
         skeleton, wall time of the finish word, the sequence's duration in seconds)."""
         ocfg = operator.cfg
-        tracker = TargetTracker(scene)
+        cues = list(cues)  # a "which one?" question adds a repeated approval
+        tracker = TargetTracker(scene, self.config.tracker)
         fuser = IntentFuser(None, holding=carried_index is not None)
 
         def taken() -> frozenset:
@@ -305,6 +307,22 @@ class DemoSession:
                 if any(e.stop for e in updates):
                     robot.stop()  # always heard, wins over everything; a new finished command resumes
                     rec.stops += 1
+                asked = next((e.ambiguous for e in updates if e.ambiguous), None)
+                if asked and corrections < ocfg.max_corrections:
+                    # Asked "which one?": point again, away from the other candidate, and confirm again.
+                    corrections += 1
+                    rec.corrections += 1
+                    other = next((k for k in asked if k != intended.get(point_role) and k in scene), None)
+                    if other is not None:
+                        operator.correct_away_from(self._role_point(cell, roles, point_role),
+                                                   scene.get(other).box_center)
+                    operator.elbow_raise = min(1.0, 0.4 * corrections)
+                    point_since, prev_point = frame_i / CAMERA_FPS, None  # a new gesture from the next frame
+                    again = ocfg.reach_time_s + ocfg.reaction_s
+                    delay += again + c.dur
+                    cues.append(Cue(t + again - delay, c.say, c.dur))
+                    next_check = t + again
+                    continue
                 if any(e.kind == "approval" for e in parse_utterance(utt)):
                     said = c.at + delay
                     # An approval heard now may have been said while pointing at the previous object.

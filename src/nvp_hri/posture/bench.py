@@ -1,0 +1,298 @@
+"""``nvp-hri bench --only pointing``: the pointing loop's speed and the pointing accuracy study.
+
+**Speed** — per frame at 640×480: MediaPipe Pose (video mode, the bundled model), lifting the
+landmarks with the aligned depth, the ray and the target; on a real photo
+(``skimage.data.astronaut``, padded to 640×480) with a synthetic depth image (a plane 1.2 m away
+with noise and 5 % holes), against a scene of the simulated cell.
+
+**Accuracy** — over ``--pointing-scenes`` random layouts of the simulated cell (seeds from
+``--pointing-seed0``; the defaults were not looked at while the thresholds were chosen on seeds
+0–99). Each layout is rendered and segmented once; then, for each scenario (S1: pick an unknown
+object, S2: put on the plate, S3: pour into a bowl), each σ and each operator aim model, the
+simulated operator makes one gesture (1 s at 30 Hz, approval word at 0.8 s, no re-aiming) and every
+ray type reads the same frames: single frame at the word with the paper's point-to-line distance,
+the filtered lock (weighted mean ray, angular distance), and the filtered lock that asks when the
+best two are within the ambiguity margin. A wrong answer is *catchable* when the object meant was
+the runner-up.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+SECTION = "pointing"
+SIGMAS = (3.0, 5.0, 8.0)
+SCENARIOS = {"S1": ("unknown", "pick"), "S2": ("plate", "place"), "S3": ("bowl", "pour")}
+CONDITIONS = ("single", "filtered", "filtered+ask")
+RAY_KINDS = ("forearm", "eye_index", "shoulder_wrist")
+AIM_LINES = ("eye_index", "forearm")
+PAPER = {"S1": 100.0, "S2": 95.0, "S3": 91.0}  # the paper's interaction accuracy, %, for comparison
+MARGINS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
+
+
+def add_arguments(parser) -> None:
+    g = parser.add_argument_group("pointing section")
+    g.add_argument("--pointing-scenes", type=int, default=200, help="random cell layouts for the accuracy study")
+    g.add_argument("--pointing-seed0", type=int, default=1000, help="first layout seed (held apart from tuning)")
+    g.add_argument("--pointing-frames", type=int, default=150, help="frames timed for the pointing loop")
+    g.add_argument("--pointing-margin", type=float, default=None,
+                   help="ambiguity margin in degrees (default: the tracker's)")
+
+
+def run(args) -> dict:
+    out = {"loop": _bench_loop(getattr(args, "pointing_frames", 150))}
+    out["accuracy"] = accuracy_study(getattr(args, "pointing_scenes", 200), getattr(args, "pointing_seed0", 1000),
+                                     getattr(args, "pointing_margin", None))
+    return out
+
+
+# -- speed ----------------------------------------------------------------------------------------
+
+def _bench_loop(n_frames: int) -> dict:
+    from ..geometry import CameraIntrinsics
+    from ..perception.frame import RGBDFrame
+    from ..sim.cell import CellConfig
+    from .pointing import TargetTracker
+
+    try:
+        import skimage.data
+
+        from .pose import build_pose_estimator
+        est = build_pose_estimator("mediapipe")
+    except ImportError as exc:
+        print(f"pointing loop: skipped ({exc})")
+        return {"skipped": str(exc)}
+    cfg = CellConfig()
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    rgb[:, 64:576] = skimage.data.astronaut()[16:496]
+    rng = np.random.default_rng(0)
+    depth = (1.2 + rng.normal(0, 0.002, (480, 640))).astype(np.float32)
+    depth[rng.random((480, 640)) < 0.05] = 0.0
+    K = CameraIntrinsics.from_fov(640, 480, cfg.vertical_fov_deg)
+    scene = _synthetic_scene()
+    tracker = TargetTracker(scene)
+    times: dict[str, list[float]] = {"pose": [], "lift": [], "ray_target": [], "total": [], "cpu_total": []}
+    from .lifting import lift_landmarks
+    from .mediapipe_pose import LANDMARKS
+    names = list(LANDMARKS)
+    idx = [LANDMARKS[n] for n in names]
+    found = 0
+    for k in range(n_frames + 10):
+        frame = RGBDFrame(rgb, depth, K, cfg.T_base_cam, k / 30.0)
+        c0 = time.process_time()  # CPU time of all this process's threads: less sensitive to other load
+        t0 = time.perf_counter()
+        marks = est.detect(frame.rgb)
+        t1 = time.perf_counter()
+        skel = None
+        if marks is not None:
+            from .skeleton import Skeleton
+            pts = lift_landmarks(marks.pixels[idx], marks.visibility[idx], frame.depth, K, est.lift)
+            skel = Skeleton({n: p for n, p in zip(names, pts) if np.all(np.isfinite(p))}, "camera", frame.timestamp)
+        t2 = time.perf_counter()
+        tracker.update(None if skel is None else skel.to_base(frame.T_base_cam), frame.timestamp)
+        t3 = time.perf_counter()
+        c3 = time.process_time()
+        if k >= 10:  # the first frames run the person detector and warm the interpreter
+            found += marks is not None
+            for key, v in (("pose", t1 - t0), ("lift", t2 - t1), ("ray_target", t3 - t2), ("total", t3 - t0),
+                           ("cpu_total", c3 - c0)):
+                times[key].append(v * 1000)
+    est.close()
+    med = {k: round(float(np.median(v)), 3) for k, v in times.items()}
+    fps = 1000.0 / med["total"]
+    print(f"pointing loop at 640x480 over {n_frames} frames (median ms): pose {med['pose']}, lift {med['lift']}, "
+          f"ray+target {med['ray_target']}, total {med['total']} -> {fps:.1f} FPS (goal 30); CPU time "
+          f"{med['cpu_total']} ms/frame over all threads; person found in {found}/{n_frames} frames")
+    return {"median_ms": med, "fps": round(fps, 1), "goal_fps": 30, "frames": n_frames, "person_found": found}
+
+
+def _synthetic_scene():
+    from ..scene import Scene, SceneObject
+    objs = []
+    for i, (x, y) in enumerate([(0.4, -0.3), (0.4, 0.0), (0.4, 0.3), (0.55, -0.15), (0.55, 0.15),
+                                (0.7, -0.3), (0.7, 0.0), (0.7, 0.3), (0.6, 0.4)]):
+        c = np.array([x, y, 0.04])
+        objs.append(SceneObject(i, c, np.array([0.07, 0.07, 0.08]), True, c))
+    return Scene(tuple(objs), 0.085)
+
+
+# -- accuracy -------------------------------------------------------------------------------------
+
+def _layouts(n: int, seed0: int):
+    """(seed, scene, {scenario: (intended index, exclude)}) per layout; one render + segmentation each."""
+    from ..app.session import DemoSession
+    from ..perception.frame import RGBDFrame
+    from ..perception.scene_builder import build_scene
+    from ..perception.segmentation import build_segmenter
+    from ..sim.cell import CellConfig, SimCell
+
+    cfg = CellConfig()
+    seg = build_segmenter("geometric")
+    for seed in range(seed0, seed0 + n):
+        try:
+            with SimCell(cfg, seed) as cell:
+                rgb, depth, _ = cell.render()
+                frame = RGBDFrame(rgb, depth, cfg.intrinsics, cfg.T_base_cam)
+                scene = build_scene(frame, seg.segment(frame), cfg.gripper_max_opening, seg.table_height)
+                rng = np.random.default_rng(seed)
+                cups = [DemoSession._intended_index(scene, cell, o) for o in cell.objects if o.kind == "cup"]
+                cup = next((c for c in cups if c is not None), None)
+                targets = {}
+                for name, (kind, action) in SCENARIOS.items():
+                    pool = [o for o in cell.objects if o.kind == kind]
+                    if kind == "unknown":
+                        pool = [o for o in pool if min((cell.aabb(o.body)[1] - cell.aabb(o.body)[0])[:2])
+                                <= cfg.gripper_max_opening - 0.005]
+                    if not pool:
+                        continue
+                    o = pool[int(rng.integers(len(pool)))]
+                    idx = DemoSession._intended_index(scene, cell, o)
+                    if idx is None:
+                        continue
+                    lo, hi = cell.aabb(o.body)
+                    exclude = frozenset() if action == "pick" or cup is None else frozenset({cup})
+                    targets[name] = (idx, (lo + hi) / 2, action, exclude)
+        except Exception as exc:  # a layout the cell cannot stage is skipped, and counted
+            print(f"seed {seed}: layout skipped ({type(exc).__name__}: {exc})", file=sys.stderr)
+            continue
+        yield seed, scene, targets
+
+
+def accuracy_study(n_scenes: int, seed0: int = 1000, margin: float | None = None, verbose: bool = True) -> dict:
+    from ..errors import PerceptionError
+    from ..sim.cell import CellConfig
+    from ..sim.operator import OperatorConfig, SimulatedOperator
+    from .pointing import TargetTracker, TrackerConfig
+
+    T = CellConfig().T_base_cam
+    base = TrackerConfig() if margin is None else TrackerConfig(ambiguity_margin=margin)
+    margin = base.ambiguity_margin
+    # records[(aim_line, sigma, scenario, ray)] = list of trial tuples
+    records: dict = {}
+    flicker: dict = {}  # (aim_line, sigma, ray) -> [(raw per-frame changes, highlighted changes)]
+    n_layouts = 0
+    t_start = time.perf_counter()
+    for seed, scene, targets in _layouts(n_scenes, seed0):
+        n_layouts += 1
+        trackers = {kind: TargetTracker(scene, TrackerConfig(ray=kind, arm="auto", metric="angle",
+                                                             ambiguity_margin=None)) for kind in RAY_KINDS}
+        for aim_line in AIM_LINES:
+            for sigma in SIGMAS:
+                for name, (intended, point, action, exclude) in targets.items():
+                    rng = np.random.default_rng([seed, int(sigma * 10), AIM_LINES.index(aim_line), int(name[1])])
+                    op = SimulatedOperator(T, rng, OperatorConfig(sigma_deg=sigma, aim_line=aim_line))
+                    skels = [op.skeleton(k / 30.0, point, new_gesture=k == 0).to_base(T) for k in range(30)]
+                    for kind, tr in trackers.items():
+                        tr._frames.clear()
+                        tr.highlight = None
+                        shown = [tr.update(s).target for s in skels]
+                        raw = [None if r is None else tr.select(r, None).target for _, r in tr._frames]
+                        flicker.setdefault((aim_line, sigma, kind), []).append((_switches(raw), _switches(shown)))
+                        records.setdefault((aim_line, sigma, name, kind), []).append(
+                            _trial(tr, intended, action, exclude, PerceptionError))
+        if verbose and n_layouts % 25 == 0:
+            print(f"  {n_layouts} layouts, {time.perf_counter() - t_start:.0f} s", file=sys.stderr)
+    out = _report(records, n_layouts, n_scenes, seed0, margin)
+    print("\nhighlight changes per 1 s gesture (mean), per-frame winner vs the highlight with "
+          f"{base.dwell_frames}-frame dwell:")
+    out["flicker"] = {}
+    for (aim_line, sigma, kind), v in sorted(flicker.items()):
+        raw, shown = np.mean(v, axis=0)
+        out["flicker"][f"{aim_line}/{sigma:g}/{kind}"] = {"raw": round(float(raw), 3), "dwell": round(float(shown), 3)}
+        if aim_line == "eye_index":
+            print(f"  aim {aim_line}, σ={sigma:g}°, {kind:<15} raw {raw:.2f}, with dwell {shown:.2f}")
+    return out
+
+
+def _switches(seq: list) -> int:
+    """How often the shown object changes after the first one is shown."""
+    seen = [x for x in seq if x is not None]
+    return sum(a != b for a, b in zip(seen, seen[1:]))
+
+
+def _trial(tr, intended: int, action: str, exclude: frozenset, perception_error) -> tuple:
+    """(single-frame target, filtered target, filtered runner-up, filtered margin) of one gesture."""
+    from .pointing import select_target
+
+    t_word = 0.8
+    single = None
+    near = [(abs(ft - t_word), r) for ft, r in tr._frames if r is not None]
+    if near:
+        ray = min(near, key=lambda x: x[0])[1]
+        single = select_target(ray, tr.scene, action, tr.config.max_distance, exclude=exclude, metric="line",
+                               max_angle_deg=tr.config.max_angle_deg).target
+    est = tr.estimate_at(t_word, action, exclude)
+    if est is None:
+        return intended, single, None, None, None
+    return intended, single, est.target, est.runner_up, est.margin
+
+
+def _rates(trials: list, condition: str, margin: float | None) -> dict:
+    n = len(trials)
+    answered = correct = catchable = flagged = 0
+    for intended, single, filt, runner, m in trials:
+        if condition == "single":
+            got, asked = single, False
+        else:
+            got = filt
+            asked = condition == "filtered+ask" and m is not None and margin is not None and m < margin
+        wrong_catchable = got is not None and got != intended and runner == intended and condition != "single"
+        catchable += wrong_catchable
+        flagged += wrong_catchable and asked
+        if got is None or asked:
+            continue
+        answered += 1
+        correct += got == intended
+    return {"trials": n, "correct_pct": 100.0 * correct / n if n else None,
+            "answered_pct": 100.0 * answered / n if n else None,
+            "correct_of_answered_pct": 100.0 * correct / answered if answered else None,
+            "catchable_wrong": catchable, "catchable_flagged": flagged}
+
+
+def _report(records: dict, n_layouts: int, n_scenes: int, seed0: int, margin: float | None) -> dict:
+    out: dict = {"layouts": n_layouts, "requested": n_scenes, "seed0": seed0, "ambiguity_margin_deg": margin,
+                 "sigmas_deg": list(SIGMAS), "tables": {}, "margin_sweep": {}}
+
+    def fmt(v):
+        return "   -  " if v is None else f"{v:6.1f}"
+
+    for aim_line in AIM_LINES:
+        print(f"\naccuracy, operator aiming along {aim_line!r}; {n_layouts} layouts (seeds {seed0}..), "
+              f"1 gesture per layout and scenario; margin {margin}°")
+        print(f"{'ray':<15} {'lock':<13} " + " ".join(
+            f"{'σ=' + str(int(s)) + '° ' + sc:>11}" for s in SIGMAS for sc in SCENARIOS))
+        for kind in RAY_KINDS:
+            for cond in CONDITIONS:
+                row = []
+                for sigma in SIGMAS:
+                    for sc in SCENARIOS:
+                        r = _rates(records.get((aim_line, sigma, sc, kind), []), cond, margin)
+                        out["tables"].setdefault(aim_line, {}).setdefault(kind, {}).setdefault(cond, {})[
+                            f"{sigma:g}/{sc}"] = r
+                        row.append(r)
+                if cond == "filtered+ask":
+                    cells = [f"{fmt(r['correct_of_answered_pct'])}/{fmt(r['answered_pct']).strip():>4}" for r in row]
+                else:
+                    cells = [f"{fmt(r['correct_pct']):>11}" for r in row]
+                print(f"{kind:<15} {cond:<13} " + " ".join(f"{c:>11}" for c in cells))
+        flag = {}
+        for kind in RAY_KINDS:
+            r = [_rates(records.get((aim_line, 5.0, sc, kind), []), "filtered+ask", margin) for sc in SCENARIOS]
+            flag[kind] = (sum(x["catchable_flagged"] for x in r), sum(x["catchable_wrong"] for x in r))
+        print("  (filtered+ask: correct among answered / answered %)   catchable wrong answers flagged at σ=5°: "
+              + ", ".join(f"{k} {a}/{b}" for k, (a, b) in flag.items()))
+    # How the margin trades answers for correctness (default operator, eye → index ray, σ = 5°).
+    print("\nambiguity margin sweep (operator aiming along 'eye_index', ray eye_index, σ=5°, S1+S2+S3):")
+    print(f"{'margin °':>9} {'answered %':>11} {'correct of answered %':>22} {'catchable flagged':>18}")
+    trials = [t for sc in SCENARIOS for t in records.get(("eye_index", 5.0, sc, "eye_index"), [])]
+    for m in MARGINS:
+        r = _rates(trials, "filtered+ask", m)
+        out["margin_sweep"][str(m)] = r
+        print(f"{m:>9} {fmt(r['answered_pct']):>11} {fmt(r['correct_of_answered_pct']):>22} "
+              f"{r['catchable_flagged']:>9}/{r['catchable_wrong']}")
+    print("paper (interaction accuracy with users, visual feedback): " + ", ".join(f"{k} {v:g} %" for k, v in PAPER.items()))
+    out["paper_pct"] = PAPER
+    return out
