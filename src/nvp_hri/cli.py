@@ -149,6 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sigma", type=float, default=5.0, help="operator's pointing error, degrees (1-sigma)")
     p.add_argument("--no-feedback", action="store_true",
                    help="the operator does not watch the highlighted target (no re-aiming)")
+    p.add_argument("--pointing", choices=["default", "paper"], default="default",
+                   help="paper: right forearm ray, point-to-line, majority, no questions, on an operator who "
+                        "aims the forearm (default: eye→index of the extended arm, filtered, asks when ambiguous)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("bench", help="per-stage medians over repeated runs")

@@ -24,6 +24,10 @@ def run_demo(args) -> int:
     config = DemoConfig()
     config = replace(config, operator=replace(config.operator, sigma_deg=args.sigma,
                                               uses_feedback=not args.no_feedback))
+    if getattr(args, "pointing", "default") == "paper":  # the paper's ray, on an operator who aims the forearm
+        from ..posture.pointing import TrackerConfig
+        config = replace(config, tracker=TrackerConfig.paper(),
+                         operator=replace(config.operator, aim_line="forearm"))
     session = DemoSession(config, out_dir=args.out or None)
     records = []
     total = len(names) * args.seeds
