@@ -68,3 +68,17 @@ def test_operator_watching_the_feedback_fixes_a_wrong_highlight():
     assert watching.corrections >= 1 and watching.target_correct and watching.success
     blind = DemoSession(replace(config, operator=replace(config.operator, uses_feedback=False))).run(s1, 7)
     assert blind.corrections == 0 and not blind.target_correct and not blind.success
+
+
+def test_a_question_is_answered_by_pointing_again_and_the_sequence_goes_on():
+    """Seed 1's cup stands in line with two other objects from the operator's seat: with a wide
+    ambiguity margin the approval gets "which one?", the operator points again at the cup and says
+    'confirm' again, then goes on to the plate; nothing is guessed in between."""
+    from nvp_hri.app.session import DemoConfig
+    from nvp_hri.posture.pointing import TrackerConfig
+
+    rec = DemoSession(DemoConfig(tracker=TrackerConfig(ambiguity_margin=4.0))).run(load_scenarios()["S2"], 1)
+    asked = [k for k, p in enumerate(rec.prompts) if p.startswith("Which one")]
+    assert asked and rec.corrections >= 1
+    assert len(rec.targets) == 2 and rec.targets[1]["correct"]  # the sequence completed: both slots bound
+    assert "never completed" not in (rec.failure or "")

@@ -255,6 +255,7 @@ class DemoSession:
         point_log: list[tuple[float, str | None]] = []
         point_role, point_since, prev_point = None, 0.0, None
         next_check, corrections, approved = 0.0, 0, False
+        questions = 0  # "which one?" questions answered by pointing again
         slots, last_skel, target_times = [], None, []
         duration = max(c.at + (c.dur if c.say else 0.0) for c in cues) + 0.2
         frame_i = 0
@@ -308,15 +309,20 @@ class DemoSession:
                     robot.stop()  # always heard, wins over everything; a new finished command resumes
                     rec.stops += 1
                 asked = next((e.ambiguous for e in updates if e.ambiguous), None)
-                if asked and corrections < ocfg.max_corrections:
+                if asked and questions < ocfg.max_corrections:
                     # Asked "which one?": point again, away from the other candidate, and confirm again.
-                    corrections += 1
+                    questions += 1
                     rec.corrections += 1
+                    said = c.at + delay  # point again at what the approval was about, then go on
+                    meant_role = next((r for pt, r in reversed(point_log) if pt <= said), point_role)
+                    fired -= {j for j, cj in enumerate(cues) if cj.point is not None and cj.at + delay >= said}
+                    point_role = meant_role
+                    point_log.append((t, point_role))
                     other = next((k for k in asked if k != intended.get(point_role) and k in scene), None)
                     if other is not None:
                         operator.correct_away_from(self._role_point(cell, roles, point_role),
                                                    scene.get(other).box_center)
-                    operator.elbow_raise = min(1.0, 0.4 * corrections)
+                    operator.elbow_raise = min(1.0, 0.4 * questions)
                     point_since, prev_point = frame_i / CAMERA_FPS, None  # a new gesture from the next frame
                     again = ocfg.reach_time_s + ocfg.reaction_s
                     delay += again + c.dur

@@ -3,12 +3,12 @@
 **Speed** — per frame at 640×480: MediaPipe Pose (video mode, the bundled model), lifting the
 landmarks with the aligned depth, the ray and the target; on a real photo
 (``skimage.data.astronaut``, padded to 640×480) with a synthetic depth image (a plane 1.2 m away
-with noise and 5 % holes), against a scene of the simulated cell.
+with noise and 5 % holes), against a synthetic scene of nine objects.
 
 **Accuracy** — over ``--pointing-scenes`` random layouts of the simulated cell (seeds from
-``--pointing-seed0``; the defaults were not looked at while the thresholds were chosen on seeds
-0–99). Each layout is rendered and segmented once; then, for each scenario (S1: pick an unknown
-object, S2: put on the plate, S3: pour into a bowl), each σ and each operator aim model, the
+``--pointing-seed0``, default 2000; the thresholds were set before any study, the margin sweep
+was first looked at on seeds 1000–1199, so seeds 2000 and up are held apart). Each layout is rendered
+and segmented once; then, for each scenario (S1: pick an unknown object, S2: put on the plate, S3: pour into a bowl), each σ and each operator aim model, the
 simulated operator makes one gesture (1 s at 30 Hz, approval word at 0.8 s, no re-aiming) and every
 ray type reads the same frames: single frame at the word with the paper's point-to-line distance,
 the filtered lock (weighted mean ray, angular distance), and the filtered lock that asks when the
@@ -36,7 +36,7 @@ MARGINS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 def add_arguments(parser) -> None:
     g = parser.add_argument_group("pointing section")
     g.add_argument("--pointing-scenes", type=int, default=200, help="random cell layouts for the accuracy study")
-    g.add_argument("--pointing-seed0", type=int, default=1000, help="first layout seed (held apart from tuning)")
+    g.add_argument("--pointing-seed0", type=int, default=2000, help="first layout seed (held apart from tuning)")
     g.add_argument("--pointing-frames", type=int, default=150, help="frames timed for the pointing loop")
     g.add_argument("--pointing-margin", type=float, default=None,
                    help="ambiguity margin in degrees (default: the tracker's)")
@@ -44,7 +44,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> dict:
     out = {"loop": _bench_loop(getattr(args, "pointing_frames", 150))}
-    out["accuracy"] = accuracy_study(getattr(args, "pointing_scenes", 200), getattr(args, "pointing_seed0", 1000),
+    out["accuracy"] = accuracy_study(getattr(args, "pointing_scenes", 200), getattr(args, "pointing_seed0", 2000),
                                      getattr(args, "pointing_margin", None))
     return out
 
