@@ -46,6 +46,8 @@ def test_mediapipe_finds_nobody_in_a_photo_without_people(mp_pose):
     assert mp_pose.detect(skdata.coffee()) is None
     depth = np.full(skdata.coffee().shape[:2], 1.0)
     assert mp_pose.estimate(_frame(skdata.coffee(), depth)) == []
+    choice = mp_pose.operator(_frame(skdata.coffee(), depth))
+    assert choice.skeleton is None and choice.status == "nobody in view"
 
 
 def test_mediapipe_lifts_landmarks_with_the_depth_and_drops_holes(mp_pose):
@@ -145,6 +147,9 @@ def test_skeleton_backend_from_file_callable_and_nan(tmp_path):
     frame = _frame(np.zeros((4, 4, 3), np.uint8), np.ones((4, 4)))
     got = est.estimate(frame)
     assert len(got) == 2 and choose_person(got).index == 0
+    chosen = est.operator(frame)  # the same through the estimator, in the base frame
+    assert chosen.index == 0 and chosen.people == 2 and chosen.skeleton.frame == "base"
+    assert "2 people in view" in chosen.status
     assert len(load_skeletons(path)) == 2
     (tmp_path / "bad.json").write_text(json.dumps({"people": [{"joints": {"elbow": [0, 0, 0]}}]}))
     with pytest.raises(InputFileError, match=r"people\[0\].*joints.elbow"):

@@ -46,6 +46,11 @@ class PoseEstimator(ABC):
     def estimate(self, frame: RGBDFrame) -> list[Skeleton]:
         ...
 
+    def operator(self, frame: RGBDFrame) -> PersonChoice:
+        """The person to follow in ``frame`` (see :func:`choose_person`), skeleton in the base frame."""
+        people = [s.to_base(frame.T_base_cam) for s in self.estimate(frame)]
+        return choose_person(people, frame.T_base_cam[:3, 3])
+
     def close(self) -> None:  # noqa: B027 - most backends hold nothing
         pass
 
