@@ -172,3 +172,20 @@ def test_pointing_bench_runs_on_a_tiny_study():
     cell = out["tables"]["eye_index"]["eye_index"]["filtered+ask"]["5/S1"]
     assert cell["trials"] == 1 and 0.0 <= cell["answered_pct"] <= 100.0
     assert set(out["margin_sweep"]) == {"0.5", "1.0", "1.5", "2.0", "3.0", "4.0"}
+
+
+def test_arm_out_of_the_frame_gives_no_wrist_and_no_ray(mp_pose):
+    from nvp_hri.posture.pointing import TargetTracker
+    from nvp_hri.scene import Scene
+
+    img = np.ascontiguousarray(skdata.astronaut()[:300])  # cut below the shoulders: wrists out of frame
+    marks = mp_pose.detect(img)
+    assert marks is not None
+    for name in ("left_wrist", "right_wrist"):
+        (u, v), vis = marks.of(name)
+        assert vis == 0.0 or not 0 <= v < 300
+    (skel,) = mp_pose.estimate(_frame(img, np.full(img.shape[:2], 1.2)))
+    assert not skel.has("right_wrist") and not skel.has("left_wrist") and skel.has("nose")
+    tracker = TargetTracker(Scene((), 0.085))
+    assert tracker.update(skel.to_base(np.eye(4))).target is None
+    assert "out of the frame" in tracker.status
