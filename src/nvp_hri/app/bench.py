@@ -44,6 +44,7 @@ SECTION_MODULES: tuple[str, ...] = (
     "nvp_hri.robots.bench",
     "nvp_hri.feedback.bench",
     "nvp_hri.perception.bench",
+    "nvp_hri.posture.bench",
 )
 
 

@@ -26,6 +26,10 @@ def run_demo(args) -> int:
     config = replace(config, operator=replace(config.operator, sigma_deg=args.sigma,
                                               uses_feedback=not args.no_feedback),
                      realtime=getattr(args, "realtime", 0.0))
+    if getattr(args, "pointing", "default") == "paper":  # the paper's ray, on an operator who aims the forearm
+        from ..posture.pointing import TrackerConfig
+        config = replace(config, tracker=TrackerConfig.paper(),
+                         operator=replace(config.operator, aim_line="forearm"))
     feedback = open_feedback(args)  # records, operator view, 3D log, speech: only what was asked for
     session = DemoSession(config, out_dir=args.out or None, observers=feedback.observers)
     feedback.connect(session.command)

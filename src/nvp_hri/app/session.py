@@ -25,14 +25,14 @@ from ..perception.scene_builder import build_scene
 from ..perception.scoring import centroid_errors, score_segmentation
 from ..perception.segmentation import build_segmenter
 from ..planning import Grasp, Home, Move, PlanRequest, build_planner, plan_and_check
-from ..posture.pointing import TargetTracker
+from ..posture.pointing import TargetTracker, TrackerConfig
 from ..robots.sim import SimRobot
 from ..safety.crosscheck import CrossCheckConfig
 from ..scene import Scene, SceneObject
 from ..sim.cell import CellConfig, SimCell
 from ..sim.operator import OperatorConfig, SimulatedOperator
 from .events import EventBus, sequence_state
-from .scenarios import Scenario
+from .scenarios import Cue, Scenario
 
 CAMERA_FPS = 30.0
 
@@ -41,6 +41,7 @@ CAMERA_FPS = 30.0
 class DemoConfig:
     cell: CellConfig = field(default_factory=CellConfig)
     operator: OperatorConfig = field(default_factory=OperatorConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)  # TrackerConfig.paper(): the paper's ray
     segmenter: str = "geometric"
     planner: str = "grammar"
     max_attempts: int = 4
@@ -269,7 +270,8 @@ class DemoSession:
         sequence. Returns (intent or None, the role pointed at for each approval, the last pointing
         skeleton, wall time of the finish word, the sequence's duration in seconds)."""
         ocfg = operator.cfg
-        tracker = TargetTracker(scene)
+        cues = list(cues)  # a "which one?" question adds a repeated approval
+        tracker = TargetTracker(scene, self.config.tracker)
         fuser = IntentFuser(None, holding=carried_index is not None)
 
         def taken() -> frozenset:
@@ -289,6 +291,7 @@ class DemoSession:
         point_log: list[tuple[float, str | None]] = []
         point_role, point_since, prev_point = None, 0.0, None
         next_check, corrections, approved = 0.0, 0, False
+        questions = 0  # "which one?" questions answered by pointing again
         slots, last_skel, target_times = [], None, []
         duration = max(c.at + (c.dur if c.say else 0.0) for c in cues) + 0.2
         frame_i = 0
@@ -296,7 +299,8 @@ class DemoSession:
         wall0 = time.perf_counter()
 
         def hear(utt: Utterance, said: float, source: str):
-            """Feed one utterance said at ``said`` (s from the sequence start); the intent if it finished."""
+            """Feed one utterance said at ``said`` (s from the sequence start). Returns the intent if it
+            finished, and the candidates when the system asked "which one?" instead of locking a target."""
             nonlocal approved
             approved_before = [s.approved_at for s in fuser.current().steps]
             t0 = time.perf_counter()
@@ -310,6 +314,10 @@ class DemoSession:
                 robot.stop()  # always heard, wins over everything; a new finished command resumes
                 rec.stops += 1
                 self.events.emit("stop", utt.t_end)
+            asked = next((e.ambiguous for e in updates if e.ambiguous), None)
+            if asked:
+                self.events.emit("ambiguous", utt.t_end, candidates=list(asked))
+                return None, asked  # nothing was locked: the operator is asked to point again
             if any(e.kind == "approval" for e in parse_utterance(utt)):
                 # An approval heard now may have been said while pointing at the previous object.
                 approved = approved or not point_log or point_log[-1][0] <= said
@@ -317,7 +325,7 @@ class DemoSession:
             for k, s in enumerate(fuser.current().steps):
                 if s.approved_at is not None and (k >= len(approved_before) or approved_before[k] is None):
                     self.events.emit("approval", utt.t_end, action=s.action, target=s.target)
-            return next((e.intent for e in updates if e.intent is not None), None)
+            return next((e.intent for e in updates if e.intent is not None), None), None
 
         def finished(done):
             robot.resume()
@@ -368,6 +376,8 @@ class DemoSession:
             if self.events:
                 action = awaited_action()
                 shown = tracker.target_at(clock + t, action, taken()) if action and aim is not None else None
+                if shown is not None and not isinstance(shown, (int, np.integer)):
+                    shown = None  # two candidates too close to call: nothing is highlighted
                 if shown != shown_before:
                     self.events.emit("target", clock + t, target=shown, previous=shown_before, action=action)
                     shown_before = shown
@@ -375,7 +385,7 @@ class DemoSession:
                                  state=sequence_state(fuser.current(), shown))
             while not self._inbox.empty():  # a word from the operator view's buttons
                 word = self._inbox.get_nowait()
-                done = hear(Utterance(word, clock + t, clock + t + 0.3), t, "button")
+                done, _ = hear(Utterance(word, clock + t, clock + t + 0.3), t, "button")
                 if done is not None:
                     return finished(done)
             for k, c in enumerate(cues):
@@ -383,7 +393,27 @@ class DemoSession:
                     continue
                 fired.add(k)
                 utt = Utterance(c.say, clock + c.at + delay, clock + c.at + delay + c.dur)
-                done = hear(utt, c.at + delay, "speech")
+                done, asked = hear(utt, c.at + delay, "speech")
+                if asked and questions < ocfg.max_corrections:
+                    # Asked "which one?": point again, away from the other candidate, and confirm again.
+                    questions += 1
+                    rec.corrections += 1
+                    said = c.at + delay  # point again at what the approval was about, then go on
+                    meant_role = next((r for pt, r in reversed(point_log) if pt <= said), point_role)
+                    fired -= {j for j, cj in enumerate(cues) if cj.point is not None and cj.at + delay >= said}
+                    point_role = meant_role
+                    point_log.append((t, point_role))
+                    other = next((k for k in asked if k != intended.get(point_role) and k in scene), None)
+                    if other is not None:
+                        operator.correct_away_from(self._role_point(cell, roles, point_role),
+                                                   scene.get(other).box_center)
+                    operator.elbow_raise = min(1.0, 0.4 * questions)
+                    point_since, prev_point = frame_i / CAMERA_FPS, None  # a new gesture from the next frame
+                    again = ocfg.reach_time_s + ocfg.reaction_s
+                    delay += again + c.dur
+                    cues.append(Cue(t + again - delay, c.say, c.dur))
+                    next_check = t + again
+                    continue
                 if done is not None:
                     return finished(done)
         rec.prompts.extend(fuser.current().missing)
