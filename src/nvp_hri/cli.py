@@ -1,4 +1,4 @@
-"""Command line: ``nvp-hri demo | bench | parse | target | plan | check``.
+"""Command line: ``nvp-hri demo | bench | parse | target | plan | check | listen``.
 
 Examples::
 
@@ -9,6 +9,7 @@ Examples::
     nvp-hri plan --scene scene.json --intent intent.json
     nvp-hri check --scene scene.json --plan plan.json
     nvp-hri bench --repeat 20 --json bench.json
+    nvp-hri listen --wav command.wav
 
 JSON goes to stdout; messages and errors to stderr; exit code 0 on success, 1 on a failed run,
 2 on bad input.
@@ -26,6 +27,7 @@ from .errors import NvpHriError
 # Commands that live beside their stage. Each module defines ``register(subparsers)`` and imports
 # nothing heavy at module level (the parser is built on every call).
 COMMAND_MODULES: tuple[str, ...] = (
+    "nvp_hri.speech.cli",
 )
 
 

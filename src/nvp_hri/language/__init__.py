@@ -9,6 +9,7 @@ from .vocabulary import (
     DEICTICS,
     DIRECTION_VECTORS,
     DIRECTIONS,
+    FILLERS,
     FINISHES,
     NUMBER_WORDS,
     SPEEDS,
@@ -17,8 +18,10 @@ from .vocabulary import (
     UNIT_SCALE,
     UNITS,
     WORD_CLASSES,
+    WRITTEN_ONLY,
     all_phrases,
     phrase_table,
+    spoken_phrases,
 )
 
 __all__ = [
@@ -30,6 +33,7 @@ __all__ = [
     "DIRECTION_VECTORS",
     "DIRECTIONS",
     "EVENT_KINDS",
+    "FILLERS",
     "FINISHES",
     "NUMBER_WORDS",
     "SPEEDS",
@@ -38,11 +42,13 @@ __all__ = [
     "UNIT_SCALE",
     "UNITS",
     "WORD_CLASSES",
+    "WRITTEN_ONLY",
     "CommandEvent",
     "Utterance",
     "all_phrases",
     "parse_text",
     "parse_utterance",
     "phrase_table",
+    "spoken_phrases",
     "tokenize",
 ]

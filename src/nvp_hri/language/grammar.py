@@ -16,11 +16,16 @@ EVENT_KINDS = (
 
 @dataclass(frozen=True)
 class Utterance:
-    """Recognised text with its start and end time in seconds on the session clock (the camera's clock)."""
+    """Recognised text with its start and end time in seconds on the session clock (the camera's clock).
+
+    ``word_times``: optional start time of each word (as :func:`tokenize` splits ``text``), from a
+    recogniser's alignment; without them the parser spreads the words evenly over the utterance.
+    """
 
     text: str
     t_start: float
     t_end: float
+    word_times: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.t_start) and math.isfinite(self.t_end)):
@@ -98,7 +103,11 @@ def parse_utterance(utt: Utterance) -> list[CommandEvent]:
     tokens = tokenize(utt.text)
     span = utt.t_end - utt.t_start
 
+    aligned = utt.word_times is not None and len(utt.word_times) == len(tokens)
+
     def when(k: int) -> float:
+        if aligned:
+            return float(utt.word_times[k])
         return utt.t_start if len(tokens) < 2 else utt.t_start + span * k / (len(tokens) - 1)
 
     events: list[CommandEvent] = []

@@ -18,7 +18,8 @@ ACTIONS: dict[str, tuple[str, ...]] = {
     "give": ("give", "pass", "hand"),
     "home": ("home", "reset", "go home"),
     "drop": ("throw", "drop"),
-    "move": ("move", "shift"),
+    # "go forward ten meters": a bare "go" moves; "go home" and "go ahead" are longer and win.
+    "move": ("move", "shift", "go"),
 }
 
 DEICTICS: dict[str, tuple[str, ...]] = {w: (w,) for w in ("this", "that", "here", "there", "it")}
@@ -103,6 +104,17 @@ CONNECTORS: dict[str, tuple[str, ...]] = {
     "then": ("then", "and then"),
 }
 
+#: Words a speaker says around commands that carry nothing for the parser ("now pass it to me",
+#: "add water here"). Speech recognisers accept them, so that a carrier word is heard as itself and
+#: not forced onto a command word; the parser skips them like any unknown word.
+FILLERS: tuple[str, ...] = (
+    "a", "again", "at", "cup", "bowl", "in", "into", "me", "milk", "no", "now", "of", "on", "onto",
+    "object", "plate", "please", "robot", "the", "to", "water",
+)
+
+#: Written forms nobody says aloud: the parser reads them in typed text, recognisers leave them out.
+WRITTEN_ONLY: frozenset[str] = frozenset({"°", "cm", "mm", "m", "deg", "ok"})
+
 #: Word class name -> its table; the event kind the parser emits has the same name where one exists.
 WORD_CLASSES: dict[str, dict] = {
     "action": ACTIONS,
@@ -123,6 +135,19 @@ WORD_CLASSES: dict[str, dict] = {
 def all_phrases() -> list[str]:
     """Every surface form of every word class, sorted and without duplicates."""
     return sorted({form for table in WORD_CLASSES.values() for forms in table.values() for form in forms})
+
+
+def spoken_phrases() -> dict[str, list[str]]:
+    """Per word class, every surface form a person can say (written-only forms left out), sorted.
+
+    Number words are returned one word each; :mod:`nvp_hri.speech.jsgf` composes them into numbers.
+    """
+    out: dict[str, list[str]] = {}
+    for kind, table in WORD_CLASSES.items():
+        forms = {f for fs in table.values() for f in fs if not (set(f.split()) & WRITTEN_ONLY)}
+        out[kind] = sorted(forms)
+    out["filler"] = sorted(set(FILLERS))
+    return out
 
 
 def phrase_table() -> dict[tuple[str, ...], tuple[str, object]]:

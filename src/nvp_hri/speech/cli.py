@@ -1,0 +1,101 @@
+"""``nvp-hri listen``: recognise speech from a WAV/raw file, the microphone or timed text, and print
+each utterance and the command it became as JSON lines.
+
+Examples::
+
+    nvp-hri listen --wav command.wav
+    nvp-hri listen --raw /usr/share/pocketsphinx/test/data/goforward.raw
+    nvp-hri listen --mic --device 2
+    nvp-hri listen --text operator.txt --asr text
+    nvp-hri listen --wav command.wav --asr vosk --vosk-model ~/models/vosk-model-small-en-us-0.15
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("listen", help="speech (file, microphone or timed text) → commands, as JSON lines",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--wav", help="a WAV file (any rate; resampled to 16 kHz mono)")
+    src.add_argument("--raw", help="headerless 16 kHz mono 16-bit little-endian audio")
+    src.add_argument("--mic", action="store_true", help="the microphone (16 kHz mono); Ctrl-C ends")
+    src.add_argument("--text", help="timed text: lines 'T_START T_END words' (use with --asr text)")
+    src.add_argument("--list-devices", action="store_true", help="list the audio input devices and exit")
+    p.add_argument("--asr", default=None, help="recogniser: pocketsphinx (default), vosk, whisper, text")
+    p.add_argument("--device", default=None, help="microphone index or name (default: the system's)")
+    p.add_argument("--t0", type=float, default=0.0, help="session time of a file's first sample (s)")
+    p.add_argument("--vosk-model", default=None, help="folder of an unpacked Vosk model")
+    p.add_argument("--whisper-model", default=None, help="folder of a faster-whisper (CTranslate2) model")
+    p.add_argument("--vad-mode", type=int, default=2, help="voice activity strictness 0 (loose) .. 3 (strict)")
+    p.add_argument("--endpoint-window", type=float, default=0.3,
+                   help="seconds of non-speech that end an utterance (window of the endpointer)")
+    p.set_defaults(func=cmd_listen)
+
+
+def recognizer_from_args(args):
+    from . import build_recognizer
+
+    name = args.asr or ("text" if args.text else "pocketsphinx")
+    kwargs: dict = {}
+    if name != "text":
+        kwargs = {"vad_mode": args.vad_mode, "window": args.endpoint_window}
+    if name == "vosk":
+        kwargs["model_path"] = args.vosk_model
+    elif name == "whisper":
+        kwargs["model_path"] = args.whisper_model
+    return build_recognizer(name, **kwargs)
+
+
+def cmd_listen(args) -> int:
+    from ..errors import ConfigError
+    from ..intent import IntentFuser
+
+    if args.list_devices:
+        from .audio import input_devices
+
+        for d in input_devices():
+            print(json.dumps(d))
+        return 0
+    recognizer = recognizer_from_args(args)
+    if (recognizer.name == "text") != bool(args.text):
+        raise ConfigError("--text goes with --asr text, and --asr text with --text")
+    fuser = IntentFuser(None)
+    mic = None
+    if args.text:
+        from .text import read_text_stream
+
+        items = read_text_stream(args.text)
+    elif args.mic:
+        from .audio import Microphone
+
+        device = int(args.device) if args.device is not None and str(args.device).isdigit() else args.device
+        mic = Microphone(device).open()
+        print(f"listening on the microphone ({recognizer.name}); Ctrl-C ends", file=sys.stderr)
+        items = iter(mic)
+    else:
+        from .audio import chunks, read_raw, read_wav
+
+        samples = read_wav(args.wav) if args.wav else read_raw(args.raw)
+        items = chunks(samples, args.t0)
+    try:
+        for rec in recognizer.recognize(items):
+            out = rec.to_dict()
+            if rec.utterance is not None:
+                # A stop anywhere in the utterance wins (also a stop reported early, mid-utterance).
+                updates = fuser.feed_utterance(rec.utterance)
+                out["command"] = [{"prompt": u.prompt, "stop": u.stop, "state": u.state,
+                                   "intent": u.intent.to_dict() if u.intent is not None else None} for u in updates]
+            else:
+                print(f"dropped ({rec.dropped}): {rec.text!r}", file=sys.stderr)
+            print(json.dumps(out), flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if mic is not None:
+            mic.close()
+    return 0

@@ -1,0 +1,77 @@
+"""The default recogniser: CMU PocketSphinx 5 with its bundled en-US model, restricted to the
+command grammar generated from the vocabulary (:mod:`nvp_hri.speech.jsgf`).
+
+Decoding runs while the person speaks, so at the endpoint only the final search remains. The
+free n-gram language model is not used: it recognises next to none of the commands.
+"""
+
+from __future__ import annotations
+
+from ..errors import ConfigError, DependencyMissing
+from .base import AudioRecognizer
+from .jsgf import build_jsgf, grammar_words
+
+FRAME_S = 0.01  # PocketSphinx's feature frame period
+
+
+def _decoder(**config):
+    try:
+        from pocketsphinx import Decoder
+    except ImportError:
+        raise DependencyMissing("the pocketsphinx recogniser needs `pip install 'pocketsphinx>=5,<6'`") from None
+    # bestpath off: the lattice rescoring adds seconds per utterance and nothing for a grammar.
+    return Decoder(lm=None, loglevel="ERROR", bestpath=False, **config)
+
+
+def missing_words(decoder) -> list[str]:
+    """Grammar words the decoder's pronunciation dictionary lacks (each would be unrecognisable)."""
+    return [w for w in grammar_words() if decoder.lookup_word(w) is None]
+
+
+class PocketSphinxRecognizer(AudioRecognizer):
+    """``pocketsphinx``: grammar-restricted decoding of 16 kHz audio; ``partial_every_s``: how often a
+    partial hypothesis is checked for a stop word while the person still speaks (0: never)."""
+
+    name = "pocketsphinx"
+
+    def __init__(self, window: float = 0.3, ratio: float = 0.9, vad_mode: int = 2, max_utterance_s: float = 10.0,
+                 partial_every_s: float = 0.15, **decoder_config):
+        super().__init__(window, ratio, vad_mode, max_utterance_s)
+        self.decoder = _decoder(**decoder_config)
+        lacking = missing_words(self.decoder)
+        if lacking:
+            raise ConfigError(f"pocketsphinx dictionary lacks grammar words: {', '.join(lacking)}")
+        try:
+            self.decoder.add_jsgf_string("commands", build_jsgf())
+        except ValueError as exc:
+            raise ConfigError(f"pocketsphinx rejected the generated grammar: {exc}") from None
+        self.decoder.activate_search("commands")
+        self._partial_every = int(round(partial_every_s * self.sample_rate))
+        self._since_partial = 0
+
+    def _begin(self) -> None:
+        self.decoder.start_utt()
+        self._since_partial = 0
+
+    def _feed(self, pcm: bytes) -> str | None:
+        self.decoder.process_raw(pcm, False, False)
+        self._since_partial += len(pcm) // 2
+        if self._partial_every and self._since_partial >= self._partial_every:
+            self._since_partial = 0
+            hyp = self.decoder.hyp()
+            return hyp.hypstr if hyp is not None else None
+        return None
+
+    def _end(self) -> tuple[str, list[tuple[str, float, float]]]:
+        self.decoder.end_utt()
+        hyp = self.decoder.hyp()
+        if hyp is None:
+            return "", []
+        words = []
+        for seg in self.decoder.seg():
+            word = seg.word
+            if word.startswith(("<", "[", "(")):
+                continue  # silence and fillers
+            word = word.split("(")[0]  # alternate pronunciations: "and(2)"
+            words.append((word, seg.start_frame * FRAME_S, (seg.end_frame + 1) * FRAME_S))
+        return hyp.hypstr, words
