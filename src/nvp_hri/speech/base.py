@@ -236,7 +236,7 @@ class AudioRecognizer(Recognizer):
             return []
         out: list[Recognition] = []
         if self._open:
-            rest = self._ep.end_stream(self._pending)
+            rest = self._ep.end_stream(self._pending or bytes(2))  # it needs at least one sample
             self._fed += len(self._pending) // 2
             if rest:
                 self._feed(rest)

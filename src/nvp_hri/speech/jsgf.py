@@ -60,7 +60,7 @@ def build_jsgf() -> str:
         "utterance": "<command> | <approval> | <finish> | <cancel> | [no] <stop> | <setting>",
         "command": "[<connector>] [<lead>] <clause> [<connector> <clause>]",
         "clause": "<action> [<object>] [<direction>] [<where>] [<setting>]",
-        "object": "<deictic> | the <thing>",
+        "object": "<deictic> | [the] <thing>",
         "where": "<deictic> | <prep> (me | <object>)",
         "setting": "<metric> [<speed>] | <speed>",
         "metric": "<number> [<unit>] | <turn>",

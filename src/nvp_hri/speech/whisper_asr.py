@@ -30,7 +30,7 @@ def map_to_grammar(text: str, vocabulary: list[str] | None = None, cutoff: float
     for tok in tokenize(text):
         if tok in known or tok[0].isdigit():
             out.append(tok)
-        else:
+        elif len(tok) >= 5:  # short words are too close to each other to snap ("for" is not "four")
             close = difflib.get_close_matches(tok, vocab, n=1, cutoff=cutoff)
             if close:
                 out.append(close[0])

@@ -1,0 +1,197 @@
+"""Bench section "speech": per recogniser, on an espeak-ng corpus of the paper's command sequences
+(several voices and rates, clean and with white noise at 20/10/5 dB SNR), on PocketSphinx's real
+test recordings, and on minutes of noise and babble with no command in them.
+
+Figures: commands exact (the parsed events equal those of the reference text), word error rate,
+real-time factor (CPU seconds per second of audio), end of speech → command (endpointing delay plus
+decoding; decoding alone beside it), and false accepts on noise (any command; approval or finish
+words, which must never appear).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SECTION = "speech"
+GOALS = {"clean_exact": 0.97, "snr10_exact": 0.90, "end_to_command_ms": 100.0, "false_approvals": 0}
+TESTDATA = Path("/usr/share/pocketsphinx/test/data")
+
+
+def add_arguments(parser) -> None:
+    g = parser.add_argument_group("speech section")
+    g.add_argument("--speech-asr", nargs="+", default=None, help="recognisers to measure (default: those that build)")
+    g.add_argument("--speech-noise-minutes", type=float, default=10.0, help="minutes of noise for false accepts")
+    g.add_argument("--speech-voices", type=int, default=3, help="how many espeak voices (of 4)")
+    g.add_argument("--vosk-model", default=None, help="Vosk model folder (measures vosk)")
+    g.add_argument("--whisper-model", default=None, help="faster-whisper model folder (measures whisper)")
+
+
+def _key(text: str) -> list:
+    from ..language.grammar import parse_text
+
+    return [(e.kind, round(e.value, 3) if isinstance(e.value, float) else e.value, e.unit) for e in parse_text(text)]
+
+
+def word_errors(ref: list[str], hyp: list[str]) -> int:
+    """Levenshtein distance between word lists (substitutions + deletions + insertions)."""
+    row = list(range(len(hyp) + 1))
+    for i, r in enumerate(ref, 1):
+        prev, row[0] = row[0], i
+        for j, h in enumerate(hyp, 1):
+            prev, row[j] = row[j], min(row[j] + 1, row[j - 1] + 1, prev + (r != h))
+    return row[-1]
+
+
+def _build(name: str, args):
+    from . import build_recognizer
+
+    if name == "vosk":
+        return build_recognizer(name, model_path=args.vosk_model)
+    if name == "whisper":
+        return build_recognizer(name, model_path=args.whisper_model)
+    return build_recognizer(name)
+
+
+def _run(rec, samples: np.ndarray):
+    from .audio import chunks
+
+    t0 = time.process_time()
+    out = [r for r in rec.recognize(chunks(samples)) if not r.early]
+    return out, time.process_time() - t0
+
+
+def score_stream(recs, segments) -> dict:
+    """Match recognitions to the spoken segments by time; count exact commands and word errors."""
+    from ..language.grammar import tokenize
+
+    exact, errors, words, lat, dec = 0, 0, 0, [], []
+    used = set()
+    for s in segments:
+        hits = [k for k, r in enumerate(recs) if r.t_start < s.t_end + 0.3 and r.t_end > s.t_start - 0.3]
+        used.update(hits)
+        hyp = " ".join(recs[k].text for k in hits)
+        exact += _key(hyp) == _key(s.text)
+        ref = tokenize(s.text)
+        errors += word_errors(ref, tokenize(hyp))
+        words += len(ref)
+        if hits:
+            r = recs[hits[-1]]
+            lat.append(max(0.0, r.t_endpoint - s.t_end) + r.decode_s)
+            dec.append(r.decode_s)
+    extra = [r for k, r in enumerate(recs) if k not in used and r.events]
+    return {"n": len(segments), "exact": exact, "word_errors": errors + sum(len(tokenize(r.text)) for r in extra),
+            "words": words, "latency": lat, "decode": dec}
+
+
+def _false_accepts(rec_factory, minutes: float, rng) -> dict:
+    from .corpus import FLOOR_RMS, SPEECH_RMS, noise
+
+    n = int(minutes * 60 * 16000 / 4)
+    out = {}
+    for kind in ("silence", "white", "pink", "babble"):
+        x = FLOOR_RMS * rng.standard_normal(n)
+        if kind != "silence":
+            x = x + SPEECH_RMS * noise(kind, n, rng)  # noise as loud as the speech
+        samples = np.clip(np.round(x * 32768), -32768, 32767).astype(np.int16)
+        recs, cpu = _run(rec_factory(), samples)
+        kinds = [e.kind for r in recs for e in r.events]
+        out[kind] = {"minutes": round(n / 16000 / 60, 2), "utterances": len(recs),
+                     "commands": sum(1 for r in recs if r.events),
+                     "approvals": kinds.count("approval"), "finishes": kinds.count("finish"),
+                     "stops": kinds.count("stop"), "texts": sorted({r.text for r in recs if r.events})[:8]}
+    return out
+
+
+def _real_speech(rec_factory) -> dict:
+    from .audio import read_raw, read_wav
+
+    out: dict = {}
+    if not TESTDATA.is_dir():
+        return {"skipped": f"{TESTDATA} missing (apt-get install pocketsphinx-testdata)"}
+    pad = np.zeros(8000, np.int16)
+    go = read_raw(TESTDATA / "goforward.raw")
+    recs, cpu = _run(rec_factory(), np.concatenate([go, pad]))
+    text = " ".join(r.text for r in recs)
+    out["goforward"] = {"reference": "go forward ten meters", "heard": text,
+                        "exact": _key(text) == _key("go forward ten meters"), "rtf": round(cpu / (len(go) / 16000), 3)}
+    oog = sorted((TESTDATA / "librivox").glob("*.wav")) + sorted((TESTDATA / "cards").glob("*.wav"))
+    commands, approvals, heard = 0, 0, []
+    for path in oog:
+        recs, _ = _run(rec_factory(), np.concatenate([read_wav(path), pad]))
+        kinds = [e.kind for r in recs for e in r.events]
+        commands += sum(1 for r in recs if r.events)
+        approvals += kinds.count("approval") + kinds.count("finish")
+        heard += [r.text for r in recs if r.events]
+    out["out_of_grammar"] = {"files": len(oog), "commands": commands, "approvals_or_finishes": approvals,
+                             "heard": heard[:10]}
+    return out
+
+
+def _ms(xs, q=50):
+    return round(float(np.percentile(xs, q)) * 1000, 1) if xs else None
+
+
+def run(args) -> dict:
+    from . import RECOGNIZERS
+    from .corpus import RATES, VOICES, command_texts, have_espeak, make_stream
+
+    if not have_espeak():
+        print("speech: espeak-ng missing (apt-get install espeak-ng); skipped")
+        return {"skipped": "espeak-ng missing"}
+    names = args.speech_asr or [n for n in RECOGNIZERS if n != "text"]
+    results: dict = {"goals": GOALS}
+    for name in names:
+        try:
+            _build(name, args)
+        except Exception as exc:  # a backend without its model or package is reported, not measured
+            print(f"{name}: not measured ({exc})", file=sys.stderr)
+            results[name] = {"skipped": str(exc)}
+            continue
+        rng = np.random.default_rng(0)
+        texts = command_texts()
+        per: dict = {}
+        for snr in (None, 20, 10, 5):
+            acc = {"n": 0, "exact": 0, "word_errors": 0, "words": 0, "latency": [], "decode": []}
+            cpu = audio = 0.0
+            for voice in VOICES[: args.speech_voices]:
+                for rate in RATES:
+                    samples, segs = make_stream(texts, rng, voice, rate, snr)
+                    recs, c = _run(_build(name, args), samples)
+                    cpu, audio = cpu + c, audio + len(samples) / 16000
+                    sc = score_stream(recs, segs)
+                    for k in acc:
+                        acc[k] += sc[k]
+            cond = "clean" if snr is None else f"{snr} dB"
+            per[cond] = {"utterances": acc["n"], "exact": round(acc["exact"] / acc["n"], 3),
+                         "wer": round(acc["word_errors"] / max(1, acc["words"]), 3), "rtf": round(cpu / audio, 3),
+                         "end_to_command_ms_median": _ms(acc["latency"]), "end_to_command_ms_p95": _ms(acc["latency"], 95),
+                         "decode_ms_median": _ms(acc["decode"])}
+        results[name] = {"corpus": per, "real_speech": _real_speech(lambda n=name: _build(n, args)),
+                         "false_accepts": _false_accepts(lambda n=name: _build(n, args), args.speech_noise_minutes, rng)}
+    _print(results)
+    return results
+
+
+def _print(results: dict) -> None:
+    print(f"{'backend':<13} {'condition':<9} {'n':>4} {'exact':>6} {'WER':>6} {'RTF':>6} {'end→cmd ms':>10} "
+          f"{'p95':>7} {'decode ms':>9}")
+    for name, r in results.items():
+        if name == "goals" or "corpus" not in r:
+            continue
+        for cond, c in r["corpus"].items():
+            print(f"{name:<13} {cond:<9} {c['utterances']:>4} {100 * c['exact']:>5.1f}% {100 * c['wer']:>5.1f}% "
+                  f"{c['rtf']:>6.3f} {c['end_to_command_ms_median']:>10} {c['end_to_command_ms_p95']:>7} "
+                  f"{c['decode_ms_median']:>9}")
+        rs = r["real_speech"]
+        if "goforward" in rs:
+            print(f"  real speech: goforward.raw heard {rs['goforward']['heard']!r} "
+                  f"(exact: {rs['goforward']['exact']}); {rs['out_of_grammar']['files']} out-of-grammar recordings → "
+                  f"{rs['out_of_grammar']['commands']} commands, {rs['out_of_grammar']['approvals_or_finishes']} approvals/finishes")
+        for kind, f in r["false_accepts"].items():
+            print(f"  {kind:<8} {f['minutes']:>5} min: {f['utterances']} utterances, {f['commands']} commands, "
+                  f"{f['approvals']} approvals, {f['finishes']} finishes, {f['stops']} stops")
+    print(f"goals (default): {GOALS}")

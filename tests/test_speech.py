@@ -1,0 +1,266 @@
+"""The speech stage: grammar generation, endpointing, the listen command, bad input."""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nvp_hri.errors import ConfigError, DependencyMissing, DeviceNotConnected, InputFileError
+from nvp_hri.language.grammar import Utterance, parse_utterance, tokenize
+from nvp_hri.language.vocabulary import spoken_phrases
+from nvp_hri.speech import RECOGNIZERS, TimedText, build_recognizer
+from nvp_hri.speech.audio import Microphone, chunks, read_raw, read_wav, write_wav
+from nvp_hri.speech.corpus import have_espeak, make_stream, scenario_utterances
+from nvp_hri.speech.jsgf import build_jsgf, grammar_words
+
+TESTDATA = Path("/usr/share/pocketsphinx/test/data")
+needs_espeak = pytest.mark.skipif(not have_espeak(), reason="espeak-ng not installed (apt-get install espeak-ng)")
+needs_testdata = pytest.mark.skipif(not (TESTDATA / "goforward.raw").exists(),
+                                    reason="pocketsphinx-testdata not installed")
+
+
+@pytest.fixture(scope="module")
+def ps():
+    return build_recognizer("pocketsphinx")
+
+
+def _fsg():
+    from pocketsphinx import Decoder
+
+    d = Decoder(lm=None, loglevel="ERROR")
+    d.add_jsgf_string("commands", build_jsgf())
+    d.activate_search("commands")
+    return d, d.get_fsg("commands")
+
+
+# -- grammar ------------------------------------------------------------------------------------
+def test_grammar_is_generated_from_the_vocabulary():
+    text = build_jsgf()
+    phrases = spoken_phrases()
+    for kind in ("action", "approval", "finish", "cancel", "stop", "speed", "direction", "unit", "turn"):
+        for form in phrases[kind]:
+            assert form in text, (kind, form)
+    assert "°" not in text and " cm " not in text  # written-only forms are not spoken
+    words = set(grammar_words())
+    assert {"ninety", "forty", "five", "hundred", "degrees", "slowly", "confirm", "done", "stop"} <= words
+
+
+def test_a_vocabulary_word_added_is_heard(monkeypatch):
+    from nvp_hri.language import vocabulary
+
+    monkeypatch.setitem(vocabulary.APPROVALS, "confirm", vocabulary.APPROVALS["confirm"] + ("affirmative",))
+    assert "affirmative" in build_jsgf() and "affirmative" in grammar_words()
+
+
+def test_pocketsphinx_compiles_the_grammar_and_knows_every_word():
+    from nvp_hri.speech.pocketsphinx_asr import missing_words
+
+    d, fsg = _fsg()
+    assert missing_words(d) == []
+    for said in scenario_utterances() + ["ninety degrees", "forty five degrees", "a quarter turn", "pour it slowly",
+                                         "one hundred and eighty degrees", "move it left ten centimetres",
+                                         "go forward ten meters", "no stop", "cancel", "yes"]:
+        assert fsg.accept(said), said
+    for junk in ("hello world", "confirm confirm confirm done", "ninety ninety", "stop the music please"):
+        assert not fsg.accept(junk), junk
+
+
+def test_every_grammar_sentence_parses_to_events():
+    for said in scenario_utterances():
+        assert parse_utterance(Utterance(said, 0.0, 1.0)), said
+
+
+def test_word_times_from_a_recogniser_time_the_events():
+    utt = Utterance("pick this confirm", 10.0, 12.0, word_times=(10.0, 10.3, 11.5))
+    by_kind = {e.kind: e.t for e in parse_utterance(utt)}
+    assert by_kind == {"action": 10.0, "deictic": 10.3, "approval": 11.5}
+    # without them, evenly spread (the text path)
+    assert parse_utterance(Utterance("pick this confirm", 10.0, 12.0))[2].t == pytest.approx(12.0)
+
+
+# -- registry and optional backends -------------------------------------------------------------
+def test_registry_names_and_unknown_backend():
+    assert set(RECOGNIZERS) == {"pocketsphinx", "vosk", "whisper", "text"}
+    with pytest.raises(ConfigError, match="known: pocketsphinx, text, vosk, whisper"):
+        build_recognizer("sphinx4")
+
+
+def test_vosk_without_a_model_says_where_to_get_one(tmp_path):
+    with pytest.raises(ConfigError, match="--vosk-model.*alphacephei.com/vosk/models"):
+        build_recognizer("vosk")
+    with pytest.raises(ConfigError, match="not an unpacked Vosk model.*alphacephei"):
+        build_recognizer("vosk", model_path=tmp_path)
+
+
+def test_whisper_without_a_model_says_where_to_get_one(tmp_path):
+    with pytest.raises(ConfigError, match="--whisper-model.*huggingface.co/Systran"):
+        build_recognizer("whisper")
+    with pytest.raises(ConfigError, match="no model.bin.*huggingface"):
+        build_recognizer("whisper", model_path=tmp_path / "nowhere")
+
+
+def test_whisper_text_is_mapped_onto_the_grammar():
+    from nvp_hri.speech.whisper_asr import map_to_grammar
+
+    assert map_to_grammar("Confirmed.") == "confirm"
+    assert map_to_grammar("Pour it 90 degrees, please!") == "pour it 90 degrees please"
+    assert map_to_grammar("Stop!") == "stop"
+    assert map_to_grammar("Thank you for watching") == ""
+
+
+# -- text backend ---------------------------------------------------------------------------------
+def test_text_recogniser_times_and_drops_out_of_grammar(tmp_path, caplog):
+    path = tmp_path / "op.txt"
+    path.write_text("# the operator\n0.1 0.8 pick this up\n1.1 1.3 confirm\n"
+                    '{"text": "lovely weather today", "t_start": 2.0, "t_end": 2.6}\n3.0 3.2 done\n')
+    from nvp_hri.speech.text import read_text_stream
+
+    with caplog.at_level(logging.INFO, logger="nvp_hri.speech.base"):
+        recs = list(build_recognizer("text").recognize(read_text_stream(path)))
+    assert [r.dropped for r in recs] == [None, None, "no command word", None]
+    assert recs[1].events[0].kind == "approval" and recs[1].events[0].t == pytest.approx(1.1)
+    assert "lovely weather today" in caplog.text
+    bad = tmp_path / "bad.txt"
+    bad.write_text("0.1 pick this up\n")
+    with pytest.raises(InputFileError, match="bad.txt:1"):
+        list(read_text_stream(bad))
+    with pytest.raises(ConfigError, match="TimedText"):
+        build_recognizer("text").accept(b"audio")
+
+
+# -- audio: endpointing and decoding ----------------------------------------------------------------
+@needs_espeak
+def test_endpointing_emits_each_utterance_when_the_speaker_stops(ps):
+    texts = ["confirm", "pick this up", "done"]
+    samples, truth = make_stream(texts, np.random.default_rng(1), gap_s=1.2)
+    recs = [r for r in build_recognizer("pocketsphinx").recognize(chunks(samples, t0=50.0)) if not r.early]
+    assert len(recs) == 3
+    for r, s in zip(recs, truth):
+        # on the session clock (t0 = 50 s), inside the spoken span give or take the VAD's resolution
+        assert abs(r.t_start - (50.0 + s.t_start)) < 0.2 and abs(r.t_end - (50.0 + s.t_end)) < 0.2
+        assert r.t_endpoint >= r.t_end and r.t_endpoint - r.t_end < 0.6  # decided soon after silence began
+    assert all(r.backend == "pocketsphinx" and r.decode_s < 1.0 for r in recs)
+
+
+@needs_espeak
+def test_silence_and_noise_produce_no_approval_or_finish():
+    rng = np.random.default_rng(3)
+    n = 16000 * 15
+    silence = np.round(20 * rng.standard_normal(n)).astype(np.int16)
+    noisy = np.clip(np.round(900 * rng.standard_normal(n)), -32768, 32767).astype(np.int16)
+    rec = build_recognizer("pocketsphinx")
+    assert [r for r in rec.recognize(chunks(silence)) if r.events] == []
+    kinds = [e.kind for r in build_recognizer("pocketsphinx").recognize(chunks(noisy)) for e in r.events]
+    assert "approval" not in kinds and "finish" not in kinds
+
+
+def test_audio_recogniser_rejects_wrong_input(ps):
+    from nvp_hri.speech.base import AudioChunk
+
+    with pytest.raises(ConfigError, match="16000 Hz"):
+        ps.accept(AudioChunk(np.zeros(480, np.int16), 8000, 0.0))
+    with pytest.raises(ConfigError, match="audio"):
+        ps.accept(TimedText("stop", 0.0, 0.1))
+    with pytest.raises(ConfigError, match="int16"):
+        AudioChunk(np.zeros(480, np.float32), 16000, 0.0)
+
+
+@needs_testdata
+def test_real_recording_go_forward_ten_meters():
+    samples = np.concatenate([read_raw(TESTDATA / "goforward.raw"), np.zeros(8000, np.int16)])
+    recs = [r for r in build_recognizer("pocketsphinx").recognize(chunks(samples)) if r.events]
+    assert len(recs) == 1
+    events = [(e.kind, e.value, e.unit) for e in recs[0].events]
+    assert events == [("action", "move", None), ("direction", (-1.0, 0.0, 0.0), None), ("metric", 10.0, "m")]
+
+
+# -- the listen command ---------------------------------------------------------------------------
+@needs_testdata
+def test_listen_on_a_wav_prints_utterance_and_command(tmp_path, capsys):
+    from scipy.signal import resample_poly
+
+    from nvp_hri.cli import main
+
+    x = read_raw(TESTDATA / "goforward.raw").astype(float)
+    path = tmp_path / "go_8k.wav"  # 8 kHz: read_wav resamples to 16 kHz
+    write_wav(path, np.round(np.concatenate([resample_poly(x, 1, 2), np.zeros(4000)])).astype(np.int16), 8000)
+    assert len(read_wav(path)) == pytest.approx(len(x) + 8000, abs=4)
+    assert main(["listen", "--wav", str(path), "--t0", "100"]) == 0
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(lines) == 1
+    out = lines[0]
+    assert tokenize(out["text"])[:2] == ["go", "forward"] and out["t_start"] > 100.0
+    assert [e["kind"] for e in out["events"]] == ["action", "direction", "metric"]
+    assert out["command"] and out["command"][0]["state"] in ("awaiting_target", "awaiting_finish")
+
+
+def test_listen_bad_inputs(tmp_path, capsys):
+    from nvp_hri.cli import main
+
+    bad = tmp_path / "bad.wav"
+    bad.write_bytes(b"RIFF nonsense")
+    assert main(["listen", "--wav", str(bad)]) == 2
+    assert "not a readable WAV" in capsys.readouterr().err
+    assert main(["listen", "--wav", str(bad), "--asr", "vosk"]) == 2
+    assert "alphacephei" in capsys.readouterr().err
+    text = tmp_path / "t.txt"
+    text.write_text("0 0.5 pick this up\n1 1.2 stop\n")
+    assert main(["listen", "--text", str(text)]) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert lines[1]["command"][0]["stop"] is True
+
+
+# -- microphone -------------------------------------------------------------------------------------
+class _FakeSD:
+    """The two sounddevice queries the microphone makes before opening, for a machine's device list."""
+
+    def __init__(self, devices, rate_ok=True):
+        self.devices, self.rate_ok = devices, rate_ok
+
+    def query_devices(self):
+        return self.devices
+
+    def check_input_settings(self, **kw):
+        if not self.rate_ok:
+            raise ValueError("Error opening InputStream: Invalid sample rate [PaErrorCode -9997]")
+
+
+def test_microphone_errors(monkeypatch):
+    with pytest.raises(ConfigError, match="16000 Hz"):
+        Microphone(sample_rate=44100)
+    monkeypatch.setitem(sys.modules, "sounddevice", _FakeSD([]))
+    with pytest.raises(DeviceNotConnected, match="no microphone"):
+        Microphone().open()
+    monkeypatch.setitem(sys.modules, "sounddevice", _FakeSD(
+        [{"name": "USB mic", "max_input_channels": 1, "default_samplerate": 44100.0}], rate_ok=False))
+    with pytest.raises(ConfigError, match="cannot record 16000 Hz.*0: USB mic"):
+        Microphone(0).open()
+    monkeypatch.setitem(sys.modules, "sounddevice", None)
+    with pytest.raises(DependencyMissing, match="pip install sounddevice"):
+        Microphone().open()
+    with pytest.raises(DeviceNotConnected, match="open"):
+        next(iter(Microphone()))
+
+
+def test_real_sounddevice_without_a_device_is_a_clear_error():
+    try:
+        import sounddevice as sd
+    except (ImportError, OSError):
+        pytest.skip("sounddevice or PortAudio not installed")
+    if any(d["max_input_channels"] > 0 for d in sd.query_devices()):
+        pytest.skip("this machine has a microphone")
+    with pytest.raises(DeviceNotConnected, match="no microphone"):
+        Microphone().open()
+
+
+def test_word_error_count():
+    from nvp_hri.speech.bench import word_errors
+
+    assert word_errors("pick this up".split(), "pick this up".split()) == 0
+    assert word_errors("pick this up".split(), "pick the cup up".split()) == 2
+    assert word_errors([], ["stop"]) == 1
