@@ -179,6 +179,16 @@ def test_real_recording_go_forward_ten_meters():
     assert events == [("action", "move", None), ("direction", (-1.0, 0.0, 0.0), None), ("metric", 10.0, "m")]
 
 
+@needs_testdata
+def test_real_out_of_grammar_speech_is_dropped(caplog):
+    """Read English (a novel, card names): dropped by the garbage model, never a command."""
+    paths = sorted((TESTDATA / "librivox").glob("*.wav"))[:3] + sorted((TESTDATA / "cards").glob("*.wav"))[:2]
+    rec = build_recognizer("pocketsphinx")
+    for path in paths:
+        recs = list(rec.recognize(chunks(np.concatenate([read_wav(path), np.zeros(8000, np.int16)]))))
+        assert recs and all(r.utterance is None and r.dropped for r in recs), (path.name, [r.text for r in recs])
+
+
 # -- the listen command ---------------------------------------------------------------------------
 @needs_testdata
 def test_listen_on_a_wav_prints_utterance_and_command(tmp_path, capsys):
@@ -187,8 +197,8 @@ def test_listen_on_a_wav_prints_utterance_and_command(tmp_path, capsys):
     from nvp_hri.cli import main
 
     x = read_raw(TESTDATA / "goforward.raw").astype(float)
-    path = tmp_path / "go_8k.wav"  # 8 kHz: read_wav resamples to 16 kHz
-    write_wav(path, np.round(np.concatenate([resample_poly(x, 1, 2), np.zeros(4000)])).astype(np.int16), 8000)
+    path = tmp_path / "go_48k.wav"  # 48 kHz: read_wav resamples to 16 kHz
+    write_wav(path, np.round(np.concatenate([resample_poly(x, 3, 1), np.zeros(24000)])).astype(np.int16), 48000)
     assert len(read_wav(path)) == pytest.approx(len(x) + 8000, abs=4)
     assert main(["listen", "--wav", str(path), "--t0", "100"]) == 0
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]

@@ -46,9 +46,15 @@ def word_errors(ref: list[str], hyp: list[str]) -> int:
     return row[-1]
 
 
+#: A bench-only variant: the default recogniser without its out-of-grammar (garbage) model.
+NO_GARBAGE = "pocketsphinx/no-garbage"
+
+
 def _build(name: str, args):
     from . import build_recognizer
 
+    if name == NO_GARBAGE:
+        return build_recognizer("pocketsphinx", garbage_weight=0)
     if name == "vosk":
         return build_recognizer(name, model_path=args.vosk_model)
     if name == "whisper":
@@ -142,7 +148,7 @@ def run(args) -> dict:
     if not have_espeak():
         print("speech: espeak-ng missing (apt-get install espeak-ng); skipped")
         return {"skipped": "espeak-ng missing"}
-    names = args.speech_asr or [n for n in RECOGNIZERS if n != "text"]
+    names = args.speech_asr or ["pocketsphinx", NO_GARBAGE] + [n for n in RECOGNIZERS if n not in ("text", "pocketsphinx")]
     results: dict = {"goals": GOALS}
     for name in names:
         try:
@@ -177,13 +183,13 @@ def run(args) -> dict:
 
 
 def _print(results: dict) -> None:
-    print(f"{'backend':<13} {'condition':<9} {'n':>4} {'exact':>6} {'WER':>6} {'RTF':>6} {'end→cmd ms':>10} "
+    print(f"{'backend':<23} {'condition':<9} {'n':>4} {'exact':>6} {'WER':>6} {'RTF':>6} {'end→cmd ms':>10} "
           f"{'p95':>7} {'decode ms':>9}")
     for name, r in results.items():
         if name == "goals" or "corpus" not in r:
             continue
         for cond, c in r["corpus"].items():
-            print(f"{name:<13} {cond:<9} {c['utterances']:>4} {100 * c['exact']:>5.1f}% {100 * c['wer']:>5.1f}% "
+            print(f"{name:<23} {cond:<9} {c['utterances']:>4} {100 * c['exact']:>5.1f}% {100 * c['wer']:>5.1f}% "
                   f"{c['rtf']:>6.3f} {c['end_to_command_ms_median']:>10} {c['end_to_command_ms_p95']:>7} "
                   f"{c['decode_ms_median']:>9}")
         rs = r["real_speech"]

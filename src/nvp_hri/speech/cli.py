@@ -34,6 +34,8 @@ def register(subparsers) -> None:
     p.add_argument("--vad-mode", type=int, default=2, help="voice activity strictness 0 (loose) .. 3 (strict)")
     p.add_argument("--endpoint-window", type=float, default=0.3,
                    help="seconds of non-speech that end an utterance (window of the endpointer)")
+    p.add_argument("--no-garbage", action="store_true",
+                   help="pocketsphinx without its out-of-grammar model: more commands heard, more false ones")
     p.set_defaults(func=cmd_listen)
 
 
@@ -48,6 +50,8 @@ def recognizer_from_args(args):
         kwargs["model_path"] = args.vosk_model
     elif name == "whisper":
         kwargs["model_path"] = args.whisper_model
+    elif name == "pocketsphinx" and args.no_garbage:
+        kwargs["garbage_weight"] = 0
     return build_recognizer(name, **kwargs)
 
 

@@ -9,7 +9,7 @@ composed from the number words as people say them: zero to nine hundred and nine
 
 from __future__ import annotations
 
-from ..language.vocabulary import NUMBER_WORDS, spoken_phrases
+from ..language.vocabulary import ACTIONS, NUMBER_WORDS, spoken_phrases
 
 GRAMMAR_NAME = "nvp_hri"
 
@@ -42,35 +42,63 @@ def grammar_words() -> list[str]:
     return sorted(words)
 
 
-def build_jsgf() -> str:
+#: How each action is said: the words after its verb, as a JSGF expansion over the rules below.
+#: An action added to the vocabulary without an entry here gets ``GENERIC_CLAUSE``. Keeping each
+#: action to its own shape is what keeps a grammar decoder from inserting words (measured on the
+#: espeak corpus: a free "any phrase in any order" grammar got under half the commands right).
+CLAUSES: dict[str, str] = {
+    "pick": "<object> [up] [<speed>]",
+    "place": "<object> [down] [<where>] [<speed>]",
+    "pour": "[<object> | <thing>] [<where>] [<setting>]",
+    "give": "<object> [to me | <where>] [<speed>]",
+    "home": "",
+    "drop": "<object> [away]",
+    "move": "[<object>] (<direction> [<setting>] | <where>)",
+}
+GENERIC_CLAUSE = "[<object>] [<direction>] [<where>] [<setting>]"
+
+
+def build_jsgf(garbage: tuple[str, ...] = (), garbage_weight: float = 1.0) -> str:
     """The JSGF V1.0 text of the command grammar; its public rule is ``<utterance>``.
 
-    An utterance is one of: a command (one or two action clauses joined by a connector, each an
-    action with what it acts on, a direction, where to, a metric and a speed, all but the action
-    optional); an approval; a finish; a cancel; a stop ("stop", "no stop"); a metric or a speed said
-    on its own. Each is said as its own utterance, the way the paper's users speak; a tight grammar
-    is what keeps a grammar decoder from inserting words.
+    An utterance is one of: a command (one or two action clauses joined by a connector, each clause
+    shaped per action by ``CLAUSES``); an approval; a finish; a cancel; a stop ("stop", "no stop");
+    a metric or a speed said on its own. Each is said as its own utterance, the way the paper's
+    users speak.
+
+    ``garbage``: words (one per phone, say) whose loop is offered beside the commands, weighted
+    ``garbage_weight`` against them, so that out-of-grammar speech has somewhere to go.
     """
     p = spoken_phrases()
     fillers = set(p["filler"])
+    deictics = set(p["deictic"])
     objects = sorted(fillers & {"cup", "bowl", "plate", "object", "water", "milk"})
     lead = sorted(fillers & {"now", "please", "again"})
-    preps = sorted(fillers & {"at", "in", "into", "on", "onto", "to", "of"})
+    preps = sorted(fillers & {"at", "in", "into", "on", "onto", "to"})
+    actions = sorted(ACTIONS)
     rules = {
-        "utterance": "<command> | <approval> | <finish> | <cancel> | [no] <stop> | <setting>",
-        "command": "[<connector>] [<lead>] <clause> [<connector> <clause>]",
-        "clause": "<action> [<object>] [<direction>] [<where>] [<setting>]",
-        "object": "<deictic> | [the] <thing>",
-        "where": "<deictic> | <prep> (me | <object>)",
+        "utterance": "<said>",
+        "said": "<command> | <approval> | <finish> | <cancel> | [no] <stop> | <setting>",
+        "command": "[<connector>] [<lead>] <clause>",
+        "clause": " | ".join(f"<do_{a}>" for a in actions),
+        "object": "<pointed> | the <thing>",
+        "where": "<place> | <prep> the <thing>",
         "setting": "<metric> [<speed>] | <speed>",
         "metric": "<number> [<unit>] | <turn>",
+        "pointed": _alternatives(deictics & {"this", "that", "it"}),
+        "place": _alternatives(deictics - {"this", "that", "it"}),
         "lead": _alternatives(lead),
         "thing": _alternatives(objects),
         "prep": _alternatives(preps),
     }
-    for kind in ("action", "deictic", "approval", "finish", "cancel", "stop", "speed", "direction",
-                 "connector", "unit", "turn"):
+    for a in actions:
+        verbs = sorted(ACTIONS[a])
+        rules[f"do_{a}"] = f"({_alternatives(verbs)}) {CLAUSES.get(a, GENERIC_CLAUSE)}".strip()
+    for kind in ("approval", "finish", "cancel", "stop", "speed", "direction", "connector", "unit", "turn"):
         rules[kind] = _alternatives(p[kind])
+    if garbage:
+        rules["utterance"] = f"/{garbage_weight:g}/ <garbage> | /1/ <said>"
+        rules["garbage"] = f"({_alternatives(garbage)})+"
     lines = ["#JSGF V1.0;", "", f"grammar {GRAMMAR_NAME};", ""]
     lines += [f"{'public ' if name == 'utterance' else ''}<{name}> = {body};" for name, body in rules.items()]
     lines += _number_rules()

@@ -12,6 +12,16 @@ from .base import AudioRecognizer
 from .jsgf import build_jsgf, grammar_words
 
 FRAME_S = 0.01  # PocketSphinx's feature frame period
+#: The en-US model's phones; a loop over them is the grammar's garbage model for out-of-grammar speech.
+PHONES = ("AA AE AH AO AW AY B CH D DH EH ER EY F G HH IH IY JH K L M N NG OW OY P R S SH T TH UH UW V W Y Z "
+          "ZH").split()
+GARBAGE_PREFIX = "oog_"
+#: Frequent English words that are not commands: the garbage model's words (each spelled with its
+#: dictionary pronunciation under GARBAGE_PREFIX, so it cannot be mistaken for a vocabulary word).
+GARBAGE_WORDS = tuple("""about after all also an are as be been but by can could day did do even first for from
+good had has have he her him his how i if is just know like long made make man many may might more most
+much my not of only or other our out over people said see she so some such than their them these they
+time two very was way we well were what when which who will with would year you your""".split())
 
 
 def _decoder(**config):
@@ -29,13 +39,18 @@ def missing_words(decoder) -> list[str]:
 
 
 class PocketSphinxRecognizer(AudioRecognizer):
-    """``pocketsphinx``: grammar-restricted decoding of 16 kHz audio; ``partial_every_s``: how often a
-    partial hypothesis is checked for a stop word while the person still speaks (0: never)."""
+    """``pocketsphinx``: grammar-restricted decoding of 16 kHz audio.
+
+    ``partial_every_s``: how often a partial hypothesis is checked for a stop word while the person
+    still speaks (0: never). ``garbage_weight``: 0 turns the out-of-grammar model off (frequent
+    non-command words and a phone loop offered beside the commands; an utterance they win is dropped).
+    Other keywords go to the PocketSphinx ``Config`` (``beam``, ``wip``, ...).
+    """
 
     name = "pocketsphinx"
 
     def __init__(self, window: float = 0.3, ratio: float = 0.9, vad_mode: int = 2, max_utterance_s: float = 10.0,
-                 partial_every_s: float = 0.15, **decoder_config):
+                 partial_every_s: float = 0.15, garbage_weight: float | None = 1.0, **decoder_config):
         super().__init__(window, ratio, vad_mode, max_utterance_s)
         # A word insertion penalty a little stronger than the default 0.65: fewer inserted words on
         # the espeak corpus (measured: 50 vs 44 of 87 commands exact on clean speech).
@@ -44,8 +59,22 @@ class PocketSphinxRecognizer(AudioRecognizer):
         lacking = missing_words(self.decoder)
         if lacking:
             raise ConfigError(f"pocketsphinx dictionary lacks grammar words: {', '.join(lacking)}")
+        garbage: tuple[str, ...] = ()
+        if garbage_weight:
+            # Out-of-grammar speech: a loop of frequent non-command words and of phones beside the
+            # commands. Speech that no command explains better comes out as garbage and is dropped.
+            vocab = set(grammar_words())
+            for w in GARBAGE_WORDS:
+                pron = self.decoder.lookup_word(w)
+                if pron and w not in vocab:
+                    self.decoder.add_word(GARBAGE_PREFIX + w, pron, False)
+                    garbage += (GARBAGE_PREFIX + w,)
+            for ph in PHONES:
+                self.decoder.add_word(GARBAGE_PREFIX + ph.lower(), ph, False)
+                garbage += (GARBAGE_PREFIX + ph.lower(),)
+        grammar = build_jsgf(garbage, garbage_weight or 1.0)
         try:
-            self.decoder.add_jsgf_string("commands", build_jsgf())
+            self.decoder.add_jsgf_string("commands", grammar)
         except ValueError as exc:
             raise ConfigError(f"pocketsphinx rejected the generated grammar: {exc}") from None
         self.decoder.activate_search("commands")
@@ -62,7 +91,9 @@ class PocketSphinxRecognizer(AudioRecognizer):
         if self._partial_every and self._since_partial >= self._partial_every:
             self._since_partial = 0
             hyp = self.decoder.hyp()
-            return hyp.hypstr if hyp is not None else None
+            if hyp is None or GARBAGE_PREFIX in hyp.hypstr:
+                return None
+            return hyp.hypstr
         return None
 
     def _end(self) -> tuple[str, list[tuple[str, float, float]]]:
@@ -75,6 +106,8 @@ class PocketSphinxRecognizer(AudioRecognizer):
             word = seg.word
             if word.startswith(("<", "[", "(")):
                 continue  # silence and fillers
+            if word.startswith(GARBAGE_PREFIX):
+                return "", []  # the garbage model won: out-of-grammar speech
             word = word.split("(")[0]  # alternate pronunciations: "and(2)"
             words.append((word, seg.start_frame * FRAME_S, (seg.end_frame + 1) * FRAME_S))
         return hyp.hypstr, words
