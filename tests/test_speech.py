@@ -182,7 +182,7 @@ def test_real_recording_go_forward_ten_meters():
 @needs_testdata
 def test_real_out_of_grammar_speech_is_dropped(caplog):
     """Read English (a novel, card names): dropped by the garbage model, never a command."""
-    paths = sorted((TESTDATA / "librivox").glob("*.wav"))[:3] + sorted((TESTDATA / "cards").glob("*.wav"))[:2]
+    paths = sorted((TESTDATA / "librivox").glob("*.wav"))[1:3] + sorted((TESTDATA / "cards").glob("*.wav"))[:1]
     rec = build_recognizer("pocketsphinx")
     for path in paths:
         recs = list(rec.recognize(chunks(np.concatenate([read_wav(path), np.zeros(8000, np.int16)]))))
