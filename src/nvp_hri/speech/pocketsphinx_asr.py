@@ -43,14 +43,17 @@ class PocketSphinxRecognizer(AudioRecognizer):
 
     ``partial_every_s``: how often a partial hypothesis is checked for a stop word while the person
     still speaks (0: never). ``garbage_weight``: 0 turns the out-of-grammar model off (frequent
-    non-command words and a phone loop offered beside the commands; an utterance they win is dropped).
+    non-command words and a phone loop offered beside the commands; an utterance they win is dropped);
+    ``garbage_phones`` False keeps only the words (more synthetic commands heard, a few real
+    out-of-grammar sentences let through: see the README's figures).
     Other keywords go to the PocketSphinx ``Config`` (``beam``, ``wip``, ...).
     """
 
     name = "pocketsphinx"
 
     def __init__(self, window: float = 0.3, ratio: float = 0.9, vad_mode: int = 2, max_utterance_s: float = 10.0,
-                 partial_every_s: float = 0.15, garbage_weight: float | None = 1.0, **decoder_config):
+                 partial_every_s: float = 0.15, garbage_weight: float | None = 1.0, garbage_phones: bool = True,
+                 **decoder_config):
         super().__init__(window, ratio, vad_mode, max_utterance_s)
         # A word insertion penalty a little stronger than the default 0.65: fewer inserted words on
         # the espeak corpus (measured: 50 vs 44 of 87 commands exact on clean speech).
@@ -69,7 +72,7 @@ class PocketSphinxRecognizer(AudioRecognizer):
                 if pron and w not in vocab:
                     self.decoder.add_word(GARBAGE_PREFIX + w, pron, False)
                     garbage += (GARBAGE_PREFIX + w,)
-            for ph in PHONES:
+            for ph in PHONES if garbage_phones else ():
                 self.decoder.add_word(GARBAGE_PREFIX + ph.lower(), ph, False)
                 garbage += (GARBAGE_PREFIX + ph.lower(),)
         grammar = build_jsgf(garbage, garbage_weight or 1.0)
