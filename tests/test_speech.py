@@ -159,6 +159,18 @@ def test_silence_and_noise_produce_no_approval_or_finish():
     assert "approval" not in kinds and "finish" not in kinds
 
 
+@needs_espeak
+def test_stop_is_heard_and_reported_no_later_than_the_endpoint():
+    samples, truth = make_stream(["stop", "no stop"], np.random.default_rng(0), "en-us", 150)
+    recs = list(build_recognizer("pocketsphinx").recognize(chunks(samples)))
+    finals = [r for r in recs if not r.early]
+    assert [any(e.kind == "stop" for e in r.events) for r in finals] == [True, True]
+    for early in (r for r in recs if r.early):  # from a partial hypothesis, before the endpoint
+        assert any(e.kind == "stop" for e in early.events)
+        final = next(r for r in finals if r.t_start == early.t_start)
+        assert early.t_end <= final.t_endpoint and recs.index(early) < recs.index(final)
+
+
 def test_audio_recogniser_rejects_wrong_input(ps):
     from nvp_hri.speech.base import AudioChunk
 
