@@ -1,4 +1,4 @@
-"""Command line: ``nvp-hri demo | bench | parse | target | plan | check``.
+"""Command line: ``nvp-hri demo | bench | parse | target | plan | check | listen``.
 
 Examples::
 
@@ -9,6 +9,7 @@ Examples::
     nvp-hri plan --scene scene.json --intent intent.json
     nvp-hri check --scene scene.json --plan plan.json
     nvp-hri bench --repeat 20 --json bench.json
+    nvp-hri listen --wav command.wav
 
 JSON goes to stdout; messages and errors to stderr; exit code 0 on success, 1 on a failed run,
 2 on bad input.
@@ -29,6 +30,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "nvp_hri.app.live",
     "nvp_hri.study.cli",
     "nvp_hri.perception.commands",
+    "nvp_hri.speech.cli",
 )
 
 

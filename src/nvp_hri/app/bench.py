@@ -45,6 +45,7 @@ SECTION_MODULES: tuple[str, ...] = (
     "nvp_hri.feedback.bench",
     "nvp_hri.perception.bench",
     "nvp_hri.posture.bench",
+    "nvp_hri.speech.bench",
 )
 
 
