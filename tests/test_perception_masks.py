@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from nvp_hri.errors import PerceptionError
-from nvp_hri.geometry import invert_transform, project, transform_points
+from nvp_hri.geometry import deproject, invert_transform, project, transform_points
 from nvp_hri.perception import RGBDFrame, SegmenterConfig, build_scene, build_segmenter
 from nvp_hri.perception.frame import undistort_normalized
 from nvp_hri.perception.segmentation import frame_points_base, workspace_mask
@@ -28,9 +28,11 @@ def coloured_frame(boxes_colours, noise=0.0015, seed=0, table_z=0.0) -> RGBDFram
     depth = render_depth([b for b, _ in boxes_colours], table_z=table_z, noise=noise, seed=seed)
     rgb = np.full((K.height, K.width, 3), (150, 120, 90), dtype=np.uint8)
     exact = render_depth([b for b, _ in boxes_colours], table_z=table_z)
-    for box, colour in boxes_colours:
-        alone = render_depth([box], table_z=None)
-        rgb[(alone > 0) & np.isclose(alone, exact, atol=1e-6)] = colour
+    # Colour each pixel by the box its exact surface point lies on.
+    pts = transform_points(T_BASE_CAM, deproject(exact, K)).reshape(*exact.shape, 3)
+    with np.errstate(invalid="ignore"):
+        for (lo, hi), colour in boxes_colours:
+            rgb[np.all((pts >= lo - 1e-6) & (pts <= hi + 1e-6), axis=-1)] = colour
     return RGBDFrame(rgb, depth, K, T_BASE_CAM)
 
 
