@@ -64,13 +64,15 @@ def test_a_blank_image_has_no_board():
 def test_camera_config_is_written_atomically_and_keeps_the_rest(tmp_path):
     path = tmp_path / "cell.toml"
     path.write_text('# my cell\n[robot]\nhost = "10.0.0.2"\n\n[camera]\nbackend = "realsense"\n'
-                    'T_base_cam = [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\n\n[safety]\nmax_speed = 0.25\n')
+                    'T_base_cam = [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\n\n[camera.realsense]\nserial = "123"\n'
+                    '\n[safety]\nmax_speed = 0.25\n')
     T = make_transform(np.eye(3)[[1, 0, 2]] * [[1], [1], [-1]], [1.2, -0.6, 0.7])
     write_camera_config(path, T, {"residual_mm": 0.6})
     data = tomllib.loads(path.read_text())
     assert np.allclose(data["camera"]["T_base_cam"], T)
     assert data["camera"]["backend"] == "realsense" and data["camera"]["residual_mm"] == 0.6
     assert data["robot"]["host"] == "10.0.0.2" and data["safety"]["max_speed"] == 0.25
+    assert data["camera"]["realsense"]["serial"] == "123"
     assert path.read_text().startswith("# my cell")
     assert [p.name for p in tmp_path.iterdir()] == ["cell.toml"]  # no temporary left behind
     bad = tmp_path / "bad.toml"

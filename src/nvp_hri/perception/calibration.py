@@ -196,7 +196,7 @@ def write_camera_config(path: str | os.PathLike, T_base_cam: np.ndarray, extra: 
     body = ["[camera]"]
     for key, value in camera.items():
         if isinstance(value, dict):
-            raise InputFileError(f"{path}: [camera].{key} is a table; edit it by hand (nothing written)")
+            continue  # a [camera.x] sub-table: its own header and lines were kept above
         body.append(f"{key} = {_toml_value(value, f'[camera].{key}')}")
     new_text = "\n".join(kept).rstrip() + ("\n\n" if kept and "".join(kept).strip() else "") + "\n".join(body) + "\n"
     parsed = tomllib.loads(new_text)

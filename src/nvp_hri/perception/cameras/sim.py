@@ -28,6 +28,8 @@ class SimCamera(Camera):
         self._period = float(period)
         self.cell = cell
         self._count = 0
+        #: The ground-truth body id image of the last read (scoring only; never an input).
+        self.last_body_ids = None
 
     def _open_impl(self) -> None:
         if self._given is None:
