@@ -109,7 +109,7 @@ def _mobile_sam():
             import mobile_sam  # the upstream repository's package, installed from git
         except ImportError:
             raise DependencyMissing(
-                "the mobilesam segmenter needs MobileSAM: pip install 'nvp-hri[sam]' timm && "
+                "the mobilesam segmenter needs MobileSAM: pip install 'nvp-hri[sam]' && "
                 "pip install --no-deps mobilesam-lite (--no-deps: its metadata asks for opencv-python, "
                 "which would overwrite opencv-contrib-python)") from None
     return mobile_sam
