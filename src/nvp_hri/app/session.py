@@ -448,7 +448,7 @@ class DemoSession:
         from ..feedback.draw import draw_interaction
         self.out_dir.mkdir(parents=True, exist_ok=True)
         path = self.out_dir / f"{rec.scenario}_seed{rec.seed}_seg{seg_i}.png"
-        draw_interaction(frame, scene, skeleton, intent, verdict).save(path)
+        draw_interaction(frame, scene, skeleton, intent, verdict, ray_kind=self.config.tracker.ray).save(path)
         rec.images.append(str(path))
 
 

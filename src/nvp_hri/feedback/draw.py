@@ -1,7 +1,8 @@
 """Pictures of an interaction: what the operator would see on the feedback screen.
 
 Graspable objects are outlined in green, obstacles (too wide for the gripper) in orange, each with
-its Γ index; the pointing ray is drawn from the elbow through the wrist; locked targets get a thick
+its Γ index; the pointing ray is drawn through the two joints it is made of (eye → index fingertip of
+the extended arm by default, the paper's elbow → wrist on request); locked targets get a thick
 high-contrast box and their action as a label.
 """
 
@@ -22,9 +23,25 @@ RAY = (255, 40, 200)
 PATH = (0, 230, 255)
 
 
+def _ray_of(skeleton, T_base_cam, kind: str):
+    """The ``kind`` ray of the extended arm of a camera- or base-frame skeleton (base frame), or None."""
+    from ..errors import NvpHriError
+    from ..posture.pointing import pointing_ray
+
+    base = skeleton if skeleton.frame == "base" else skeleton.to_base(T_base_cam)
+    try:
+        return pointing_ray(base, kind, "auto")
+    except (NvpHriError, ValueError):
+        return None
+
+
 def draw_interaction(frame, scene, skeleton=None, intent=None, verdict=None, highlight: int | None = None,
-                     highlight_label: str = "say confirm") -> Image.Image:
-    """RGB frame + scene masks/indices + skeleton ray (a camera- or base-frame skeleton) + intent
+                     highlight_label: str = "say confirm", ray=None, ray_kind: str = "eye_index") -> Image.Image:
+    """RGB frame + scene masks/indices + pointing ray + intent targets + planned path + highlight.
+
+    The ray is ``ray`` (a base-frame :class:`~nvp_hri.posture.pointing.PointingRay`, the one the
+    tracker used) or else the ``ray_kind`` ray of the extended arm of ``skeleton`` (a camera- or
+    base-frame skeleton). Also: intent
     targets + the planned TCP path of a cross-check ``verdict`` (cyan, waypoints as dots,
     collisions red) + the currently ``highlight``-ed object (a thick yellow-on-black frame)."""
     img = frame.rgb.copy()
@@ -73,17 +90,11 @@ def draw_interaction(frame, scene, skeleton=None, intent=None, verdict=None, hig
         label = f"#{o.index} {highlight_label}"
         ty = box[1] - 30 if box[1] > 34 else box[3] + 4
         draw.text((box[0], ty), label, fill=TARGET, font=font, stroke_width=3, stroke_fill=(0, 0, 0))
-    if skeleton is not None and skeleton.has("right_elbow", "right_wrist"):
-        joints = skeleton.joints
-        if skeleton.frame == "base":
-            names = list(joints)
-            cam = transform_points(T_cam_base, np.array([joints[n] for n in names]))
-            joints = dict(zip(names, cam))
-        e = np.asarray(joints["right_elbow"])
-        w = np.asarray(joints["right_wrist"])
-        d = (w - e) / np.linalg.norm(w - e)
-        pts = np.array([e, w, w + 1.2 * d])  # camera frame already
-        px = project(pts, K)
+    if ray is None and skeleton is not None:
+        ray = _ray_of(skeleton, frame.T_base_cam, ray_kind)
+    if ray is not None:
+        # Drawn through the two joints it is made of (thick), then on past the hand (thin).
+        px = to_px(np.array([ray.p1, ray.origin, ray.origin + 1.2 * ray.direction]))
         if np.all(np.isfinite(px)):
             draw.line([tuple(px[0]), tuple(px[1])], fill=RAY, width=5)
             draw.line([tuple(px[1]), tuple(px[2])], fill=RAY, width=2)
