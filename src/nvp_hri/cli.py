@@ -92,7 +92,8 @@ def _rigid_transform(text: str):
 
 def cmd_plan(args) -> int:
     from .intent import Intent
-    from .planning import PlanRequest, RobotState, build_planner, plan_and_check
+    from .planning import PlanRequest, RobotState, plan_and_check
+    from .planning.options import planner_from_args
     from .safety.crosscheck import CrossCheckConfig
     from .scene import Scene, read_json
 
@@ -100,10 +101,13 @@ def cmd_plan(args) -> int:
     intent = Intent.from_dict(read_json(args.intent))
     check = CrossCheckConfig()
     tcp = tuple(args.start) if args.start else check.home_tcp
-    outcome = plan_and_check(build_planner(args.planner), PlanRequest(intent, scene, RobotState(tcp, 0.0, args.held)),
-                             check, args.attempts)
+    planner, fallback = planner_from_args(args, check)
+    outcome = plan_and_check(planner, PlanRequest(intent, scene, RobotState(tcp, 0.0, args.held)),
+                             check, args.attempts, fallback=fallback)
+    if outcome.note:
+        print(f"nvp-hri plan: {outcome.note}", file=sys.stderr)
     out = outcome.checked.plan.to_dict()
-    out["attempts"] = [a.to_dict()["verdict"] for a in outcome.attempts]
+    out["attempts"] = [a.to_dict()["verdict"] or {"ok": False, "rejected": a.error} for a in outcome.attempts]
     _print(out)
     return 0
 
@@ -172,7 +176,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help="scene + intent → a plan that passed the cross-check (JSON)")
     p.add_argument("--scene", required=True)
     p.add_argument("--intent", required=True)
-    p.add_argument("--planner", default="grammar")
+    from .planning.options import add_planner_arguments
+    add_planner_arguments(p)
     p.add_argument("--attempts", type=int, default=4)
     p.add_argument("--start", type=float, nargs=3, default=None, help="start TCP x y z (m); default home")
     p.add_argument("--held", type=int, default=None, help="Γ index already in the gripper")

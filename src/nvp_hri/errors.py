@@ -46,6 +46,12 @@ class PlanValidationError(PlanningError, ValueError):
     """A plan breaks the action language (unknown action, bad type, NaN, out of workspace...)."""
 
 
+class ReplyRejected(PlanValidationError):
+    """A model's reply was refused (malformed JSON, outside the schema or the action language, a
+    target that does not exist, no reply in time...). Unlike other planning errors, asking again with
+    the reason may help, so the plan → check loop feeds it back and tries again within its budget."""
+
+
 class PlanRejected(PlanningError):
     """Every planning attempt failed the cross-check; ``verdicts`` holds the reasons per attempt and
     ``attempts`` every attempt (plan, verdict, error, seconds)."""

@@ -41,6 +41,7 @@ def _median(xs):
 # ``add_arguments(parser)``, and ``run(args) -> dict`` which prints its own table to stdout and
 # returns JSON-able figures. Modules import nothing heavy at module level.
 SECTION_MODULES: tuple[str, ...] = (
+    "nvp_hri.planning.bench",
 )
 
 

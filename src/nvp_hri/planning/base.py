@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConfigError, PlanningError, PlanRejected
+from ..errors import ConfigError, PlanningError, PlanRejected, ReplyRejected
 from ..intent import Intent
 from ..registry import build_backend
 from ..safety.crosscheck import CheckedPlan, CrossCheckConfig, Verdict, approve, cross_check
@@ -63,7 +63,11 @@ class Planner(ABC):
     def plan(self, request: PlanRequest, feedback: list[Verdict]) -> Plan: ...
 
 
-PLANNERS: dict[str, str] = {"grammar": "nvp_hri.planning.grammar:GrammarPlanner"}
+PLANNERS: dict[str, str] = {
+    "grammar": "nvp_hri.planning.grammar:GrammarPlanner",
+    "openai": "nvp_hri.planning.llm.openai_backend:OpenAIPlanner",
+    "local": "nvp_hri.planning.llm.local:LocalPlanner",
+}
 
 
 def build_planner(name: str, **kwargs) -> Planner:
@@ -86,19 +90,45 @@ class Attempt:
 
 @dataclass
 class PlanOutcome:
+    """``planner``: the name of the planner whose plan passed; ``note`` says when a fallback ran."""
+
     checked: CheckedPlan
     attempts: list[Attempt]
+    planner: str = ""
+    note: str | None = None
 
 
 def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConfig,
                    max_attempts: int = 4,
-                   reachability: Callable[[Plan], list[tuple[int, str]]] | None = None) -> PlanOutcome:
+                   reachability: Callable[[Plan], list[tuple[int, str]]] | None = None,
+                   fallback: Planner | None = None) -> PlanOutcome:
     """Plan, cross-check, and feed failures back until a plan passes or the budget is spent.
 
     ``reachability``: the robot's own check of a plan that passed the cross-check (IK of every
     waypoint, joint limits); its refusals go back to the planner like collisions do.
+    A reply the planner rejected itself (:class:`ReplyRejected`: malformed, outside the language)
+    uses up an attempt and goes back to the planner as a verdict with that reason.
+    ``fallback``: a planner that gets its own ``max_attempts`` once ``planner``'s are spent; the
+    outcome's ``planner`` and ``note`` then say that it was the fallback's plan that passed.
     Raises PlanRejected (with every attempt's verdict) when no attempt passes: nothing moves then.
     """
+    try:
+        outcome = _plan_loop(planner, request, check, max_attempts, reachability)
+    except PlanRejected as exc:
+        if fallback is None:
+            raise
+        try:
+            outcome = _plan_loop(fallback, request, check, max_attempts, reachability)
+        except PlanRejected as exc2:
+            raise PlanRejected(f"{exc}; then the {fallback.name} planner: {exc2}", exc.verdicts + exc2.verdicts,
+                               exc.attempts + exc2.attempts) from None
+        outcome.attempts = exc.attempts + outcome.attempts
+        outcome.note = f"{exc} — the {fallback.name} planner's plan ran instead"
+    return outcome
+
+
+def _plan_loop(planner: Planner, request: PlanRequest, check: CrossCheckConfig, max_attempts: int,
+               reachability: Callable[[Plan], list[tuple[int, str]]] | None) -> PlanOutcome:
     if max_attempts < 1:
         raise ConfigError("plan_and_check: max_attempts must be >= 1")
     attempts: list[Attempt] = []
@@ -107,6 +137,10 @@ def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConf
         t0 = time.perf_counter()
         try:
             plan = planner.plan(request, verdicts)
+        except ReplyRejected as exc:
+            attempts.append(Attempt(None, None, str(exc), time.perf_counter() - t0))
+            verdicts.append(Verdict(False, problems=(f"reply rejected: {exc}",)))
+            continue
         except PlanningError as exc:
             attempts.append(Attempt(None, None, str(exc), time.perf_counter() - t0))
             break  # the planner itself says it cannot do this intent: retrying changes nothing
@@ -119,7 +153,9 @@ def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConf
                                   tuple(i for i, _ in refused))
         attempts.append(Attempt(plan, verdict, None, time.perf_counter() - t0))
         if verdict.ok:
-            return PlanOutcome(approve(plan, verdict, request.scene, request.state.tcp, request.state.held), attempts)
+            return PlanOutcome(approve(plan, verdict, request.scene, request.state.tcp, request.state.held), attempts,
+                               planner.name)
         verdicts.append(verdict)
     reasons = attempts[-1].error or "; ".join(attempts[-1].verdict.reasons()[:4])
-    raise PlanRejected(f"no safe plan after {len(attempts)} attempt(s): {reasons}", verdicts, attempts)
+    raise PlanRejected(f"the {planner.name} planner found no safe plan after {len(attempts)} attempt(s): {reasons}",
+                       verdicts, attempts)
