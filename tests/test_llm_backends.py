@@ -75,7 +75,7 @@ def _schema_valid_or_cut(text: str | None) -> None:
 
 @pytest.fixture(scope="module")
 def local_planner():
-    return build_planner("local", check=CHECK, llm=LLM, n_ctx=4096)
+    return build_planner("local", check=CHECK, llm=LLM, n_ctx=8192)
 
 
 def test_local_model_file_comes_from_the_installed_package():
@@ -146,7 +146,7 @@ def server():
 
     port = _free_port()
     cmd = [sys.executable, "-m", "llama_cpp.server", "--model", str(default_model_path()), "--host", "127.0.0.1",
-           "--port", str(port), "--n_ctx", "4096", "--model_alias", "smollm2", "--api_key", SERVER_KEY]
+           "--port", str(port), "--n_ctx", "8192", "--model_alias", "smollm2", "--api_key", SERVER_KEY]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     url = f"http://127.0.0.1:{port}/v1"
     deadline = time.monotonic() + 120

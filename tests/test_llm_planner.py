@@ -300,3 +300,48 @@ def test_unknown_planner_lists_the_known():
 
     with pytest.raises(ConfigError, match="grammar, local, openai"):
         build_planner("gpt5")
+
+
+# -- command line and bench -------------------------------------------------------------------------------
+
+def test_llm_options_are_refused_for_the_grammar_planner(tmp_path, capsys):
+    from nvp_hri.cli import main
+
+    scene, intent = tmp_path / "scene.json", tmp_path / "intent.json"
+    scene.write_text(json.dumps(SCENE.to_dict()))
+    intent.write_text(json.dumps(INTENT.to_dict()))
+    assert main(["plan", "--scene", str(scene), "--intent", str(intent), "--llm-model", "x"]) == 2
+    assert "--llm-* options are for the openai and local planners" in capsys.readouterr().err
+    assert main(["plan", "--scene", str(scene), "--intent", str(intent), "--planner", "grammar"]) == 0
+    assert json.loads(capsys.readouterr().out)["planner"] == "grammar"
+
+
+def test_bench_scenes_put_an_obstacle_in_the_way():
+    from nvp_hri.planning.bench import random_scene
+    from nvp_hri.planning.language import Plan
+
+    for seed in range(20):
+        scene, intent = random_scene(seed)
+        assert scene.to_dict() == random_scene(seed)[0].to_dict()  # the seed fixes the scene
+        cup, target = (scene.get(s.target) for s in intent.steps)
+        assert cup.graspable and len(scene.objects) >= 3
+        # Carrying the cup straight across just above both tops hits something in between.
+        z = max(cup.top, target.top) + 0.05
+        low = Plan.from_dict({"safe_height": z, "steps": [
+            {"action": "move", "position": [*cup.box_center[:2], z]},
+            {"action": "move", "position": [*target.box_center[:2], z]}]})
+        verdict = cross_check(low, scene, CHECK.home_tcp, CHECK)
+        assert any(c.obstacle not in (cup.index, target.index) for c in verdict.collisions), seed
+
+
+def test_bench_section_runs_the_grammar_planner(capsys):
+    import argparse
+
+    from nvp_hri.planning import bench
+
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    figures = bench.run(parser.parse_args(["--planner-scenes", "5"]))
+    g = figures["grammar"]
+    assert g["scenes"] == 5 and g["first_try_ok"] == 1.0 and g["after_feedback_ok"] == 1.0
+    assert "grammar" in capsys.readouterr().out

@@ -73,25 +73,24 @@ class LocalPlanner(LLMPlanner):
         return grammar
 
     def _complete(self, messages: list[dict], schema: dict) -> str | None:
+        # Streamed, so that the call can be abandoned at the deadline between two tokens.
         deadline = time.monotonic() + self.llm.timeout_s
-        timed_out = []
-
-        def past_deadline(_ids, _logits) -> bool:
-            if time.monotonic() > deadline:
-                timed_out.append(True)
-                return True
-            return False
-
+        parts: list[str] = []
         try:
-            out = self._model.create_chat_completion(
+            chunks = self._model.create_chat_completion(
                 messages=messages, grammar=self._grammar(schema), temperature=self.llm.temperature,
-                max_tokens=self.llm.max_tokens, seed=self.llm.seed,
-                stopping_criteria=self._llama_cpp.StoppingCriteriaList([past_deadline]))
+                max_tokens=self.llm.max_tokens, seed=self.llm.seed, stream=True)
+            try:
+                for chunk in chunks:
+                    choices = chunk.get("choices") or []
+                    if choices:
+                        parts.append(choices[0].get("delta", {}).get("content") or "")
+                    if time.monotonic() > deadline:
+                        raise ReplyRejected(f"no complete reply within {self.llm.timeout_s:g} s")
+            finally:
+                close = getattr(chunks, "close", None)
+                if close is not None:
+                    close()
         except ValueError as exc:  # e.g. the conversation no longer fits the context
             raise PlanningError(f"the local model could not take the request: {exc}") from None
-        if timed_out:
-            raise ReplyRejected(f"no complete reply within {self.llm.timeout_s:g} s")
-        choices = out.get("choices") or []
-        if not choices:
-            raise ReplyRejected("empty reply: the model returned no choices")
-        return choices[0].get("message", {}).get("content")
+        return "".join(parts)

@@ -96,7 +96,9 @@ class OpenAIPlanner(LLMPlanner):
             except oa.APIConnectionError:
                 raise PlanningError(f"cannot reach the LLM server at {self.base_url or 'the OpenAI API'}") from None
             except oa.APIStatusError as exc:
-                if exc.status_code in (400, 422) and len(self._formats) > 1:
+                text = str(getattr(exc, "message", "") or "").lower()
+                about_format = exc.status_code == 422 or any(w in text for w in ("response_format", "json_schema", "schema"))
+                if exc.status_code in (400, 422) and about_format and len(self._formats) > 1:
                     self._formats.pop(0)  # the server does not take this response_format: try the next form
                     continue
                 if exc.status_code == 429 or exc.status_code >= 500:
@@ -110,7 +112,4 @@ class OpenAIPlanner(LLMPlanner):
         refusal = getattr(message, "refusal", None)
         if refusal:
             raise ReplyRejected(f"the model refused: {str(refusal)[:200]}")
-        if choice.finish_reason == "length" and message.content:
-            # Keep the text: parsing it says precisely where it was cut.
-            return message.content
-        return message.content
+        return message.content  # a reply cut at max_tokens is kept: parsing it says where it was cut
