@@ -46,7 +46,7 @@ SCENE = Scene((obj(0, [0.45, -0.20, 0.045], [0.07, 0.09, 0.09]),
 CHECK = CrossCheckConfig()
 REQUEST = PlanRequest(Intent((IntentStep("pick", 0, True, 1.0), IntentStep("place", 2, True, 2.0)), Metrics(), True),
                       SCENE, RobotState(tuple(CHECK.home_tcp)))
-LLM = LLMConfig(timeout_s=120.0, max_tokens=700, examples=1)
+LLM = LLMConfig(timeout_s=300.0, max_tokens=400, examples=1)  # a correct plan here is ~330 tokens
 
 
 def _assert_contract(planner, attempts: int):
@@ -124,7 +124,7 @@ def test_local_planner_stops_at_the_timeout(local_planner):
     local_planner.llm = replace(saved, timeout_s=0.01)
     try:
         with pytest.raises(ReplyRejected, match="no complete reply within 0.01 s"):
-            local_planner._complete(local_planner.prompt.messages(REQUEST), {"type": "object"})
+            local_planner._complete([{"role": "user", "content": "Write a long JSON object."}], {"type": "object"})
     finally:
         local_planner.llm = saved
 

@@ -54,7 +54,7 @@ class LocalPlanner(LLMPlanner):
         self.model_path = path
         try:
             self._model = llama_cpp.Llama(model_path=str(path), n_ctx=n_ctx, seed=self.llm.seed,
-                                          n_threads=n_threads or max(1, min(4, os.cpu_count() or 1)),
+                                          n_threads=n_threads or 1, n_threads_batch=n_threads or 1,
                                           verbose=False)
         except (ValueError, RuntimeError) as exc:
             raise InputFileError(f"--llm-model-path: {path} could not be loaded as a GGUF model ({exc})") from None
@@ -63,7 +63,7 @@ class LocalPlanner(LLMPlanner):
     def _grammar(self, schema: dict):
         import json
 
-        key = json.dumps(schema, sort_keys=True)
+        key = json.dumps(schema)  # not sorted: the grammar writes the properties in the schema's order
         grammar = self._grammars.get(key)
         if grammar is None:
             grammar = self._llama_cpp.LlamaGrammar.from_json_schema(key, verbose=False)
@@ -91,6 +91,8 @@ class LocalPlanner(LLMPlanner):
                 close = getattr(chunks, "close", None)
                 if close is not None:
                     close()
+        except ReplyRejected:
+            raise
         except ValueError as exc:  # e.g. the conversation no longer fits the context
             raise PlanningError(f"the local model could not take the request: {exc}") from None
         return "".join(parts)
