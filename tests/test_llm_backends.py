@@ -108,7 +108,7 @@ def test_local_planner_decodes_in_the_schema_and_feeds_back(local_planner):
         tried = _assert_contract(local_planner, attempts=2)
     finally:
         local_planner._complete = original
-    assert len(replies) == len(tried)
+    assert len(replies) == len(tried) and all(isinstance(t, str) and t for _, t in replies)
     for _, text in replies:
         _schema_valid_or_cut(text)
     if len(replies) == 2:  # the first failed: its reasons were sent back with the model's reply
@@ -141,18 +141,21 @@ def _free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def server():
+def server(tmp_path_factory):
     from nvp_hri.planning.llm.local import default_model_path
 
     port = _free_port()
+    log = tmp_path_factory.mktemp("server") / "server.log"  # a file: an unread pipe would fill and stall it
     cmd = [sys.executable, "-m", "llama_cpp.server", "--model", str(default_model_path()), "--host", "127.0.0.1",
-           "--port", str(port), "--n_ctx", "8192", "--model_alias", "smollm2", "--api_key", SERVER_KEY]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+           "--port", str(port), "--n_ctx", "8192", "--n_threads", "1", "--n_threads_batch", "1",
+           "--model_alias", "smollm2", "--api_key", SERVER_KEY]
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}/v1"
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 180
     while True:
         if proc.poll() is not None:
-            raise RuntimeError("llama_cpp.server exited: " + proc.stderr.read().decode(errors="replace")[-2000:])
+            raise RuntimeError("llama_cpp.server exited: " + log.read_text(errors="replace")[-2000:])
         try:
             req = urllib.request.Request(url + "/models", headers={"Authorization": f"Bearer {SERVER_KEY}"})
             with urllib.request.urlopen(req, timeout=2):
@@ -160,7 +163,7 @@ def server():
         except OSError:
             if time.monotonic() > deadline:
                 proc.kill()
-                raise RuntimeError("llama_cpp.server did not answer within 120 s") from None
+                raise RuntimeError("llama_cpp.server did not answer within 180 s") from None
             time.sleep(0.5)
     yield url
     proc.terminate()
@@ -184,7 +187,9 @@ def test_openai_planner_against_a_real_server(server, monkeypatch):
 
     planner._complete = spy
     _assert_contract(planner, attempts=2)
-    assert planner.response_format in ("json_schema", "json_object_schema")  # the server constrained decoding
+    # llama-cpp-python's server refuses "json_schema" and takes its own form: decoding was constrained.
+    assert planner.response_format in ("json_schema", "json_object_schema")
+    assert texts and len(texts) == len(planner.calls) and all(isinstance(t, str) and t for t in texts)
     for text in texts:
         _schema_valid_or_cut(text)
 

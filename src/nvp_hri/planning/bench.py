@@ -131,8 +131,9 @@ def _run_one(planner, fallback, scene, intent, check, attempts):
             kinds.append("collision")
         else:
             kinds.append("problem")
+    reasons = [(a.error or "; ".join(a.verdict.reasons()[:2]) or "ok")[:300] for a in own]
     return {"ok": ok and ran == planner.name, "first_ok": first_ok, "attempts": len(own), "ran": ran,
-            "kinds": kinds, "seconds": time.perf_counter() - t0,
+            "kinds": kinds, "reasons": reasons, "seconds": time.perf_counter() - t0,
             "last_reason": (own[-1].error or "; ".join(own[-1].verdict.reasons()[:2])) if own and not ok else None}
 
 

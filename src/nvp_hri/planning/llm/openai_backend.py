@@ -97,12 +97,13 @@ class OpenAIPlanner(LLMPlanner):
                 raise PlanningError(f"cannot reach the LLM server at {self.base_url or 'the OpenAI API'}") from None
             except oa.APIStatusError as exc:
                 text = str(getattr(exc, "message", "") or "").lower()
-                about_format = exc.status_code == 422 or any(w in text for w in ("response_format", "json_schema", "schema"))
-                if exc.status_code in (400, 422) and about_format and len(self._formats) > 1:
+                about_format = exc.status_code == 422 or any(w in text for w in ("response_format", "json_schema"))
+                # llama-cpp-python's server answers a request it cannot validate with HTTP 500.
+                if exc.status_code in (400, 422, 500) and about_format and len(self._formats) > 1:
                     self._formats.pop(0)  # the server does not take this response_format: try the next form
                     continue
                 if exc.status_code == 429 or exc.status_code >= 500:
-                    raise ReplyRejected(f"the server answered HTTP {exc.status_code}") from None
+                    raise ReplyRejected(f"the server answered HTTP {exc.status_code}: {self._scrub(text)[:200]}") from None
                 raise PlanningError(f"the server answered HTTP {exc.status_code}: "
                                     f"{self._scrub(str(exc.message))[:300]}") from None
         if not response.choices:
