@@ -186,7 +186,7 @@ def test_openai_planner_against_a_real_server(server, monkeypatch):
         return text
 
     planner._complete = spy
-    _assert_contract(planner, attempts=2)
+    _assert_contract(planner, attempts=1)  # one call: the feedback turn is exercised by the local test
     # llama-cpp-python's server refuses "json_schema" and takes its own form: decoding was constrained.
     assert planner.response_format in ("json_schema", "json_object_schema")
     assert texts and len(texts) == len(planner.calls) and all(isinstance(t, str) and t for t in texts)
