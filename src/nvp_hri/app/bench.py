@@ -46,6 +46,7 @@ SECTION_MODULES: tuple[str, ...] = (
     "nvp_hri.perception.bench",
     "nvp_hri.posture.bench",
     "nvp_hri.speech.bench",
+    "nvp_hri.planning.bench",
 )
 
 
