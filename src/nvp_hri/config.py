@@ -208,7 +208,8 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
         if (R is None or not np.all(np.isfinite(T)) or not np.allclose(R @ R.T, np.eye(3), atol=1e-4)
                 or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1])):
             raise cam.error("T_base_cam", "expected a rigid 4x4 transform (orthonormal rotation, last row 0 0 0 1)")
-    if backends.camera != "sim" and (intrinsics is None or T is None):
+    # A recording carries its own calibration (camera.json); the cell's, when given, replaces its T_base_cam.
+    if backends.camera not in ("sim", "recording") and (intrinsics is None or T is None):
         raise cam.error("intrinsics" if intrinsics is None else "T_base_cam",
                         f"camera {backends.camera!r} needs its calibration: camera.intrinsics and camera.T_base_cam")
     options = {"camera": dict(cam.get("options", {}) or {})}

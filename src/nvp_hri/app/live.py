@@ -27,6 +27,7 @@ skeleton) are keep-out boxes of the envelope. Clock: seconds since the loop star
 from __future__ import annotations
 
 import json
+import queue
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -174,6 +175,55 @@ class ScriptedSpeech:
         return self.world.utterances(now)
 
 
+class TimedTextSpeech:
+    """``asr = "text"`` beside a real camera: the timed text of ``[asr.options] file`` (``T_START T_END
+    words`` lines or JSON lines, as :func:`nvp_hri.speech.text.read_text_stream` reads them; relative
+    paths from the cell file's folder). Times are seconds from the moment the loop first listens
+    (after the first scene), put on the loop's clock; each utterance is delivered once its end passed."""
+
+    def __init__(self, file, base_dir="."):
+        from pathlib import Path
+
+        from ..speech.text import TextRecognizer, read_text_stream
+
+        path = Path(file)
+        if not path.is_absolute():
+            path = Path(base_dir) / path
+        self._items = sorted(read_text_stream(path), key=lambda i: i.t_end)
+        self._recognizer = TextRecognizer()
+        self._t0: float | None = None
+        self._last_end = -float("inf")
+
+    @classmethod
+    def from_cell(cls, cell_file) -> TimedTextSpeech:
+        from pathlib import Path
+
+        opts = dict(cell_file.options.get("asr", {}))
+        if "file" not in opts:
+            raise ConfigError(f"{cell_file.source}: asr.options.file: asr = \"text\" beside a real camera needs "
+                              "a file of timed text ('T_START T_END words' lines)")
+        return cls(opts.pop("file"), Path(cell_file.source).parent, **opts)
+
+    def listen(self, now: float) -> None:
+        if self._t0 is None:
+            self._t0 = now
+
+    def poll(self, now: float) -> list:
+        from ..speech.base import TimedText
+
+        out = []
+        while self._t0 is not None and self._items and self._t0 + self._items[0].t_end <= now:
+            item = self._items.pop(0)
+            timed = TimedText(item.text, self._t0 + item.t_start, self._t0 + item.t_end)
+            self._last_end = timed.t_end
+            out += [r.utterance for r in self._recognizer.accept(timed) if r.utterance is not None]
+        return out
+
+    def exhausted(self, now: float) -> bool:
+        """Everything has been said, a second ago: nothing more will be heard."""
+        return self._t0 is not None and not self._items and now - self._last_end > 1.0
+
+
 class PrintSpeaker:
     def __init__(self, stream=None):
         self.stream = stream or sys.stderr
@@ -199,6 +249,12 @@ def _build_stage(stage: str, cell_file, **sim_kwargs):
 
 
 # -- the loop -----------------------------------------------------------------------------------------
+class _Ended(Exception):
+    """The loop's input ended (a recording's last frame, the timed text, a lost camera): not a fault."""
+
+    partial = False  # a command sequence had begun
+
+
 @dataclass
 class CommandRecord:
     t_finish: float
@@ -220,6 +276,7 @@ class LiveReport:
     stops: list = field(default_factory=list)  # (t, reason)
     prompts: list = field(default_factory=list)
     incomplete: int = 0
+    ended: str | None = None  # why the loop ended on its own (end of a recording, of the timed text, camera lost)
 
     @property
     def ok(self) -> bool:
@@ -227,20 +284,25 @@ class LiveReport:
 
     def to_dict(self) -> dict:
         return {"ok": self.ok, "commands": [c.to_dict() for c in self.commands], "incomplete": self.incomplete,
-                "stops": [{"t": round(t, 3), "reason": r} for t, r in self.stops], "prompts": self.prompts}
+                "stops": [{"t": round(t, 3), "reason": r} for t, r in self.stops], "prompts": self.prompts,
+                "ended": self.ended}
 
 
 class LiveLoop:
     """Builds every stage from a cell file and runs the loop (see the module docstring)."""
 
-    def __init__(self, cell_file, log=None):
+    def __init__(self, cell_file, log=None, events=None):
         from ..perception.segmentation import build_segmenter
         from ..planning import build_planner
         from ..safety.crosscheck import CrossCheckConfig
         from ..safety.envelope import Envelope
+        from .events import EventBus
 
         self.cell_file = cell_file
         self.log = log or sys.stderr
+        #: Observers (records, operator view, 3D log): the events of nvp_hri.app.events.
+        self.events = events if events is not None else EventBus()
+        self._status = None
         self._t0 = time.perf_counter()
         b = cell_file.backends
         self.world = SimWorld(cell_file) if b.camera == "sim" else None
@@ -252,7 +314,11 @@ class LiveLoop:
             self.camera = SimCamera(self.world, clock) if b.camera == "sim" else _build_stage("camera", cell_file)
             self.pose = (SimSkeletonPose(self.world, clock) if b.pose == "skeleton" and self.world
                          else _build_stage("pose", cell_file))
-            self.speech = ScriptedSpeech(self.world) if b.asr == "text" and self.world else _build_stage("asr", cell_file)
+            self.speech = (ScriptedSpeech(self.world) if b.asr == "text" and self.world
+                           else TimedTextSpeech.from_cell(cell_file) if b.asr == "text" else _build_stage("asr", cell_file))
+            if not hasattr(self.speech, "poll"):
+                raise ConfigError(f"{cell_file.source}: backends.asr: {b.asr!r} has no poll(now) for the live loop "
+                                  "(a streaming recogniser needs its audio source attached)")
             self.speaker = (PrintSpeaker(self.log) if b.tts == "print" else SilentSpeaker() if b.tts == "none"
                             else _build_stage("tts", cell_file))
             self.segmenter = build_segmenter(b.segmenter, **cell_file.options.get("segmenter", {}))
@@ -262,6 +328,7 @@ class LiveLoop:
             self.close()
             raise
         self.report = LiveReport()
+        self._inbox = queue.Queue()
 
     def clock(self) -> float:
         return time.perf_counter() - self._t0
@@ -311,11 +378,56 @@ class LiveLoop:
             boxes.append((carried.box_min - 0.02, carried.box_max + 0.02))
         return boxes
 
+    def command(self, word: str) -> None:
+        """A word from outside the speech stage (the operator view's buttons: confirm, cancel, stop),
+        heard at the next tick as if spoken; thread-safe."""
+        self._inbox.put(str(word))
+
+    def _read(self):
+        """The next camera frame, or None for a tick without one (a stale frame, a timeout); the
+        end of a recording or a lost camera ends the loop (:class:`_Ended`)."""
+        from ..errors import CameraError, EndOfStream, FrameTimeout, StaleFrame
+
+        try:
+            return self.camera.read()
+        except (StaleFrame, FrameTimeout) as exc:
+            self._note(f"camera: {exc}; frame skipped")
+            return None
+        except EndOfStream as exc:
+            raise _Ended(f"camera: {exc}") from None
+        except CameraError as exc:
+            raise _Ended(f"camera lost: {exc}") from None
+
+    def _note(self, status: str) -> None:
+        """Log a status line once, until it changes."""
+        if status != self._status:
+            self._status = status
+            self.info(status)
+
+    def _operator(self, frame, now):
+        """The operator's skeleton (base frame, stamped ``now`` on the loop's clock) or None, with the
+        pose backend's person choice when it has one (``PoseEstimator.operator``)."""
+        if hasattr(self.pose, "operator"):
+            choice = self.pose.operator(frame)
+            skel = choice.skeleton
+            if skel is None or choice.people > 1:
+                self._note(f"pose: {choice.status}")
+        else:
+            people = self.pose.estimate(frame)[:1]
+            skel = people[0].to_base(frame.T_base_cam) if people else None
+        return None if skel is None else replace(skel, timestamp=now)
+
     def perceive(self, carried):
         from ..perception.scene_builder import build_scene
         from ..scene import Scene, SceneObject
 
-        frame = self.camera.read()
+        frame = None
+        for _ in range(10):
+            frame = self._read()
+            if frame is not None:
+                break
+        if frame is None:
+            raise _Ended("camera: no usable frame for the scene")
         masks = self.segmenter.segment(frame, exclude_boxes=self._self_filter(carried))
         opening = self.cell_file.envelope.gripper_max_width
         scene = build_scene(frame, masks, opening, self.segmenter.table_height)
@@ -323,24 +435,38 @@ class LiveLoop:
             idx = max((o.index for o in scene.objects), default=-1) + 1
             carried = SceneObject(idx, carried.centroid, carried.size, True, carried.box_center)
             scene = Scene(scene.objects + (carried,), scene.gripper_max_opening, scene.table_height)
+        self.events.emit("scene", self.clock(), {"frame": frame, "scene": scene}, segment=len(self.report.commands),
+                         gamma=[o.to_dict() for o in scene.objects])
         return frame, scene, (carried.index if carried is not None else None)
 
     def run(self) -> LiveReport:
-        """Run until the script ends (simulated cell), ``live.max_commands`` or Ctrl-C."""
+        """Run until the script ends (simulated cell), the recording or the timed text ends,
+        ``live.max_commands`` or Ctrl-C."""
         cf = self.cell_file
         carried, carried_tcp = None, None
         self.robot.connect()
         if hasattr(self.camera, "open"):
             self.camera.open()
+        self.events.emit("run_start", 0.0, scenario=cf.sim.scenario if self.world else None,
+                         seed=cf.sim.seed if self.world else None)
         try:
             while not cf.live.max_commands or len(self.report.commands) < cf.live.max_commands:
                 if self.world is not None and not self.world.more():
                     break
-                frame, scene, carried_index = self.perceive(carried)
-                if self.world is not None:
-                    self.world.listen(self.clock())  # the operator starts once the system listens
-                self.info(f"scene: {len(scene.objects)} objects; listening")
-                heard = self._listen(frame, scene, carried_index)
+                try:
+                    frame, scene, carried_index = self.perceive(carried)
+                    if self.world is not None:
+                        self.world.listen(self.clock())  # the operator starts once the system listens
+                    if hasattr(self.speech, "listen"):
+                        self.speech.listen(self.clock())
+                    self.info(f"scene: {len(scene.objects)} objects; listening")
+                    heard = self._listen(frame, scene, carried_index)
+                except _Ended as end:
+                    self.report.ended = str(end)
+                    if end.partial:
+                        self.report.incomplete += 1
+                    self.info(f"{end}; the loop ends" + ("; the command sequence never completed" if end.partial else ""))
+                    break
                 if heard is None:
                     if self.world is not None:
                         self.report.incomplete += 1
@@ -364,12 +490,16 @@ class LiveLoop:
             self.report.stops.append((self.clock(), "Ctrl-C"))
             raise
         finally:
+            self.events.emit("run_end", self.clock(), success=self.report.ok, failure=self.report.ended,
+                             commands=len(self.report.commands), incomplete=self.report.incomplete)
             self.close()
         return self.report
 
     def _listen(self, frame, scene, carried_index):
         from ..intent import IntentFuser
+        from ..language.grammar import Utterance
         from ..posture.pointing import TargetTracker
+        from .events import sequence_state
 
         tracker = TargetTracker(scene)
         fuser = IntentFuser(None, holding=carried_index is not None)
@@ -382,28 +512,60 @@ class LiveLoop:
         fuser.target_at = lambda when, action: tracker.target_at(when, action, taken())
         skeleton = None
         tick = self.cell_file.live.tick_s
-        while True:
-            now = self.clock()
-            if self.world is None:  # a real camera: a new frame every tick (the simulated pose needs none)
-                frame = self.camera.read()
-            for skel in self.pose.estimate(frame)[:1]:
-                skeleton = replace(skel.to_base(frame.T_base_cam), timestamp=now)  # on the loop's clock
-                tracker.update(skeleton)
-                self.envelope.set_person(skeleton.joints)
-            for utt in self.speech.poll(now):
-                self.info(f"heard: {utt.text!r}")
-                for update in fuser.feed_utterance(utt):
-                    if update.prompt:
-                        self.say(update.prompt)
-                    if update.stop:
-                        self.robot.stop()
-                        self.report.stops.append((now, "stop word while listening"))
-                    if update.intent is not None:
-                        self.robot.resume()
-                        return update.intent, skeleton
-            if self.world is not None and self.world.exhausted(now):
-                return None
-            time.sleep(max(0.0, tick - (self.clock() - now)))
+        heard_any = False
+        shown = None
+        try:
+            while True:
+                tick_start = self.clock()
+                fresh = frame
+                if self.world is None:  # a real camera: a new frame every tick (the simulated pose needs none)
+                    fresh = self._read()
+                now = self.clock()  # after the read, which waits for the camera's next frame
+                if fresh is not None:
+                    frame = fresh
+                    skel = self._operator(frame, now)
+                    if skel is not None:
+                        skeleton = skel
+                        estimate = tracker.update(skeleton)
+                        self.envelope.set_person(skeleton.joints)
+                        if self.world is None:
+                            self._note(f"pointing: {tracker.status}")
+                        if self.events:
+                            if estimate.target != shown:
+                                self.events.emit("target", now, target=estimate.target, previous=shown, action=None)
+                                shown = estimate.target
+                            self.events.emit("frame", now, {"skeleton": skeleton}, target=shown, action=None,
+                                             state=sequence_state(fuser.current(), shown))
+                said = [(u, "speech") for u in self.speech.poll(now)]
+                while not self._inbox.empty():
+                    said.append((Utterance(self._inbox.get_nowait(), now, now + 0.3), "button"))
+                for utt, source in said:
+                    heard_any = True
+                    self.info(f"heard: {utt.text!r}")
+                    updates = fuser.feed_utterance(utt)
+                    self.events.emit("utterance", utt.t_end, text=utt.text, t_start=utt.t_start, t_end=utt.t_end,
+                                     source=source, state=updates[-1].state if updates else None,
+                                     prompt=next((e.prompt for e in reversed(updates) if e.prompt), None))
+                    for update in updates:
+                        if update.prompt:
+                            self.say(update.prompt)
+                        if update.stop:
+                            self.robot.stop()
+                            self.report.stops.append((now, "stop word while listening"))
+                            self.events.emit("stop", now)
+                        if update.intent is not None:
+                            self.robot.resume()
+                            self.events.emit("intent", now, {"intent_obj": update.intent},
+                                             intent=update.intent.to_dict())
+                            return update.intent, skeleton
+                if self.world is not None and self.world.exhausted(now):
+                    return None
+                if self.world is None and hasattr(self.speech, "exhausted") and self.speech.exhausted(now):
+                    raise _Ended("speech: the timed text is over")
+                time.sleep(max(0.0, tick - (self.clock() - tick_start)))
+        except _Ended as end:
+            end.partial = heard_any and bool(fuser.current().steps)
+            raise
 
     def _plan(self, intent, scene, state, rec: CommandRecord):
         from ..planning import PlanRequest, plan_and_check
@@ -419,13 +581,16 @@ class LiveLoop:
             outcome = plan_and_check(self.planner, PlanRequest(intent, scene, state), self.check, 4, refusals)
         except PlanRejected as exc:
             rec.refused, rec.attempts = str(exc), len(exc.attempts)
+            self.events.emit("plan", self.clock(), attempts=rec.attempts, ok=False, plan=None, refused=rec.refused)
             self.say(f"I cannot do that safely: {exc}")
             return None
         rec.plan, rec.attempts = outcome.checked.plan.to_dict(), len(outcome.attempts)
+        self.events.emit("plan", self.clock(), {"verdict": outcome.checked.verdict, "scene": scene},
+                         attempts=rec.attempts, ok=True, plan=rec.plan)
         return outcome.checked
 
     def _execute(self, checked, rec: CommandRecord):
-        from ..errors import ExecutionError
+        from ..errors import ExecutionError, FrameTimeout, StaleFrame
 
         cf = self.cell_file
         try:
@@ -435,6 +600,7 @@ class LiveLoop:
             self.say(f"I will not move: {exc}")
             return None
         self.info(f"executing {len(checked.plan.steps)} steps on {self.robot.name}")
+        self.events.emit("execution_start", self.clock(), steps=len(checked.plan.steps))
         last_frame = last_person = self.clock()
         frame_every = cf.live.camera_timeout_s / 3.0
         frame = None
@@ -448,19 +614,26 @@ class LiveLoop:
 
                     if any(e.kind == "stop" for e in parse_utterance(utt)):
                         reason = "stop word"
+                while not self._inbox.empty():
+                    if self._inbox.get_nowait() == "stop":
+                        reason = "stop button"
                 if reason is None and now - last_frame >= frame_every:
                     try:
                         frame = getattr(self.camera, "read_watch", self.camera.read)()
                         last_frame = self.clock()
+                    except (StaleFrame, FrameTimeout):
+                        pass  # no new frame this time: the camera timeout below decides
                     except NvpHriError as exc:
                         reason = f"camera lost ({exc})"
                 if reason is None and self.clock() - last_frame > cf.live.camera_timeout_s:
                     reason = f"no camera frame for {cf.live.camera_timeout_s:.1f} s"
                 if reason is None and frame is not None:
-                    people = self.pose.estimate(frame)
-                    if people:
+                    person = self._operator(frame, now)
+                    if self.world is None:
+                        frame = None  # a real frame is looked at once (the simulated operator moves per call)
+                    if person is not None:
                         last_person = self.clock()
-                        self.envelope.set_person(people[0].to_base(frame.T_base_cam).joints)
+                        self.envelope.set_person(person.joints)
                         reason = self._person_in_the_way(checked)
                 if reason is None and self.clock() - last_person > cf.live.person_timeout_s:
                     reason = f"operator out of view for {cf.live.person_timeout_s:.1f} s"
@@ -477,6 +650,7 @@ class LiveLoop:
             raise
         result = run.wait()
         rec.result = result.to_dict()
+        self.events.emit("execution", self.clock(), result=rec.result)
         self.info(f"done: {'ok' if result.ok else result.failure}")
         if not result.ok and not result.stopped:
             self.say(f"the arm stopped: {result.failure}")
@@ -516,6 +690,10 @@ def register(subparsers) -> None:
     p.add_argument("--robot-host", default=None, help="the UR's address (overrides robot.host)")
     p.add_argument("--robot", default=None, help="robot backend (overrides backends.robot): sim, ur, dry-run")
     p.add_argument("--json", default=None, help="also write the run's report to this file")
+    from ..feedback.options import add_feedback_arguments
+
+    add_feedback_arguments(p, speak_default=True)
+    p.add_argument("--quiet", dest="speak", action="store_false", help="no spoken feedback (as tts = \"none\")")
     p.set_defaults(func=cmd_run)
 
 
@@ -533,8 +711,27 @@ def cmd_run(args) -> int:
         if args.robot_host:
             data.setdefault("robot", {})["host"] = args.robot_host
         cell = parse_cell(data, args.config)
-    loop = LiveLoop(cell)
-    report = loop.run()
+    # Spoken feedback: the cell's tts (espeak: the events spoken, as in the demo; print: the prompts on
+    # stderr); --quiet or tts = "none": silent. Without espeak-ng, espeak falls back to print.
+    import shutil
+
+    from ..feedback.options import open_feedback
+    from .events import EventBus
+
+    tts = cell.backends.tts if args.speak else "none"
+    if tts == "espeak" and not shutil.which("espeak-ng"):
+        print("nvp-hri: espeak-ng is not installed (apt-get install espeak-ng); printing what would be said",
+              file=sys.stderr)
+        tts = "print"
+    args.speak, args.speaker = tts not in ("print", "none"), tts
+    cell = replace(cell, backends=replace(cell.backends, tts=tts if tts in ("print", "none") else "none"))
+    feedback = open_feedback(args)
+    try:
+        loop = LiveLoop(cell, events=EventBus(feedback.observers))
+        feedback.connect(loop.command)
+        report = loop.run()
+    finally:
+        feedback.close()
     out = report.to_dict()
     print(json.dumps(out, indent=2))
     if args.json:

@@ -37,6 +37,15 @@ class RealSenseCamera(Camera):
 
     name = "realsense"
 
+    @classmethod
+    def from_cell(cls, cell_file) -> RealSenseCamera:
+        """``camera.T_base_cam`` of the cell file and its ``[camera.options]`` (serial, bag, width, ...)."""
+        opts = dict(cell_file.options.get("camera", {}))
+        try:
+            return cls(cell_file.T_base_cam, **opts)
+        except TypeError as exc:
+            raise ConfigError(f"{cell_file.source}: camera.options: {exc}") from None
+
     def __init__(self, T_base_cam, serial: str | None = None, bag: str | os.PathLike | None = None,
                  width: int = 640, height: int = 480, fps: int = 30, timeout_s: float = 1.0):
         super().__init__()

@@ -31,6 +31,7 @@ import json
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -171,22 +172,54 @@ class RecordingCamera(Camera):
 
     folder: the recording. camera.json is validated on open (InputFileError naming the field);
     a frame that cannot be read is a CameraError naming the file.
+    realtime: 0 hands frames out as fast as they are read; r > 0 paces them as recorded, r times
+        faster (a read waits, like a real camera's, until the frame's time since the first read).
+    T_base_cam: overrides camera.json's (a recording made before the cell's hand-eye calibration).
     """
 
     name = "recording"
 
-    def __init__(self, folder: str | os.PathLike):
+    def __init__(self, folder: str | os.PathLike, realtime: float = 0.0, T_base_cam=None):
         super().__init__()
         self.folder = Path(folder)
+        if isinstance(realtime, bool) or not isinstance(realtime, (int, float)) or not 0 <= realtime < 1e6:
+            raise ConfigError(f"RecordingCamera.realtime: expected a pace >= 0 (0: as fast as read), got {realtime!r}")
+        self.realtime = float(realtime)
+        self.T_base_cam = None if T_base_cam is None else _matrix("T_base_cam", T_base_cam, (4, 4), "RecordingCamera")
         self.info: RecordingInfo | None = None
         self._next = 0
+        self._started: float | None = None
+
+    @classmethod
+    def from_cell(cls, cell_file) -> RecordingCamera:
+        """From a cell file's ``[camera.options]`` (``folder``, relative to the cell file; ``realtime``).
+        The cell's ``camera.T_base_cam``, when given, replaces the recording's; its ``intrinsics``,
+        when given, must be the recording's (checked on open)."""
+        opts = dict(cell_file.options.get("camera", {}))
+        if "folder" not in opts:
+            raise ConfigError(f"{cell_file.source}: camera.options.folder: the recording folder is missing")
+        folder = Path(opts.pop("folder"))
+        if not folder.is_absolute():
+            folder = Path(cell_file.source).parent / folder
+        try:
+            cam = cls(folder, T_base_cam=cell_file.T_base_cam, **opts)
+        except TypeError as exc:
+            raise ConfigError(f"{cell_file.source}: camera.options: {exc}") from None
+        cam._cell_intrinsics = (cell_file.intrinsics, cell_file.source)
+        return cam
 
     def __len__(self) -> int:
         return 0 if self.info is None else len(self.info.frames)
 
     def _open_impl(self) -> None:
-        self.info = RecordingInfo(self.folder)
-        self._next = 0
+        info = RecordingInfo(self.folder)
+        want, source = getattr(self, "_cell_intrinsics", (None, ""))
+        if want is not None and want != info.intrinsics:
+            raise ConfigError(f"{source}: camera.intrinsics: {want} differs from {self.folder}/camera.json's "
+                              f"K ({info.intrinsics}); leave it out to use the recording's")
+        if self.T_base_cam is not None:
+            info.T_base_cam = self.T_base_cam
+        self.info, self._next, self._started = info, 0, None
 
     def _close_impl(self) -> None:
         pass
@@ -196,6 +229,13 @@ class RecordingCamera(Camera):
         if self._next >= len(info.frames):
             raise EndOfStream(f"recording {self.folder}: no frames after the {len(info.frames)} recorded")
         rgb_path, depth_path, ts = info.frames[self._next]
+        if self.realtime > 0:
+            now = time.monotonic()
+            if self._started is None:
+                self._started = now
+            due = self._started + (ts - info.frames[0][2]) / self.realtime
+            if due > now:
+                time.sleep(due - now)
         shape = (info.intrinsics.height, info.intrinsics.width)
         rgb = _load_rgb(rgb_path, shape)
         depth = _load_depth(depth_path, shape, info.depth_scale)

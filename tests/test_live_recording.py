@@ -1,0 +1,115 @@
+"""The live loop on real backends: a recording of a real photo (camera = "recording"), MediaPipe
+pose, the geometric segmenter, timed text for speech, the dry-run robot; and its feedback events."""
+
+from __future__ import annotations
+
+import json
+import textwrap
+
+import numpy as np
+import pytest
+
+from nvp_hri.app.live import LiveLoop, cmd_run, register
+from nvp_hri.config import load_cell
+from nvp_hri.errors import ConfigError
+
+skdata = pytest.importorskip("skimage.data")
+pytest.importorskip("mediapipe")
+
+from recording_fixture import BOXES, WALL_X, write_recording  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("live") / "astronaut"
+    write_recording(folder, skdata.astronaut(), frames=3, dt=3.0)
+    return folder
+
+
+def _cell(tmp_path, recording, speech: str, extra: str = "") -> str:
+    (tmp_path / "speech.txt").write_text(speech)
+    path = tmp_path / "cell.toml"
+    path.write_text(textwrap.dedent(f"""
+        [backends]
+        camera = "recording"
+        pose = "mediapipe"
+        asr = "text"
+        segmenter = "geometric"
+        robot = "dry-run"
+        tts = "none"
+
+        [camera.options]
+        folder = "{recording}"
+        realtime = 1.0
+
+        [asr.options]
+        file = "speech.txt"
+        {extra}
+    """))
+    return str(path)
+
+
+class _Events(list):
+    def __call__(self, event):
+        self.append(event)
+
+
+def test_live_loop_on_a_recorded_real_photo(tmp_path, recording, capsys):
+    from nvp_hri.app.events import EventBus
+
+    cell = load_cell(_cell(tmp_path, recording, "0.0 0.01 pick this\n0.01 0.02 confirm\n0.02 0.03 done\n"))
+    events = _Events()
+    log = tmp_path / "log.txt"
+    with open(log, "w") as fh:
+        report = LiveLoop(cell, log=fh, events=EventBus([events])).run()
+    text = log.read_text()
+    # The scene: the two boxes, in the base frame (the recording's K and T_base_cam), people and wall ignored.
+    (scene,) = [e for e in events if e.kind == "scene"]
+    centres = sorted(np.round(o["center"], 2).tolist() for o in scene.data["gamma"])
+    want = sorted(((np.add(lo, hi) / 2).round(2).tolist() for lo, hi, _ in BOXES))
+    assert len(centres) == 2 and np.allclose(centres, want, atol=0.03), centres
+    # The person: found by MediaPipe in the photo, lifted with the depth onto the wall plane (base frame).
+    frames = [e for e in events if e.kind == "frame"]
+    assert frames, text
+    skel = frames[-1].objects["skeleton"]
+    assert skel.frame == "base"
+    for name in ("nose", "left_shoulder", "right_shoulder"):
+        assert skel.joint(name)[0] == pytest.approx(WALL_X, abs=0.03)
+    assert skel.joint("nose")[2] > skel.joint("left_shoulder")[2] > 0.0  # upright, above the table
+    assert 0.0 < skel.timestamp < 30.0  # on the loop's clock (seconds since it started)
+    # Her arms are down (wrists out of the photo): no ray, no target, so "confirm" binds nothing and
+    # the sequence never completes; the loop ends cleanly at the end of the recording/text.
+    assert "no arm in view" in text
+    assert [e.data["text"] for e in events if e.kind == "utterance"] == ["pick this", "confirm", "done"], text
+    assert report.commands == [] and report.incomplete == 1 and not report.ok
+    assert report.ended and ("timed text" in report.ended or "camera" in report.ended)
+    assert any("point" in p for p in report.prompts), report.prompts
+    assert not [e for e in events if e.kind in ("plan", "execution_start")]
+    assert "movel" not in text and "movel" not in capsys.readouterr().out  # the dry-run robot sent nothing
+    assert events[-1].kind == "run_end" and events[-1].data["success"] is False
+
+
+def test_run_command_records_events_and_exits_1(tmp_path, recording, capsys):
+    import argparse
+
+    path = _cell(tmp_path, recording, "0.1 0.3 pick this\n")
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    record = tmp_path / "run.jsonl"
+    args = parser.parse_args(["run", "--config", path, "--record", str(record), "--quiet"])
+    assert cmd_run(args) == 1  # the command sequence never completed
+    out = json.loads(capsys.readouterr().out)
+    assert out["incomplete"] == 1 and out["ended"]
+    kinds = [json.loads(line)["kind"] for line in record.read_text().splitlines()]
+    assert kinds[0] == "run_start" and kinds[-1] == "run_end"
+    assert "scene" in kinds and "utterance" in kinds
+
+
+def test_recording_cell_needs_no_calibration_but_timed_text_needs_its_file(tmp_path, recording):
+    path = _cell(tmp_path, recording, "")
+    cell = load_cell(path)
+    assert cell.backends.camera == "recording" and cell.T_base_cam is None  # camera.json's calibration
+    no_file = tmp_path / "nofile.toml"
+    no_file.write_text(open(path).read().replace('file = "speech.txt"', ""))
+    with pytest.raises(ConfigError, match="asr.options.file"):
+        LiveLoop(load_cell(no_file))
