@@ -113,3 +113,29 @@ def test_recording_cell_needs_no_calibration_but_timed_text_needs_its_file(tmp_p
     no_file.write_text(open(path).read().replace('file = "speech.txt"', ""))
     with pytest.raises(ConfigError, match="asr.options.file"):
         LiveLoop(load_cell(no_file))
+
+
+def _run(tmp_path, recording, speech):
+    cell = load_cell(_cell(tmp_path, recording, speech))
+    log = tmp_path / "log.txt"
+    with open(log, "w") as fh:
+        report = LiveLoop(cell, log=fh).run()
+    return report, log.read_text()
+
+
+def test_a_command_without_a_target_reaches_the_dry_run_robot(tmp_path, recording):
+    report, text = _run(tmp_path, recording, "0.0 0.01 move up five centimetres\n0.01 0.02 done\n")
+    (up,) = report.commands
+    assert up.result is not None and up.result["ok"], text
+    # 5 cm up from home (0.22, 0, 0.48), in the controller's frame (base yaw 180°), at the capped speed.
+    moves = [line for line in text.splitlines() if "movel(p[" in line]
+    assert len(moves) == 1 and "movel(p[-0.22000, 0.00000, 0.53000," in moves[0] and "v=0.250" in moves[0], moves
+    assert report.ended and "camera" in report.ended and report.ok  # the recording is over: the loop ends
+
+
+def test_an_unsafe_command_is_refused_and_nothing_is_sent(tmp_path, recording):
+    report, text = _run(tmp_path, recording, "0.0 0.01 go forward ten metres\n0.01 0.02 done\n")
+    (forward,) = report.commands
+    assert forward.result is None and forward.refused, text
+    assert "movel" not in text
+    assert any("cannot do that safely" in p for p in report.prompts) and not report.ok
