@@ -115,6 +115,19 @@ def test_lift_landmarks_deprojects_and_respects_visibility():
         LiftConfig(window_px=4)
 
 
+def test_lift_landmarks_undoes_the_lens_distortion_as_the_scene_builder_does():
+    from nvp_hri.perception.frame import RGBDFrame
+
+    K = CameraIntrinsics(100, 100, 50.0, 50.0, 50.0, 50.0)
+    dist = (-0.3, 0.1, 0.001, -0.002, 0.0)
+    frame = RGBDFrame(np.zeros((100, 100, 3), np.uint8), np.full((100, 100), 1.0, np.float32), K, np.eye(4), 0.0, dist)
+    x, y = frame.pixel_rays()
+    (pt,) = lift_landmarks([[90, 15]], [1.0], frame.depth, K, distortion=dist)
+    assert np.allclose(pt, [x[15, 90], y[15, 90], 1.0], atol=1e-5)  # the same ray as the segmented scene's
+    (plain,) = lift_landmarks([[90, 15]], [1.0], frame.depth, K)
+    assert np.linalg.norm(plain - pt) > 0.05  # without it the corner joint would be centimetres off
+
+
 # -- skeleton backend and choosing the operator -------------------------------------------------
 
 def person(x, facing_camera=True, dz=2.0):

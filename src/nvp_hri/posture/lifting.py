@@ -63,10 +63,11 @@ def joint_depth(depth: np.ndarray, u: float, v: float, config: LiftConfig = Lift
 
 
 def lift_landmarks(pixels: np.ndarray, visibility: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics,
-                   config: LiftConfig = LiftConfig()) -> np.ndarray:
+                   config: LiftConfig = LiftConfig(), distortion: tuple[float, ...] | None = None) -> np.ndarray:
     """(N, 2) pixel landmarks (u, v) with (N,) visibility in [0, 1] → (N, 3) camera-frame points.
 
     Rows whose landmark is not visible enough, outside the image, or over a hole/edge are NaN.
+    ``distortion``: the image's lens distortion (OpenCV order), undone before deprojecting.
     """
     pixels = np.asarray(pixels, dtype=float).reshape(-1, 2)
     visibility = np.asarray(visibility, dtype=float).reshape(-1)
@@ -76,5 +77,10 @@ def lift_landmarks(pixels: np.ndarray, visibility: np.ndarray, depth: np.ndarray
             continue
         z = joint_depth(depth, u, v, config)
         if np.isfinite(z):
-            out[i] = ((u - intrinsics.cx) / intrinsics.fx * z, (v - intrinsics.cy) / intrinsics.fy * z, z)
+            x, y = (u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy
+            if distortion:
+                from ..perception.frame import undistort_normalized
+
+                x, y = (float(c) for c in undistort_normalized(np.array([x]), np.array([y]), tuple(distortion)))
+            out[i] = (x * z, y * z, z)
     return out

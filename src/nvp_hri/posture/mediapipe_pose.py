@@ -134,7 +134,8 @@ class MediaPipePose(PoseEstimator):
             return []
         names = list(LANDMARKS)
         idx = [LANDMARKS[n] for n in names]
-        pts = lift_landmarks(marks.pixels[idx], marks.visibility[idx], frame.depth, frame.intrinsics, self.lift)
+        pts = lift_landmarks(marks.pixels[idx], marks.visibility[idx], frame.depth, frame.intrinsics, self.lift,
+                             frame.distortion)
         joints = {n: p for n, p in zip(names, pts) if np.all(np.isfinite(p))}
         return [Skeleton(joints, "camera", frame.timestamp)]
 
