@@ -139,3 +139,27 @@ def test_an_unsafe_command_is_refused_and_nothing_is_sent(tmp_path, recording):
     assert forward.result is None and forward.refused, text
     assert "movel" not in text
     assert any("cannot do that safely" in p for p in report.prompts) and not report.ok
+
+
+def test_spoken_feedback_is_on_by_default_in_run_and_quiet_turns_it_off(tmp_path, recording, monkeypatch):
+    import argparse
+    import shutil
+
+    from nvp_hri.app import live
+
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    path = _cell(tmp_path, recording, "")
+    unnamed = tmp_path / "unnamed.toml"
+    unnamed.write_text(open(path).read().replace('tts = "none"', ""))
+
+    def choose(config, *flags, espeak=True):
+        monkeypatch.setattr(shutil, "which", lambda name: "/usr/bin/espeak-ng" if espeak else None)
+        args = parser.parse_args(["run", "--config", str(config), *flags])
+        cell = live._choose_speech_output(args, load_cell(config))
+        return args.speak, args.speaker, cell.backends.tts
+
+    assert choose(unnamed) == (True, "espeak", "none")  # spoken through the feedback's events, once
+    assert choose(unnamed, espeak=False) == (False, "print", "print")  # no espeak-ng: printed
+    assert choose(unnamed, "--quiet") == (False, "none", "none")
+    assert choose(path) == (False, "none", "none")  # the cell file says tts = "none"

@@ -697,6 +697,28 @@ def register(subparsers) -> None:
     p.set_defaults(func=cmd_run)
 
 
+def _choose_speech_output(args, cell):
+    """Which speaker ``nvp-hri run`` uses; sets ``args.speak``/``args.speaker`` for the feedback
+    options and returns the cell with the loop's own speaker (``print`` or ``none``)."""
+    # Spoken feedback: the cell's tts (espeak: the events spoken, as in the demo; print: the prompts on
+    # stderr), espeak when the file names none; --quiet or tts = "none": silent. Without espeak-ng,
+    # espeak falls back to print.
+    import shutil
+    import tomllib
+
+    with open(args.config, "rb") as fh:
+        named = "tts" in (tomllib.load(fh).get("backends") or {})
+    tts = cell.backends.tts if named else "espeak"  # issue 7's default: speak, where espeak-ng is
+    tts = tts if args.speak else "none"
+    if tts == "espeak" and not shutil.which("espeak-ng"):
+        if named:
+            print("nvp-hri: espeak-ng is not installed (apt-get install espeak-ng); printing what would be said",
+                  file=sys.stderr)
+        tts = "print"
+    args.speak, args.speaker = tts not in ("print", "none"), tts
+    return replace(cell, backends=replace(cell.backends, tts=tts if tts in ("print", "none") else "none"))
+
+
 def cmd_run(args) -> int:
     from ..config import load_cell, parse_cell
 
@@ -711,20 +733,10 @@ def cmd_run(args) -> int:
         if args.robot_host:
             data.setdefault("robot", {})["host"] = args.robot_host
         cell = parse_cell(data, args.config)
-    # Spoken feedback: the cell's tts (espeak: the events spoken, as in the demo; print: the prompts on
-    # stderr); --quiet or tts = "none": silent. Without espeak-ng, espeak falls back to print.
-    import shutil
-
     from ..feedback.options import open_feedback
     from .events import EventBus
 
-    tts = cell.backends.tts if args.speak else "none"
-    if tts == "espeak" and not shutil.which("espeak-ng"):
-        print("nvp-hri: espeak-ng is not installed (apt-get install espeak-ng); printing what would be said",
-              file=sys.stderr)
-        tts = "print"
-    args.speak, args.speaker = tts not in ("print", "none"), tts
-    cell = replace(cell, backends=replace(cell.backends, tts=tts if tts in ("print", "none") else "none"))
+    cell = _choose_speech_output(args, cell)
     feedback = open_feedback(args)
     try:
         loop = LiveLoop(cell, events=EventBus(feedback.observers))
