@@ -12,7 +12,7 @@ planner = "grammar"     # nvp_hri.planning.PLANNERS
 robot = "sim"           # nvp_hri.robots.base.ROBOTS: sim, ur, dry-run
 tts = "print"           # nvp_hri.feedback.tts.SPEAKERS (+ "print", "none")
 
-[camera]                # for a real camera: its calibration (the simulated one knows its own)
+[camera]                # for a real camera: its calibration (the simulated one and a recording know their own)
 intrinsics = { width = 640, height = 480, fx = 615.0, fy = 615.0, cx = 320.0, cy = 240.0 }
 T_base_cam = [[...4 rows of 4...]]   # camera optical frame -> robot base frame, metres
 [camera.options]        # passed to the camera backend as keyword arguments

@@ -360,6 +360,9 @@ class LiveLoop:
                     (dev.disconnect if name == "robot" else dev.close)()
                 except NvpHriError:
                     pass
+        pose = getattr(self, "pose", None)
+        if hasattr(pose, "close"):
+            pose.close()  # MediaPipe's graph; idempotent
         if self.world is not None:
             self.world.close()
 
