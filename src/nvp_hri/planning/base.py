@@ -6,15 +6,22 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import ConfigError, PlanningError, PlanRejected, ReplyRejected
 from ..intent import Intent
 from ..registry import build_backend
-from ..safety.crosscheck import CheckedPlan, CrossCheckConfig, Verdict, approve, cross_check
+
+# The module, not its names: safety.crosscheck imports planning.language, so importing the safety
+# package first would otherwise meet this one half-initialised.
+from ..safety import crosscheck as _crosscheck
 from ..scene import Scene
 from .language import Plan
+
+if TYPE_CHECKING:
+    from ..safety.crosscheck import CheckedPlan, CrossCheckConfig, Verdict
 
 
 @dataclass(frozen=True)
@@ -139,21 +146,21 @@ def _plan_loop(planner: Planner, request: PlanRequest, check: CrossCheckConfig, 
             plan = planner.plan(request, verdicts)
         except ReplyRejected as exc:
             attempts.append(Attempt(None, None, str(exc), time.perf_counter() - t0))
-            verdicts.append(Verdict(False, problems=(f"reply rejected: {exc}",)))
+            verdicts.append(_crosscheck.Verdict(False, problems=(f"reply rejected: {exc}",)))
             continue
         except PlanningError as exc:
             attempts.append(Attempt(None, None, str(exc), time.perf_counter() - t0))
             break  # the planner itself says it cannot do this intent: retrying changes nothing
-        verdict = cross_check(plan, request.scene, np.asarray(request.state.tcp), check,
+        verdict = _crosscheck.cross_check(plan, request.scene, np.asarray(request.state.tcp), check,
                               start_yaw_deg=request.state.yaw_deg)
         if verdict.ok and reachability is not None:
             refused = reachability(plan)
             if refused:
-                verdict = Verdict(False, (), tuple(f"step {i}: {why}" for i, why in refused), verdict.segments,
+                verdict = _crosscheck.Verdict(False, (), tuple(f"step {i}: {why}" for i, why in refused), verdict.segments,
                                   tuple(i for i, _ in refused))
         attempts.append(Attempt(plan, verdict, None, time.perf_counter() - t0))
         if verdict.ok:
-            return PlanOutcome(approve(plan, verdict, request.scene, request.state.tcp, request.state.held), attempts,
+            return PlanOutcome(_crosscheck.approve(plan, verdict, request.scene, request.state.tcp, request.state.held), attempts,
                                planner.name)
         verdicts.append(verdict)
     reasons = attempts[-1].error or "; ".join(attempts[-1].verdict.reasons()[:4])
