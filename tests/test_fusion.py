@@ -54,6 +54,16 @@ def test_s2_pick_and_place_bind_in_order():
     assert [(s.action, s.target, s.approved_at) for s in done.intent.steps] == [("pick", 1, 2.5), ("place", 4, 4.0)]
 
 
+def test_what_is_picked_or_carried_is_in_hand_and_not_a_destination():
+    fuser = IntentFuser(ScriptedPointing([(0.0, 3.0, 1), (3.0, 6.0, 4)]))
+    assert fuser.in_hand() == frozenset() and fuser.in_hand(carried=5) == {5}
+    say(fuser, "pick this and put it there", 0.0, 2.0)
+    say(fuser, "confirm", 2.5)
+    assert fuser.in_hand() == {1}  # the pick's target; the place's (not yet locked) is not
+    say(fuser, "yes", 4.0)
+    assert fuser.in_hand(carried=None) == {1}
+
+
 def test_s3_pick_and_pour_with_angle():
     fuser = IntentFuser(ScriptedPointing([(0.0, 2.0, 0), (2.0, 9.0, 5)]))
     say(fuser, "pick this confirm", 0.0, 1.0)

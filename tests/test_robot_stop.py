@@ -2,47 +2,24 @@
 home. The plan runs on a worker thread (Robot.start); stop() comes from this thread."""
 
 import time
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from nvp_hri.errors import ExecutionError
-from nvp_hri.intent import Intent, IntentStep, Metrics
-from nvp_hri.perception.frame import RGBDFrame
-from nvp_hri.perception.scene_builder import build_scene
-from nvp_hri.perception.segmentation import build_segmenter
-from nvp_hri.planning import Home, PlanRequest, build_planner, plan_and_check
 from nvp_hri.robots.base import phase_of
+from nvp_hri.robots.bench import PHASES, every_phase_plan
 from nvp_hri.robots.sim import SimRobot
-from nvp_hri.safety.crosscheck import CrossCheckConfig, approve, cross_check
 from nvp_hri.sim.cell import CellConfig, SimCell
 
 CFG = CellConfig()
-PHASES = ("approach", "grasp", "transport", "pour", "release", "home")
 
 
 def full_plan(cell, robot):
     """Pick a cup, pour it into a bowl, put it on the plate, go home: every phase in one plan."""
-    rgb, depth, _ = cell.render()
-    frame = RGBDFrame(rgb, depth, CFG.intrinsics, CFG.T_base_cam)
-    seg = build_segmenter("geometric")
-    scene = build_scene(frame, seg.segment(frame, exclude_boxes=robot.self_filter_boxes()), 0.085, seg.table_height)
-
-    def index(kind):
-        o = next(o for o in cell.objects if o.kind == kind)
-        lo, hi = cell.aabb(o.body)
-        return min(scene.objects, key=lambda s: np.linalg.norm(s.box_center[:2] - (lo + hi)[:2] / 2)).index
-
-    intent = Intent(tuple(IntentStep(a, index(k), True, 0.0) for a, k in
-                          (("pick", "cup"), ("pour", "bowl"), ("place", "plate"))), Metrics(angle_deg=90.0), True)
-    check = CrossCheckConfig(home_tcp=CFG.home_tcp)
-    out = plan_and_check(build_planner("grammar", check=check), PlanRequest(intent, scene, robot.state()), check,
-                         reachability=lambda p: robot.check_reachable(p, scene))
-    plan = replace(out.checked.plan, steps=out.checked.plan.steps + (Home(),))
-    verdict = cross_check(plan, scene, robot.state().tcp, check)
-    assert verdict.ok, verdict.reasons()
-    return approve(plan, verdict, scene, robot.state().tcp)
+    checked = every_phase_plan(cell, robot)
+    assert checked is not None, "this layout gives no collision-free pick-pour-place plan"
+    return checked
 
 
 @pytest.mark.parametrize("phase", PHASES)

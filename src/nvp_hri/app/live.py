@@ -508,9 +508,7 @@ class LiveLoop:
         fuser = IntentFuser(None, holding=carried_index is not None)
 
         def taken() -> frozenset:
-            t = {s.target for s in fuser.current().steps if s.action in ("pick", "give")}
-            t.add(carried_index)
-            return frozenset(t - {None})
+            return fuser.in_hand(carried_index)
 
         fuser.target_at = lambda when, action: tracker.target_at(when, action, taken())
         skeleton = None

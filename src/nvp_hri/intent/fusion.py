@@ -277,6 +277,13 @@ class IntentFuser:
         """The intent so far; ``complete`` is False (only :meth:`feed` of a finish word completes one)."""
         return self._intent(False, None)
 
+    def in_hand(self, carried: int | None = None) -> frozenset:
+        """Γ indices that are, or will be, in the gripper (picked or handed over in this sequence,
+        plus ``carried``): such an object cannot also be where the next action goes."""
+        taken = {s.target for s in self._steps if s.action in ("pick", "give")}
+        taken.add(carried)
+        return frozenset(taken - {None})
+
     def _intent(self, complete: bool, t_finish: float | None) -> Intent:
         steps = tuple(
             IntentStep(s.action, s.target, self._needs_target(k), s.approved_at, s.direction)

@@ -28,8 +28,9 @@ def add_arguments(parser) -> None:
                         help="robot section: stops measured per phase (each in a fresh cell)")
 
 
-def _full_plan(cell, robot):
-    """Pick a cup, pour into a bowl, place on the plate, go home: a plan with every phase."""
+def every_phase_plan(cell, robot):
+    """Pick a cup, pour into a bowl, place on the plate, go home: a sealed plan with every phase
+    (None when this layout gives no collision-free one)."""
     from ..intent import Intent, IntentStep, Metrics
     from ..perception.frame import RGBDFrame
     from ..perception.scene_builder import build_scene
@@ -68,7 +69,7 @@ def _stop_once(seed: int, phase: str, rng) -> float | None:
     with SimCell(CellConfig(), seed) as cell:
         robot = SimRobot(cell, realtime=20.0)
         robot.connect()
-        checked = _full_plan(cell, robot)
+        checked = every_phase_plan(cell, robot)
         if checked is None:
             return None
         run = robot.start(checked)
@@ -102,7 +103,7 @@ def run(args) -> dict:
     with SimCell(CellConfig(), 1) as cell:
         robot = SimRobot(cell)
         robot.connect()
-        checked = _full_plan(cell, robot)
+        checked = every_phase_plan(cell, robot)
         here = robot.state().tcp
         for _ in range(max(3, repeat)):
             t0 = time.perf_counter()
