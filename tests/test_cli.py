@@ -102,3 +102,16 @@ def test_bench_reports_every_stage(tmp_path, capsys):
                                          "cross_check", "finish_to_first_command"}
     assert all(v is not None and v > 0 for v in figures["median_ms"].values())
     assert "stage" in capsys.readouterr().out
+
+
+def test_demo_with_an_unreachable_llm_moves_nothing_unless_the_grammar_planner_may_take_over(tmp_path, capsys):
+    base = ["demo", "--scenario", "S1", "--out", "", "--planner", "openai", "--llm-base-url",
+            "http://127.0.0.1:9/v1", "--llm-model", "any", "--llm-timeout", "5"]
+    out = tmp_path / "runs.json"
+    assert main(base + ["--json", str(out)]) == 1
+    (run,) = json.loads(out.read_text())
+    assert not run["success"] and "cannot reach the LLM server" in run["failure"]
+    assert run["executions"] == []  # the robot was never asked to move
+    assert main(base + ["--llm-fallback", "grammar", "--json", str(out)]) == 0
+    (run,) = json.loads(out.read_text())
+    assert run["success"] and run["executions"]

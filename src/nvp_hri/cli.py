@@ -160,6 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the operator does not watch the highlighted target (no re-aiming)")
     from .feedback.options import add_feedback_arguments
     add_feedback_arguments(p, simulated=True)  # --record, --web, --rerun/--save, --speak, --realtime
+    from .planning.options import add_planner_arguments
+    add_planner_arguments(p)  # --planner grammar | openai | local, --llm-*
     p.add_argument("--pointing", choices=["default", "paper"], default="default",
                    help="paper: right forearm ray, point-to-line, majority, no questions, on an operator who "
                         "aims the forearm (default: eye→index of the extended arm, filtered, asks when ambiguous)")

@@ -30,8 +30,15 @@ def run_demo(args) -> int:
         from ..posture.pointing import TrackerConfig
         config = replace(config, tracker=TrackerConfig.paper(),
                          operator=replace(config.operator, aim_line="forearm"))
+    planner = fallback = None
+    if getattr(args, "planner", "grammar") != "grammar":  # an LLM plans; the cross-check still decides
+        from ..planning.options import planner_from_args
+        from ..safety.crosscheck import CrossCheckConfig
+        planner, fallback = planner_from_args(args, CrossCheckConfig(home_tcp=config.cell.home_tcp))
+        config = replace(config, planner=args.planner)
     feedback = open_feedback(args)  # records, operator view, 3D log, speech: only what was asked for
-    session = DemoSession(config, out_dir=args.out or None, observers=feedback.observers)
+    session = DemoSession(config, out_dir=args.out or None, observers=feedback.observers,
+                          planner=planner, fallback=fallback)
     feedback.connect(session.command)
     records = []
     total = len(names) * args.seeds

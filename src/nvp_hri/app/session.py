@@ -91,7 +91,10 @@ class DemoSession:
     3D log, speech); :meth:`command` injects a word as if it were heard (the view's buttons).
     """
 
-    def __init__(self, config: DemoConfig | None = None, out_dir: str | Path | None = None, observers=()):
+    def __init__(self, config: DemoConfig | None = None, out_dir: str | Path | None = None, observers=(),
+                 planner=None, fallback=None):
+        """``planner``/``fallback``: built planners (e.g. an LLM and the grammar planner to take over
+        when its attempts are spent); default: ``config.planner`` built by name, no fallback."""
         self.config = config or DemoConfig()
         self.events = EventBus(observers)
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -100,7 +103,8 @@ class DemoSession:
         self.out_dir = Path(out_dir) if out_dir else None
         self.segmenter = build_segmenter(self.config.segmenter)
         self.check = CrossCheckConfig(home_tcp=self.config.cell.home_tcp)
-        self.planner = build_planner(self.config.planner, check=self.check)
+        self.planner = planner if planner is not None else build_planner(self.config.planner, check=self.check)
+        self.fallback = fallback
 
     def command(self, word: str) -> None:
         """Hear ``word`` ("confirm", "cancel", "stop", ...) now; safe from another thread. A stop
@@ -228,7 +232,8 @@ class DemoSession:
             try:
                 outcome = plan_and_check(self.planner, PlanRequest(intent, scene, state), self.check,
                                          self.config.max_attempts,
-                                         lambda plan, scene=scene: robot.check_reachable(plan, scene))
+                                         lambda plan, scene=scene: robot.check_reachable(plan, scene),
+                                         fallback=self.fallback)
             except PlanRejected as exc:
                 rec.attempts.append([_attempt_summary(a) for a in exc.attempts])
                 self.events.emit("plan", clock + duration, attempts=rec.attempts[-1], ok=False, plan=None)
