@@ -1,4 +1,5 @@
-"""Command line: ``nvp-hri demo | bench | parse | target | plan | check | listen``.
+"""Command line: ``nvp-hri demo | run | listen | record | calibrate | study | bench | parse | target |
+plan | check``.
 
 Examples::
 
@@ -9,7 +10,10 @@ Examples::
     nvp-hri plan --scene scene.json --intent intent.json
     nvp-hri check --scene scene.json --plan plan.json
     nvp-hri bench --repeat 20 --json bench.json
-    nvp-hri listen --wav command.wav
+    nvp-hri run --config examples/cell-sim.toml    # the live loop on the backends a cell file names
+    nvp-hri listen --mic                           # speech → commands, as JSON lines
+    nvp-hri record rec/ --frames 3                 # an RGB-D recording folder (camera.json + frames)
+    nvp-hri study simulate --participants 12 --record study.jsonl --analyze study/
 
 JSON goes to stdout; messages and errors to stderr; exit code 0 on success, 1 on a failed run,
 2 on bad input.
