@@ -161,6 +161,15 @@ class AudioRecognizer(Recognizer):
         self._opened_at = 0.0
         self._early_sent = False
 
+    @classmethod
+    def from_cell(cls, cell_file):
+        """The live loop's speech stage: a :class:`~nvp_hri.speech.listener.SpeechListener` running this
+        recogniser on the microphone (``[asr.options]`` ``device``) or a ``wav`` file; the other
+        ``[asr.options]`` keys are this recogniser's keyword arguments."""
+        from .listener import SpeechListener
+
+        return SpeechListener.from_options(cls, cell_file.options.get("asr", {}))
+
     # -- subclass hooks ---------------------------------------------------------------------------
     @abstractmethod
     def _begin(self) -> None: ...
