@@ -360,9 +360,10 @@ class LiveLoop:
                     (dev.disconnect if name == "robot" else dev.close)()
                 except NvpHriError:
                     pass
-        pose = getattr(self, "pose", None)
-        if hasattr(pose, "close"):
-            pose.close()  # MediaPipe's graph; idempotent
+        for name in ("pose", "speech"):  # MediaPipe's graph; the microphone and its thread (idempotent)
+            stage = getattr(self, name, None)
+            if hasattr(stage, "close"):
+                stage.close()
         if self.world is not None:
             self.world.close()
 
