@@ -81,6 +81,6 @@ def lift_landmarks(pixels: np.ndarray, visibility: np.ndarray, depth: np.ndarray
             if distortion:
                 from ..perception.frame import undistort_normalized
 
-                x, y = (float(c) for c in undistort_normalized(np.array([x]), np.array([y]), tuple(distortion)))
+                x, y = (float(np.ravel(c)[0]) for c in undistort_normalized(np.array([x]), np.array([y]), tuple(distortion)))
             out[i] = (x * z, y * z, z)
     return out
