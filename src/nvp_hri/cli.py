@@ -171,7 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "aims the forearm (default: eye→index of the extended arm, filtered, asks when ambiguous)")
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("bench", help="per-stage medians over repeated runs")
+    p = sub.add_parser("bench", help="per-stage medians and accuracy over repeated runs (every section: tens of "
+                                     "minutes on 2 cores; --only core: about a minute)")
     p.add_argument("--repeat", type=int, default=10)
     p.add_argument("--json", default=None, help="also write the figures to this file")
     from .app.bench import add_bench_arguments
