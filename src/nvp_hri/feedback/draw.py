@@ -58,6 +58,14 @@ def draw_interaction(frame, scene, skeleton=None, intent=None, verdict=None, hig
     def to_px(points_base):
         return project(transform_points(T_cam_base, np.atleast_2d(points_base)), K)
 
+    def pixel_box(o, pad: int) -> list:
+        """The object's box in the image: its mask's bounds (or a square around its centre), padded."""
+        if o.mask is not None and o.mask.any():
+            rows, cols = np.nonzero(o.mask)
+            return [cols.min() - pad, rows.min() - pad, cols.max() + pad, rows.max() + pad]
+        (u, v), = to_px(o.box_center)
+        return [u - 24 - pad, v - 24 - pad, u + 24 + pad, v + 24 + pad]
+
     for o in scene.objects:
         u, v = to_px(o.box_center)[0]
         if np.isfinite(u):
@@ -67,23 +75,13 @@ def draw_interaction(frame, scene, skeleton=None, intent=None, verdict=None, hig
             if step.target is None or step.target not in scene:
                 continue
             o = scene.get(step.target)
-            if o.mask is not None and o.mask.any():
-                rows, cols = np.nonzero(o.mask)
-                box = [cols.min() - 6, rows.min() - 6, cols.max() + 6, rows.max() + 6]
-            else:
-                (u, v), = to_px(o.box_center)
-                box = [u - 30, v - 30, u + 30, v + 30]
+            box = pixel_box(o, 6)
             draw.rectangle(box, outline=TARGET, width=4)
             draw.text((box[0], box[1] - 14), f"{step.action} #{o.index}", fill=TARGET, stroke_width=2,
                       stroke_fill=(0, 0, 0))
     if highlight is not None and highlight in scene:
         o = scene.get(highlight)
-        if o.mask is not None and o.mask.any():
-            rows, cols = np.nonzero(o.mask)
-            box = [cols.min() - 12, rows.min() - 12, cols.max() + 12, rows.max() + 12]
-        else:
-            (u, v), = to_px(o.box_center)
-            box = [u - 36, v - 36, u + 36, v + 36]
+        box = pixel_box(o, 12)
         draw.rectangle(box, outline=(0, 0, 0), width=12)  # black under yellow: visible on any background
         draw.rectangle([box[0] + 3, box[1] + 3, box[2] - 3, box[3] - 3], outline=TARGET, width=6)
         font = _font(22)
