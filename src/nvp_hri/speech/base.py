@@ -13,6 +13,7 @@ import logging
 import math
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
@@ -136,29 +137,58 @@ class Recognizer(ABC):
 class AudioRecognizer(Recognizer):
     """A recogniser of 16 kHz audio that endpoints by voice activity (WebRTC VAD via pocketsphinx).
 
-    An utterance starts when ``ratio`` of the last ``window`` seconds is speech and ends when
-    ``ratio`` of it is not; ``vad_mode`` 0 (loose) .. 3 (strict). Subclasses decode while the person
-    speaks (``_begin``, ``_feed``) and finish at the endpoint (``_end`` → text and word times).
-    An utterance longer than ``max_utterance_s`` is cut there.
+    Each ``frame_s`` frame is classified speech or not (``vad_mode`` 0 loose .. 3 strict). An
+    utterance starts when ``ratio`` of the last ``window`` seconds is speech; those frames and every
+    later one are decoded as they arrive, so the decoder never lags the audio. It ends either
+
+    - early, once ``final_silence_s`` of quiet follows a hypothesis that is already a whole sentence
+      of the grammar (:meth:`_complete`; a recogniser without a grammar never ends early). Quiet is
+      frame energy near the noise floor (below ``floor + max(6 dB, 30 % of peak − floor)``, the floor
+      the 10th percentile of the last 2 s of frame energies, the peak the utterance's loudest frame): the
+      VAD itself holds "speech" for up to ~0.1 s after the voice stops, which is the whole latency
+      budget; or
+    - when ``ratio`` of the last ``window`` seconds is not speech (any hypothesis, out-of-grammar
+      speech included).
+
+    Subclasses decode (``_begin``, ``_feed``) and finish (``_end`` → text and word times). An
+    utterance longer than ``max_utterance_s`` is cut there.
     """
 
-    def __init__(self, window: float = 0.3, ratio: float = 0.9, vad_mode: int = 2, max_utterance_s: float = 10.0):
-        from pocketsphinx import Endpointer
+    quiet_min_db = 6.0
+    quiet_fraction = 0.3
+    clear_db = 30.0
+    noisy_final_silence_s = 0.2
+
+    def __init__(self, window: float = 0.3, ratio: float = 0.9, vad_mode: int = 2, max_utterance_s: float = 10.0,
+                 final_silence_s: float | None = 0.06, frame_s: float = 0.01):
+        from pocketsphinx import Vad
 
         if not 0 <= int(vad_mode) <= 3:
             raise ConfigError(f"vad_mode must be 0..3, got {vad_mode}")
-        self._ep_args = dict(window=window, ratio=ratio, vad_mode=int(vad_mode), sample_rate=self.sample_rate)
+        if not (0 < ratio <= 1 and window > 0):
+            raise ConfigError(f"endpointer: window={window} s must be > 0 and ratio={ratio} in (0, 1]")
+        if final_silence_s is not None and final_silence_s < 0:
+            raise ConfigError(f"final_silence_s must be >= 0 seconds or None, got {final_silence_s}")
         try:
-            self._ep = Endpointer(**self._ep_args)
+            self._vad = Vad(int(vad_mode), self.sample_rate, frame_s)
         except ValueError as exc:
-            raise ConfigError(f"endpointer: window={window}, ratio={ratio}: {exc}") from None
+            raise ConfigError(f"voice activity detector: frame_s={frame_s}: {exc}") from None
+        self._frame_bytes = self._vad.frame_bytes
+        self._frame_samples = self._frame_bytes // 2
+        self._window_frames = max(1, round(window / self._vad.frame_length))
+        self.ratio = ratio
+        self.final_silence_s = final_silence_s
         self.max_utterance_s = max_utterance_s
-        self._frame_bytes = self._ep.frame_bytes
+        self._ring: deque[tuple[bytes, bool]] = deque(maxlen=self._window_frames)
         self._pending = b""
         self._origin: float | None = None  # session time of stream time 0
-        self._fed = 0  # samples given to the endpointer
+        self._fed = 0  # samples classified so far
         self._open = False
-        self._opened_at = 0.0
+        self._opened_at = 0.0  # session time of the utterance's first decoded sample
+        self._trailing = 0  # non-speech frames since the last speech frame of the open utterance
+        self._quiet_run = 0  # quiet frames (energy near the floor) since the last loud one
+        self._floor: deque[float] = deque(maxlen=200)  # dBFS of the last 2 s of frames
+        self._peak = -90.0  # dBFS of the open utterance's loudest frame
         self._early_sent = False
 
     @classmethod
@@ -182,6 +212,11 @@ class AudioRecognizer(Recognizer):
     def _end(self) -> tuple[str, list[tuple[str, float, float]]]:
         """Finish the utterance: its text and (word, start, end) in seconds from the utterance start."""
 
+    def _complete(self) -> str | None:
+        """Whether the words decoded so far already form a whole command sentence: "final" when no
+        word can follow, "open" when more may ("go forward" → "go forward ten metres"), None if not."""
+        return None
+
     # -- streaming --------------------------------------------------------------------------------
     def _now(self) -> float:
         return self._origin + self._fed / self.sample_rate
@@ -202,30 +237,48 @@ class AudioRecognizer(Recognizer):
         return out
 
     def _step(self, frame: bytes) -> list[Recognition]:
-        out: list[Recognition] = []
-        speech = self._ep.process(frame)
-        self._fed += len(frame) // 2
-        if self._ep.in_speech:
-            if not self._open:
-                self._open, self._opened_at = True, self._ep.speech_start
+        speech = self._vad.is_speech(frame)
+        x = np.frombuffer(frame, np.int16).astype(np.float32)
+        energy_db = 10.0 * math.log10(float(np.dot(x, x)) / len(x) / 32768.0**2 + 1e-12)
+        self._floor.append(energy_db)
+        self._fed += self._frame_samples
+        self._ring.append((frame, speech))
+        need = self.ratio * self._window_frames
+        if not self._open:
+            if len(self._ring) == self._window_frames and sum(s for _, s in self._ring) >= need:
+                self._open, self._early_sent, self._trailing, self._quiet_run = True, False, 0, 0
+                self._peak = energy_db
+                self._opened_at = self._now() - len(self._ring) * self._frame_samples / self.sample_rate
                 self._begin()
-                self._early_sent = False
-            if speech is not None:
-                partial = self._feed(speech)
-                if partial and not self._early_sent and _has_stop(partial):
-                    self._early_sent = True
-                    t0 = self._origin + self._opened_at
-                    out.append(make_recognition(partial, t0, self._now(), backend=self.name, early=True))
-            if self._ep.speech_start is not None and self._now() - (self._origin + self._opened_at) > self.max_utterance_s:
-                log.info("utterance cut at %.1f s", self.max_utterance_s)
-                out.append(self._close(self._now()))
-                self._ep = type(self._ep)(**self._ep_args)
-                self._origin, self._fed = self._now(), 0
-        elif self._open:
-            if speech is not None:
-                self._feed(speech)
-            out.append(self._close(self._origin + self._ep.speech_end))
+                return self._decode(b"".join(f for f, _ in self._ring))
+            return []
+        out = self._decode(frame)
+        self._trailing = 0 if speech else self._trailing + 1
+        self._peak = max(self._peak, energy_db)
+        floor = float(np.percentile(self._floor, 10))
+        quiet = energy_db < floor + max(self.quiet_min_db, self.quiet_fraction * (self._peak - floor))
+        self._quiet_run = self._quiet_run + 1 if quiet else 0
+        frame_s = self._frame_samples / self.sample_rate
+        quiet_s = self._quiet_run * frame_s
+        # Over noise, weak sounds (the "th" of "there") sink to the floor: wait longer before ending.
+        needed = self.final_silence_s if self._peak - floor >= self.clear_db else self.noisy_final_silence_s
+        if len(self._ring) - sum(s for _, s in self._ring) >= need:
+            out.append(self._close(self._now() - self._trailing * frame_s))
+        elif self.final_silence_s is not None and self._quiet_run and quiet_s >= max(needed, self.final_silence_s) \
+                and (verdict := self._complete()) and (verdict == "final" or self._trailing):
+            # An "open" sentence also waits for the VAD to hear the pause (its hangover, ~0.1 s).
+            out.append(self._close(self._now() - quiet_s))
+        elif self._now() - self._opened_at > self.max_utterance_s:
+            log.info("utterance cut at %.1f s", self.max_utterance_s)
+            out.append(self._close(self._now()))
         return out
+
+    def _decode(self, pcm: bytes) -> list[Recognition]:
+        partial = self._feed(pcm)
+        if partial and not self._early_sent and _has_stop(partial):
+            self._early_sent = True
+            return [make_recognition(partial, self._opened_at, self._now(), backend=self.name, early=True)]
+        return []
 
     def _close(self, t_end: float) -> Recognition:
         t_endpoint = self._now()
@@ -233,7 +286,8 @@ class AudioRecognizer(Recognizer):
         text, words = self._end()
         decode_s = time.perf_counter() - t0
         self._open = False
-        t_start = self._origin + self._opened_at
+        self._ring.clear()  # decoded audio never starts another utterance
+        t_start = self._opened_at
         words = [(w, t_start + a, t_start + b) for w, a, b in words]
         if words:  # the decoder's word times are better bounds than the VAD's padded ones
             t_start, t_end = words[0][1], words[-1][2]
@@ -245,10 +299,9 @@ class AudioRecognizer(Recognizer):
             return []
         out: list[Recognition] = []
         if self._open:
-            rest = self._ep.end_stream(self._pending or bytes(2))  # it needs at least one sample
-            self._fed += len(self._pending) // 2
-            if rest:
-                self._feed(rest)
+            if self._pending:
+                self._fed += len(self._pending) // 2
+                out += self._decode(self._pending)
             out.append(self._close(self._now()))
         self._pending = b""
         return out

@@ -54,8 +54,8 @@ class PocketSphinxRecognizer(AudioRecognizer):
 
     def __init__(self, window: float = 0.3, ratio: float = 0.9, vad_mode: int = 2, max_utterance_s: float = 10.0,
                  partial_every_s: float = 0.05, garbage_weight: float | None = 1.0, garbage_phones: bool = True,
-                 **decoder_config):
-        super().__init__(window, ratio, vad_mode, max_utterance_s)
+                 final_silence_s: float | None = 0.06, frame_s: float = 0.01, **decoder_config):
+        super().__init__(window, ratio, vad_mode, max_utterance_s, final_silence_s, frame_s)
         # A word insertion penalty a little stronger than the default 0.65: fewer inserted words on
         # the espeak corpus (measured: 50 vs 44 of 87 commands exact on clean speech).
         decoder_config.setdefault("wip", 0.05)
@@ -82,6 +82,9 @@ class PocketSphinxRecognizer(AudioRecognizer):
         except ValueError as exc:
             raise ConfigError(f"pocketsphinx rejected the generated grammar: {exc}") from None
         self.decoder.activate_search("commands")
+        self._fsg = self.decoder.get_fsg("commands")
+        self._words = grammar_words()
+        self._complete_cache: dict[str, str | None] = {}
         self._partial_every = int(round(partial_every_s * self.sample_rate))
         self._since_partial = 0
 
@@ -99,6 +102,23 @@ class PocketSphinxRecognizer(AudioRecognizer):
                 return None
             return hyp.hypstr
         return None
+
+    def _complete(self) -> str | None:
+        hyp = self.decoder.hyp()
+        if hyp is None or not hyp.hypstr or GARBAGE_PREFIX in hyp.hypstr:
+            return None
+        text = hyp.hypstr
+        if text not in self._complete_cache:
+            if not self._fsg.accept(text):
+                verdict = None
+            elif any(self._fsg.accept(f"{text} {w}") for w in self._words):
+                verdict = "open"  # "go forward" may go on: "go forward ten metres"
+            else:
+                verdict = "final"  # "confirm", "stop", "go home": nothing can follow
+            if len(self._complete_cache) > 4096:
+                self._complete_cache.clear()
+            self._complete_cache[text] = verdict
+        return self._complete_cache[text]
 
     def _end(self) -> tuple[str, list[tuple[str, float, float]]]:
         self.decoder.end_utt()
