@@ -16,7 +16,7 @@ from nvp_hri.language.vocabulary import spoken_phrases
 from nvp_hri.speech import RECOGNIZERS, TimedText, build_recognizer
 from nvp_hri.speech.audio import Microphone, chunks, read_raw, read_wav, write_wav
 from nvp_hri.speech.corpus import have_espeak, make_stream, scenario_utterances
-from nvp_hri.speech.jsgf import build_jsgf, grammar_words
+from nvp_hri.speech.jsgf import UNHEARD, build_jsgf, grammar_words
 
 TESTDATA = Path("/usr/share/pocketsphinx/test/data")
 needs_espeak = pytest.mark.skipif(not have_espeak(), reason="espeak-ng not installed (apt-get install espeak-ng)")
@@ -44,7 +44,7 @@ def test_grammar_is_generated_from_the_vocabulary():
     phrases = spoken_phrases()
     for kind in ("action", "approval", "finish", "cancel", "stop", "speed", "direction", "unit", "turn"):
         for form in phrases[kind]:
-            assert form in text, (kind, form)
+            assert form in text or form in UNHEARD, (kind, form)
     assert "°" not in text and " cm " not in text  # written-only forms are not spoken
     words = set(grammar_words())
     assert {"ninety", "forty", "five", "hundred", "degrees", "slowly", "confirm", "done", "stop"} <= words
@@ -67,6 +67,19 @@ def test_pocketsphinx_compiles_the_grammar_and_knows_every_word():
                                          "go forward ten meters", "no stop", "cancel", "yes"]:
         assert fsg.accept(said), said
     for junk in ("hello world", "confirm confirm confirm done", "ninety ninety", "stop the music please"):
+        assert not fsg.accept(junk), junk
+
+
+def test_the_grammar_offers_metrics_as_people_say_them():
+    """Angles in 5° steps, "one" with a singular unit; no bare number or speed as a whole utterance,
+    no verb form the model confuses with stop (see ``UNHEARD``)."""
+    _, fsg = _fsg()
+    for said in ("one degree", "five degrees", "a hundred and thirty five degrees", "pour it forty five",
+                 "one centimetre", "seven centimetres", "move it up twenty three millimetres", "pour it slowly",
+                 "go home", "reset"):
+        assert fsg.accept(said), said
+    for junk in ("one degrees", "eighty one degrees", "two degree", "eighty", "slowly", "home", "tilt it",
+                 "seven"):
         assert not fsg.accept(junk), junk
 
 
