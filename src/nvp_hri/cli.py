@@ -35,6 +35,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "nvp_hri.study.cli",
     "nvp_hri.perception.commands",
     "nvp_hri.speech.cli",
+    "nvp_hri.speech.adapt_cli",
 )
 
 

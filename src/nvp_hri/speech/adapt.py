@@ -512,7 +512,7 @@ def adapt(items: list[Utterance], out: str | Path, method: str = "map", force: b
     """
     if method not in METHODS:
         raise ConfigError(f"adaptation method {method!r}; known: {', '.join(METHODS)}")
-    out = Path(out)
+    out = Path(out).absolute()
     if out.exists() and not force:
         raise ConfigError(f"{out} exists; choose another folder or pass force=True (--force)")
     if len(items) < MIN_UTTERANCES:
@@ -573,7 +573,7 @@ def adapt(items: list[Utterance], out: str | Path, method: str = "map", force: b
 
 def load_adaptation(folder: str | Path) -> Adaptation:
     """An adaptation folder written by :func:`adapt` (its ``adaptation.json`` checked)."""
-    folder = Path(folder)
+    folder = Path(folder).absolute()
     try:
         record = json.loads((folder / ADAPTATION_FILE).read_text())
         result = Adaptation(folder, record["method"], record["utterances"], record["seconds"],

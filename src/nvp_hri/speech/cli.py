@@ -36,6 +36,7 @@ def register(subparsers) -> None:
                    help="seconds of non-speech that end an utterance (window of the endpointer)")
     p.add_argument("--no-garbage", action="store_true",
                    help="pocketsphinx without its out-of-grammar model: more commands heard, more false ones")
+    p.add_argument("--adaptation", default=None, help="pocketsphinx adapted to a speaker: a folder from `nvp-hri adapt`")
     p.set_defaults(func=cmd_listen)
 
 
@@ -52,6 +53,10 @@ def recognizer_from_args(args):
         kwargs["model_path"] = args.whisper_model
     elif name == "pocketsphinx" and args.no_garbage:
         kwargs["garbage_weight"] = 0
+    if name == "pocketsphinx" and args.adaptation:
+        from .adapt import load_adaptation
+
+        kwargs.update(load_adaptation(args.adaptation).options)
     return build_recognizer(name, **kwargs)
 
 

@@ -1,0 +1,54 @@
+"""``nvp-hri adapt``: adapt the PocketSphinx recogniser to one speaker from enrolment recordings.
+
+Examples::
+
+    nvp-hri adapt enrol/ --prompts              # write enrol/eNNN.txt prompts (record each as eNNN.wav)
+    nvp-hri adapt enrol/ --out speaker/         # adapt on enrol/*.wav + *.txt → speaker/ (MAP model)
+    nvp-hri adapt enrol/ --out speaker-mllr/ --method mllr
+    nvp-hri adapt enrol/ --espeak en-gb --out speaker/   # a synthetic speaker, for testing
+    nvp-hri listen --wav command.wav --adaptation speaker/
+
+The cell file then loads it with ``[asr.options]`` ``hmm = "/abs/path/speaker"`` (MAP) or
+``mllr = "/abs/path/speaker-mllr/mllr_matrix"`` (MLLR), as the command prints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("adapt", help="adapt the speech recogniser to a speaker (enrolment → model)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("enrolment", help="folder of NAME.wav + NAME.txt recordings (or where --prompts writes)")
+    p.add_argument("--out", default=None, help="adaptation folder to write (required unless --prompts)")
+    p.add_argument("--method", default="map", choices=("map", "mllr"),
+                   help="map: a new model folder (default, gains most); mllr: one transform of the means")
+    p.add_argument("--prompts", action="store_true", help="write the prompts to record as NAME.txt and exit")
+    p.add_argument("--espeak", metavar="VOICE", default=None,
+                   help="speak the prompts with espeak-ng into the enrolment folder first (testing)")
+    p.add_argument("--commands", type=int, default=40, help="how many command prompts (plus 20 sentences)")
+    p.add_argument("--force", action="store_true", help="replace an existing adaptation folder")
+    p.set_defaults(func=cmd_adapt)
+
+
+def cmd_adapt(args) -> int:
+    from ..errors import ConfigError
+    from . import adapt as A
+
+    prompts = A.enrolment_prompts(args.commands)
+    if args.prompts:
+        for path in A.write_prompts(args.enrolment, prompts):
+            print(f"{path.with_suffix('.wav').name}\t{path.read_text().strip()}")
+        return 0
+    if args.out is None:
+        raise ConfigError("--out FOLDER is required to adapt (or --prompts to write the prompts)")
+    A.find_tools()  # fail before any synthesis if SphinxTrain is missing
+    if args.espeak:
+        A.synthesize_enrolment(args.enrolment, args.espeak, prompts)
+    result = A.adapt(A.read_enrolment(args.enrolment), args.out, args.method, force=args.force)
+    print(json.dumps({"folder": str(result.folder), "method": result.method, "utterances": result.utterances,
+                      "seconds": result.seconds, "fit_before": result.fit_before, "fit_after": result.fit_after,
+                      "failed": list(result.failed), "asr_options": result.options}, indent=1))
+    return 0

@@ -1,0 +1,218 @@
+"""Speaker adaptation of the PocketSphinx recogniser (SphinxTrain MAP / MLLR) on espeak-ng speakers."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from nvp_hri.errors import ConfigError, DependencyMissing, InputFileError
+from nvp_hri.speech import adapt as A
+from nvp_hri.speech.audio import write_wav
+from nvp_hri.speech.corpus import FLOOR_RMS, SPEECH_RMS, _level, command_texts, have_espeak, synthesize
+
+
+def _have_sphinxtrain() -> bool:
+    try:
+        A.find_tools()
+    except DependencyMissing:
+        return False
+    return True
+
+
+needs_tools = pytest.mark.skipif(not (have_espeak() and _have_sphinxtrain()),
+                                 reason=f"needs espeak-ng and SphinxTrain (apt-get install espeak-ng; {A.APT_LINE})")
+VOICE = "en-gb"  # a voice the bundled en-US model fits poorly
+HELD_OUT = ["pick this up", "put it there", "grab that", "ninety degrees", "pour it slowly", "confirm",
+            "move it left ten centimetres", "throw it"]
+
+
+def _clip(text: str, rng) -> np.ndarray:
+    x = _level(synthesize(text, VOICE, 175), SPEECH_RMS)
+    y = np.concatenate([np.zeros(6000), x, np.zeros(6000)])
+    y = y + FLOOR_RMS * rng.standard_normal(len(y))
+    return np.clip(np.round(y * 32768.0), -32768, 32767).astype(np.int16)
+
+
+@pytest.fixture(scope="module")
+def enrolment(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("enrol")
+    prompts = A.enrolment_prompts(16)[:16] + list(A.GENERAL_PROMPTS[:8])
+    A.synthesize_enrolment(folder, VOICE, prompts)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def held_out():
+    rng = np.random.default_rng(5)
+    return [A.Utterance(f"h{k}", tuple(t.split()), _clip(t, rng)) for k, t in enumerate(HELD_OUT)]
+
+
+@pytest.fixture(scope="module")
+def base_fit(held_out):
+    return A.acoustic_fit(held_out) if have_espeak() and _have_sphinxtrain() else None
+
+
+@pytest.fixture(scope="module")
+def map_adaptation(enrolment, tmp_path_factory):
+    return A.adapt(A.read_enrolment(enrolment), tmp_path_factory.mktemp("map") / "speaker")
+
+
+def _exact(held_out, **options) -> int:
+    from nvp_hri.speech.bench import _key
+    from nvp_hri.speech.pocketsphinx_asr import PocketSphinxRecognizer
+
+    rec = PocketSphinxRecognizer(**options)
+    hits = 0
+    for u in held_out:
+        rec.decoder.start_utt()
+        rec.decoder.process_raw(u.samples.tobytes(), False, True)
+        text, _ = rec._end()
+        hits += _key(text) == _key(" ".join(u.words))
+    return hits
+
+
+def test_prompts_cover_the_vocabulary_and_leave_the_benchmark_sentences_out():
+    from nvp_hri.language.vocabulary import spoken_phrases
+
+    prompts = A.enrolment_prompts()
+    assert len(prompts) == 40 + len(A.GENERAL_PROMPTS) and len(set(prompts)) == len(prompts)
+    assert not set(prompts) & set(command_texts())
+    said = {w for t in prompts for w in t.split()}
+    command_words = {w for kind in ("action", "direction", "speed", "unit", "number") for f in spoken_phrases()[kind]
+                     for w in f.split()}
+    assert len(said & command_words) >= 0.7 * len(command_words)
+    known = A.read_dictionary(A.default_model()[1])
+    assert said <= known
+    assert A.enrolment_prompts(seed=3) != prompts and A.enrolment_prompts() == prompts  # seeded, repeatable
+
+
+@needs_tools
+def test_sendump_converts_to_mixture_weights_sphinxtrain_reads(tmp_path):
+    model, _ = A.default_model()
+    mixw = A.read_sendump(model / "sendump")
+    assert mixw.shape == (5126, 3, 128)
+    sums = mixw.sum(axis=2)
+    assert 0.85 < sums.min() and sums.max() < 1.01
+    A.write_s3(tmp_path / "mixture_weights", mixw / sums[..., None])
+    # SphinxTrain reads the file back: quantised again, it is the sendump it came from.
+    mdef = tmp_path / "mdef.txt"
+    tools = A.find_tools()
+    subprocess.run([tools["pocketsphinx_mdef_convert"], "-text", str(model / "mdef"), str(mdef)], check=True,
+                   capture_output=True)
+    subprocess.run([tools["mk_s2sendump"], "-pocketsphinx", "yes", "-moddeffn", str(mdef), "-mixwfn",
+                    str(tmp_path / "mixture_weights"), "-sendumpfn", str(tmp_path / "sendump")], check=True,
+                   capture_output=True)
+    again = A.read_sendump(tmp_path / "sendump")
+    assert again.shape == mixw.shape
+    # Equal within the quantisation step (1.0001**1024 = e**0.1); mk_s2sendump floors the tiniest weights.
+    big = mixw > 1e-4
+    assert big.mean() > 0.5 and np.abs(np.log(again[big]) - np.log(mixw[big])).max() < 0.11
+
+
+@needs_tools
+def test_map_adaptation_fits_held_out_speech_of_the_speaker_better(map_adaptation, held_out, base_fit):
+    res = map_adaptation
+    assert res.method == "map" and res.utterances == 24 and not res.failed
+    assert res.fit_after > res.fit_before
+    for name in A.MODEL_FILES + (A.ADAPTATION_FILE,):
+        assert (res.folder / name).is_file(), name
+    assert not (res.folder / "mixture_weights").exists()
+    record = json.loads((res.folder / A.ADAPTATION_FILE).read_text())
+    assert record["options"] == {"hmm": str(res.folder)}
+    assert A.load_adaptation(res.folder) == res
+    # Sentences the model was not adapted on, said by the same voice.
+    after = A.acoustic_fit(held_out, hmm=res.folder)
+    assert after > base_fit + 3.0, (base_fit, after)
+    # ... and the recogniser hears more of them (out-of-grammar model on, as by default).
+    assert _exact(held_out, **res.options) > _exact(held_out)
+
+
+@needs_tools
+def test_mllr_adaptation_writes_a_transform_the_recogniser_loads(enrolment, held_out, base_fit, tmp_path):
+    from nvp_hri.speech.pocketsphinx_asr import PocketSphinxRecognizer
+
+    res = A.adapt(A.read_enrolment(enrolment), tmp_path / "mllr", method="mllr")
+    assert sorted(p.name for p in res.folder.iterdir()) == [A.ADAPTATION_FILE, "mllr_matrix"]
+    assert res.fit_after > res.fit_before
+    mllr = res.options["mllr"]
+    assert A.acoustic_fit(held_out, mllr=mllr) > base_fit
+    PocketSphinxRecognizer(mllr=mllr)
+
+
+@needs_tools
+def test_bad_enrolments_are_refused_and_nothing_is_written(enrolment, tmp_path):
+    def copy(name="bad"):
+        d = tmp_path / name
+        shutil.copytree(enrolment, d)
+        return d
+
+    out = tmp_path / "out"
+    d = copy("unknown")
+    (d / "e001.txt").write_text("pick up the zorblax\n")
+    with pytest.raises(InputFileError, match="zorblax.*e001"):
+        A.adapt(A.read_enrolment(d), out)
+    d = copy("rate")
+    write_wav(d / "e002.wav", np.zeros(8000, np.int16) + 100, sample_rate=8000)
+    (d / "e003.wav").unlink()
+    (d / "e004.wav").write_bytes(b"")
+    write_wav(d / "e005.wav", np.zeros(16000, np.int16))
+    (d / "e006.txt").write_text("  \n")
+    with pytest.raises(InputFileError) as err:
+        A.read_enrolment(d)
+    msg = str(err.value)
+    assert "e002.wav is sampled at 8000 Hz" in msg and "e003.txt has no recording" in msg
+    assert "e004.wav is not a readable WAV" in msg and "e005.wav is silent" in msg and "e006.txt is empty" in msg
+    with pytest.raises(InputFileError, match="no such enrolment folder"):
+        A.read_enrolment(tmp_path / "nowhere")
+    few = A.read_enrolment(enrolment)[:3]
+    with pytest.raises(InputFileError, match="at least"):
+        A.adapt(few, out)
+    with pytest.raises(ConfigError, match="method"):
+        A.adapt(few, out, method="vtln")
+    assert not out.exists() and not list(tmp_path.glob(".out*"))
+
+
+@needs_tools
+def test_a_failing_tool_leaves_no_half_written_adaptation(enrolment, tmp_path, monkeypatch):
+    items = A.read_enrolment(enrolment)[:6]
+    out = tmp_path / "speaker"
+    out.mkdir()
+    (out / "keep").write_text("an earlier adaptation")
+    with pytest.raises(ConfigError, match="exists"):
+        A.adapt(items, out)
+    tools = A.find_tools()
+    monkeypatch.setattr(A, "find_tools", lambda: {**tools, "map_adapt": shutil.which("false")})
+    with pytest.raises(A.AdaptationFailed, match=r"failed \(exit 1\)"):
+        A.adapt(items, out, force=True)
+    assert [p.name for p in tmp_path.iterdir()] == ["speaker"] and (out / "keep").is_file()
+
+
+def test_missing_sphinxtrain_names_the_apt_line(monkeypatch):
+    monkeypatch.setattr(A.shutil, "which", lambda name: None)
+    monkeypatch.setattr(A, "SPHINXTRAIN_DIRS", ())
+    with pytest.raises(DependencyMissing, match="apt-get install sphinxtrain sphinxbase-utils pocketsphinx"):
+        A.find_tools()
+
+
+@needs_tools
+def test_adapt_command_prompts_and_synthetic_speaker(tmp_path, capsys):
+    from nvp_hri.cli import main
+
+    assert main(["adapt", str(tmp_path / "prompts"), "--prompts", "--commands", "5"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 5 + len(A.GENERAL_PROMPTS) and lines[0].startswith("e000.wav\t")
+    assert (tmp_path / "prompts" / "e000.txt").read_text().strip() == lines[0].split("\t")[1]
+    assert main(["adapt", str(tmp_path / "prompts"), "--prompts"]) == 2  # prompts already there
+    assert main(["adapt", str(tmp_path / "enrol")]) == 2  # no --out
+    assert main(["adapt", str(tmp_path / "enrol"), "--espeak", VOICE, "--commands", "3", "--method", "mllr",
+                 "--out", str(tmp_path / "speaker")]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["asr_options"] == {"mllr": str(tmp_path / "speaker" / "mllr_matrix")}
+    assert summary["fit_after"] > summary["fit_before"]
+    wav = tmp_path / "enrol" / "e000.wav"
+    assert main(["listen", "--wav", str(wav), "--adaptation", str(tmp_path / "speaker"), "--no-garbage"]) == 0
+    assert capsys.readouterr().out.strip()
