@@ -30,10 +30,12 @@ HELD_OUT = ["pick this up", "put it there", "grab that", "ninety degrees", "pour
             "move it left ten centimetres", "throw it"]
 
 
-def _clip(text: str, rng) -> np.ndarray:
+def _clip(text: str, rng, snr_db: float | None = None) -> np.ndarray:
     x = _level(synthesize(text, VOICE, 175), SPEECH_RMS)
     y = np.concatenate([np.zeros(6000), x, np.zeros(6000)])
     y = y + FLOOR_RMS * rng.standard_normal(len(y))
+    if snr_db is not None:  # white noise, as in the benchmark (the adaptation adds pink noise)
+        y = y + rng.standard_normal(len(y)) * SPEECH_RMS / 10 ** (snr_db / 20)
     return np.clip(np.round(y * 32768.0), -32768, 32767).astype(np.int16)
 
 
@@ -49,6 +51,12 @@ def enrolment(tmp_path_factory):
 def held_out():
     rng = np.random.default_rng(5)
     return [A.Utterance(f"h{k}", tuple(t.split()), _clip(t, rng)) for k, t in enumerate(HELD_OUT)]
+
+
+@pytest.fixture(scope="module")
+def held_out_noisy():
+    rng = np.random.default_rng(6)
+    return [A.Utterance(f"n{k}", tuple(t.split()), _clip(t, rng, 10.0)) for k, t in enumerate(HELD_OUT)]
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +122,8 @@ def test_sendump_converts_to_mixture_weights_sphinxtrain_reads(tmp_path):
 
 
 @needs_tools
-def test_map_adaptation_fits_held_out_speech_of_the_speaker_better(map_adaptation, held_out, base_fit):
+def test_map_adaptation_fits_held_out_speech_of_the_speaker_better(map_adaptation, held_out, held_out_noisy,
+                                                                     base_fit):
     res = map_adaptation
     assert res.method == "map" and res.utterances == 24 and not res.failed
     assert res.fit_after > res.fit_before
@@ -122,20 +131,21 @@ def test_map_adaptation_fits_held_out_speech_of_the_speaker_better(map_adaptatio
         assert (res.folder / name).is_file(), name
     assert not (res.folder / "mixture_weights").exists()
     record = json.loads((res.folder / A.ADAPTATION_FILE).read_text())
-    assert record["options"] == {"hmm": str(res.folder)}
+    assert record["options"] == {"hmm": str(res.folder)} and record["augment_snr_db"] == 10.0
     assert A.load_adaptation(res.folder) == res
     # Sentences the model was not adapted on, said by the same voice.
     after = A.acoustic_fit(held_out, hmm=res.folder)
     assert after > base_fit + 3.0, (base_fit, after)
-    # ... and the recogniser hears more of them (out-of-grammar model on, as by default).
+    # ... and the recogniser hears more of them (out-of-grammar model on, as by default), also in noise.
     assert _exact(held_out, **res.options) > _exact(held_out)
+    assert _exact(held_out_noisy, **res.options) > _exact(held_out_noisy)
 
 
 @needs_tools
 def test_mllr_adaptation_writes_a_transform_the_recogniser_loads(enrolment, held_out, base_fit, tmp_path):
     from nvp_hri.speech.pocketsphinx_asr import PocketSphinxRecognizer
 
-    res = A.adapt(A.read_enrolment(enrolment), tmp_path / "mllr", method="mllr")
+    res = A.adapt(A.read_enrolment(enrolment), tmp_path / "mllr", method="mllr", augment_snr_db=None)
     assert sorted(p.name for p in res.folder.iterdir()) == [A.ADAPTATION_FILE, "mllr_matrix"]
     assert res.fit_after > res.fit_before
     mllr = res.options["mllr"]
@@ -209,7 +219,7 @@ def test_adapt_command_prompts_and_synthetic_speaker(tmp_path, capsys):
     assert main(["adapt", str(tmp_path / "prompts"), "--prompts"]) == 2  # prompts already there
     assert main(["adapt", str(tmp_path / "enrol")]) == 2  # no --out
     assert main(["adapt", str(tmp_path / "enrol"), "--espeak", VOICE, "--commands", "3", "--method", "mllr",
-                 "--out", str(tmp_path / "speaker")]) == 0
+                 "--no-augment", "--out", str(tmp_path / "speaker")]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["asr_options"] == {"mllr": str(tmp_path / "speaker" / "mllr_matrix")}
     assert summary["fit_after"] > summary["fit_before"]

@@ -281,6 +281,25 @@ def read_enrolment(folder: str | Path) -> list[Utterance]:
     return items
 
 
+def with_noise(items: list[Utterance], snr_db: float, kind: str = "pink", seed: int = 0) -> list[Utterance]:
+    """Copies of ``items`` with ``kind`` noise (see ``corpus.noise``) added at ``snr_db`` below the
+    speech: adapting on both makes the model hold up in a noisier room than the enrolment's (measured
+    with pink noise here and white noise in the test). The speech level is the mean power of the
+    10 ms frames within 30 dB of the loudest; copies are named ``NAME+noise``."""
+    from .corpus import noise
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for u in items:
+        x = u.samples.astype(np.float64)
+        frames = x[: len(x) // 160 * 160].reshape(-1, 160)
+        power = (frames**2).mean(axis=1)
+        speech = power[power > power.max() * 1e-3].mean()
+        y = x + noise(kind, len(x), rng) * np.sqrt(speech) / 10 ** (snr_db / 20)
+        out.append(Utterance(f"{u.name}+noise", u.words, np.clip(np.round(y), -32768, 32767).astype(np.int16)))
+    return out
+
+
 # -- SphinxTrain files -----------------------------------------------------------------------------
 def read_sendump(path: str | Path) -> np.ndarray:
     """PocketSphinx's quantised mixture weights as (senones, features, codewords) float64 probabilities.
@@ -503,10 +522,13 @@ def acoustic_fit(items: list[Utterance], hmm: str | Path | None = None, mllr: st
     return fit
 
 
-def adapt(items: list[Utterance], out: str | Path, method: str = "map", force: bool = False) -> Adaptation:
+def adapt(items: list[Utterance], out: str | Path, method: str = "map", force: bool = False,
+          augment_snr_db: float | None = 10.0) -> Adaptation:
     """Adapt the bundled en-US model to the speaker of ``items`` and write the adaptation folder ``out``.
 
     ``method``: "map" (a new model folder, for ``hmm``) or "mllr" (``mllr_matrix``, for ``mllr``).
+    ``augment_snr_db``: also adapt on a copy of every recording with pink noise this far below the
+    speech (:func:`with_noise`; None: the recordings alone). The fits are over all of them.
     Everything is made in a temporary folder beside ``out`` and moved into place at the end, so a
     failure leaves no half-written adaptation. An existing ``out`` is replaced only with ``force``.
     """
@@ -521,13 +543,15 @@ def adapt(items: list[Utterance], out: str | Path, method: str = "map", force: b
     tools = find_tools()
     model, dictionary = default_model()
     _check_words(items, dictionary)
+    train = items + (with_noise(items, augment_snr_db) if augment_snr_db is not None else [])
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         with tempfile.TemporaryDirectory(prefix="nvp-hri-adapt-") as tmp:
-            ws = _Workspace(items, model, dictionary, tools, Path(tmp))
+            ws = _Workspace(train, model, dictionary, tools, Path(tmp))
             base = (model / "means", model / "variances", ws.mixw, model / "transition_matrices", ws.mdef)
             before, failed = ws.bw(Path(tmp) / "acc", *base)
+            failed = tuple(f for f in failed if f in {u.name for u in items})  # a noisy copy may not align
             if len(items) - len(failed) < MIN_UTTERANCES:
                 raise AdaptationFailed(f"only {len(items) - len(failed)} utterances could be aligned to their "
                                        f"transcripts (failed: {', '.join(failed)})")
@@ -556,6 +580,7 @@ def adapt(items: list[Utterance], out: str | Path, method: str = "map", force: b
                             round(before, 3), round(after, 3), failed)
         record = {k: v for k, v in asdict(result).items() if k != "folder"}
         record.update(base_model=str(model), dictionary=str(dictionary), options=result.options,
+                      augment_snr_db=augment_snr_db,
                       fit="mean log-likelihood per 10 ms frame of the enrolment, Baum-Welch aligned")
         (staging / ADAPTATION_FILE).write_text(json.dumps(record, indent=1) + "\n")
         if out.exists():

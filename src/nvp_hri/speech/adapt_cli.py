@@ -29,6 +29,9 @@ def register(subparsers) -> None:
     p.add_argument("--espeak", metavar="VOICE", default=None,
                    help="speak the prompts with espeak-ng into the enrolment folder first (testing)")
     p.add_argument("--commands", type=int, default=40, help="how many command prompts (plus 20 sentences)")
+    p.add_argument("--augment-snr", type=float, default=10.0, metavar="DB",
+                   help="also adapt on each recording with pink noise DB below the speech (default 10)")
+    p.add_argument("--no-augment", action="store_true", help="adapt on the recordings alone")
     p.add_argument("--force", action="store_true", help="replace an existing adaptation folder")
     p.set_defaults(func=cmd_adapt)
 
@@ -47,7 +50,8 @@ def cmd_adapt(args) -> int:
     A.find_tools()  # fail before any synthesis if SphinxTrain is missing
     if args.espeak:
         A.synthesize_enrolment(args.enrolment, args.espeak, prompts)
-    result = A.adapt(A.read_enrolment(args.enrolment), args.out, args.method, force=args.force)
+    result = A.adapt(A.read_enrolment(args.enrolment), args.out, args.method, force=args.force,
+                     augment_snr_db=None if args.no_augment else args.augment_snr)
     print(json.dumps({"folder": str(result.folder), "method": result.method, "utterances": result.utterances,
                       "seconds": result.seconds, "fit_before": result.fit_before, "fit_after": result.fit_after,
                       "failed": list(result.failed), "asr_options": result.options}, indent=1))
