@@ -142,6 +142,18 @@ def test_map_adaptation_fits_held_out_speech_of_the_speaker_better(map_adaptatio
 
 
 @needs_tools
+def test_a_cell_file_loads_the_adaptation_through_asr_options(map_adaptation, enrolment):
+    from types import SimpleNamespace
+
+    from nvp_hri.speech.pocketsphinx_asr import PocketSphinxRecognizer
+
+    cell = SimpleNamespace(options={"asr": {"wav": str(enrolment / "e000.wav"), **map_adaptation.options}})
+    listener = PocketSphinxRecognizer.from_cell(cell)
+    assert listener.recognizer.decoder.config["hmm"] == str(map_adaptation.folder)
+    listener.close()
+
+
+@needs_tools
 def test_mllr_adaptation_writes_a_transform_the_recogniser_loads(enrolment, held_out, base_fit, tmp_path):
     from nvp_hri.speech.pocketsphinx_asr import PocketSphinxRecognizer
 
