@@ -180,7 +180,7 @@ def test_stop_is_heard_and_reported_no_later_than_the_endpoint():
     assert [any(e.kind == "stop" for e in r.events) for r in finals] == [True, True]
     for early in (r for r in recs if r.early):  # from a partial hypothesis, before the endpoint
         assert any(e.kind == "stop" for e in early.events)
-        final = next(r for r in finals if r.t_start == early.t_start)
+        final = next(r for r in finals if abs(r.t_start - early.t_start) < 0.1)
         assert early.t_end <= final.t_endpoint and recs.index(early) < recs.index(final)
 
 

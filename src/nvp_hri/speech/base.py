@@ -150,7 +150,8 @@ class AudioRecognizer(Recognizer):
     - when ``ratio`` of the last ``window`` seconds is not speech (any hypothesis, out-of-grammar
       speech included).
 
-    Subclasses decode (``_begin``, ``_feed``) and finish (``_end`` → text and word times). An
+    Decoding starts ``preroll_s`` before the window that opened the utterance. Subclasses decode
+    (``_begin``, ``_feed``) and finish (``_end`` → text and word times). An
     utterance longer than ``max_utterance_s`` is cut there.
     """
 
@@ -160,7 +161,7 @@ class AudioRecognizer(Recognizer):
     noisy_final_silence_s = 0.2
 
     def __init__(self, window: float = 0.3, ratio: float = 0.9, vad_mode: int = 2, max_utterance_s: float = 10.0,
-                 final_silence_s: float | None = 0.06, frame_s: float = 0.01):
+                 final_silence_s: float | None = 0.06, frame_s: float = 0.01, preroll_s: float = 0.2):
         from pocketsphinx import Vad
 
         if not 0 <= int(vad_mode) <= 3:
@@ -180,11 +181,14 @@ class AudioRecognizer(Recognizer):
         self.final_silence_s = final_silence_s
         self.max_utterance_s = max_utterance_s
         self._ring: deque[tuple[bytes, bool]] = deque(maxlen=self._window_frames)
+        # Audio just before the window: a soft first sound the VAD missed ("f", "h") is still decoded.
+        self._preroll: deque[bytes] = deque(maxlen=max(0, round(preroll_s / self._vad.frame_length)))
         self._pending = b""
         self._origin: float | None = None  # session time of stream time 0
         self._fed = 0  # samples classified so far
         self._open = False
         self._opened_at = 0.0  # session time of the utterance's first decoded sample
+        self._speech_from = 0.0  # session time the VAD's window (after the pre-roll) began
         self._trailing = 0  # non-speech frames since the last speech frame of the open utterance
         self._quiet_run = 0  # quiet frames (energy near the floor) since the last loud one
         self._floor: deque[float] = deque(maxlen=200)  # dBFS of the last 2 s of frames
@@ -242,15 +246,20 @@ class AudioRecognizer(Recognizer):
         energy_db = 10.0 * math.log10(float(np.dot(x, x)) / len(x) / 32768.0**2 + 1e-12)
         self._floor.append(energy_db)
         self._fed += self._frame_samples
+        if len(self._ring) == self._window_frames and self._preroll.maxlen:
+            self._preroll.append(self._ring[0][0])
         self._ring.append((frame, speech))
         need = self.ratio * self._window_frames
         if not self._open:
             if len(self._ring) == self._window_frames and sum(s for _, s in self._ring) >= need:
                 self._open, self._early_sent, self._trailing, self._quiet_run = True, False, 0, 0
                 self._peak = energy_db
-                self._opened_at = self._now() - len(self._ring) * self._frame_samples / self.sample_rate
+                preroll = b"".join(self._preroll)
+                audio = preroll + b"".join(f for f, _ in self._ring)
+                self._opened_at = self._now() - len(audio) / 2 / self.sample_rate
+                self._speech_from = self._opened_at + len(preroll) / 2 / self.sample_rate
                 self._begin()
-                return self._decode(b"".join(f for f, _ in self._ring))
+                return self._decode(audio)
             return []
         out = self._decode(frame)
         self._trailing = 0 if speech else self._trailing + 1
@@ -277,7 +286,7 @@ class AudioRecognizer(Recognizer):
         partial = self._feed(pcm)
         if partial and not self._early_sent and _has_stop(partial):
             self._early_sent = True
-            return [make_recognition(partial, self._opened_at, self._now(), backend=self.name, early=True)]
+            return [make_recognition(partial, self._speech_from, self._now(), backend=self.name, early=True)]
         return []
 
     def _close(self, t_end: float) -> Recognition:
@@ -287,9 +296,10 @@ class AudioRecognizer(Recognizer):
         decode_s = time.perf_counter() - t0
         self._open = False
         self._ring.clear()  # decoded audio never starts another utterance
-        t_start = self._opened_at
-        words = [(w, t_start + a, t_start + b) for w, a, b in words]
-        if words:  # the decoder's word times are better bounds than the VAD's padded ones
+        self._preroll.clear()
+        words = [(w, self._opened_at + a, self._opened_at + b) for w, a, b in words]
+        t_start = self._speech_from  # the VAD's start, or better, the decoder's word times:
+        if words:
             t_start, t_end = words[0][1], words[-1][2]
         return make_recognition(text, t_start, t_end, backend=self.name, t_endpoint=t_endpoint,
                                 decode_s=decode_s, words=words)

@@ -46,15 +46,43 @@ def word_errors(ref: list[str], hyp: list[str]) -> int:
     return row[-1]
 
 
-#: A bench-only variant: the default recogniser without its out-of-grammar (garbage) model.
+#: Bench-only variants: the default recogniser without its out-of-grammar (garbage) model, and the
+#: default adapted to each corpus voice (``nvp-hri adapt``: MAP on a synthetic enrolment of prompts
+#: that are not the test commands, made with the same voice).
 NO_GARBAGE = "pocketsphinx/no-garbage"
+ADAPTED = "pocketsphinx/adapted"
 
 
-def _build(name: str, args):
+class _Adaptations:
+    """One MAP adaptation per espeak voice, made on first use in a temporary folder."""
+
+    def __init__(self):
+        import tempfile
+
+        self._tmp = tempfile.TemporaryDirectory(prefix="nvp-hri-bench-adapt-")
+        self.options: dict[str, dict] = {}
+        self.seconds: dict[str, float] = {}
+
+    def __call__(self, voice: str) -> dict:
+        if voice not in self.options:
+            from .adapt import adapt, read_enrolment, synthesize_enrolment
+
+            root = Path(self._tmp.name)
+            synthesize_enrolment(root / f"enrol-{voice}", voice)
+            t0 = time.perf_counter()
+            result = adapt(read_enrolment(root / f"enrol-{voice}"), root / f"adapted-{voice}")
+            self.seconds[voice] = round(time.perf_counter() - t0, 1)
+            self.options[voice] = result.options
+        return self.options[voice]
+
+
+def _build(name: str, args, voice: str | None = None):
     from . import build_recognizer
 
     if name == NO_GARBAGE:
         return build_recognizer("pocketsphinx", garbage_weight=0)
+    if name == ADAPTED:
+        return build_recognizer("pocketsphinx", **args.speech_adaptations(voice or "en-us"))
     if name == "vosk":
         return build_recognizer(name, model_path=args.vosk_model)
     if name == "whisper":
@@ -148,10 +176,16 @@ def run(args) -> dict:
     if not have_espeak():
         print("speech: espeak-ng missing (apt-get install espeak-ng); skipped")
         return {"skipped": "espeak-ng missing"}
-    names = args.speech_asr or ["pocketsphinx", NO_GARBAGE] + [n for n in RECOGNIZERS if n not in ("text", "pocketsphinx")]
+    names = args.speech_asr or (["pocketsphinx", NO_GARBAGE, ADAPTED]
+                                + [n for n in RECOGNIZERS if n not in ("text", "pocketsphinx")])
     results: dict = {"goals": GOALS}
+    args.speech_adaptations = _Adaptations()
     for name in names:
         try:
+            if name == ADAPTED:
+                from .adapt import find_tools
+
+                find_tools()  # SphinxTrain missing: reported below, not measured
             _build(name, args)
         except Exception as exc:  # a backend without its model or package is reported, not measured
             print(f"{name}: not measured ({exc})", file=sys.stderr)
@@ -166,7 +200,7 @@ def run(args) -> dict:
             for voice in VOICES[: args.speech_voices]:
                 for rate in RATES:
                     samples, segs = make_stream(texts, rng, voice, rate, snr)
-                    recs, c = _run(_build(name, args), samples)
+                    recs, c = _run(_build(name, args, voice), samples)
                     cpu, audio = cpu + c, audio + len(samples) / 16000
                     sc = score_stream(recs, segs)
                     for k in acc:
@@ -178,6 +212,9 @@ def run(args) -> dict:
                          "decode_ms_median": _ms(acc["decode"])}
         results[name] = {"corpus": per, "real_speech": _real_speech(lambda n=name: _build(n, args)),
                          "false_accepts": _false_accepts(lambda n=name: _build(n, args), args.speech_noise_minutes, rng)}
+        if name == ADAPTED:  # real speech and noise go through the first voice's adaptation
+            results[name]["adaptation"] = {"method": "map", "voice_for_real_speech_and_noise": VOICES[0],
+                                           "seconds_to_adapt": args.speech_adaptations.seconds}
     _print(results)
     return results
 

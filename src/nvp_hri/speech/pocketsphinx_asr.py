@@ -46,7 +46,10 @@ class PocketSphinxRecognizer(AudioRecognizer):
     cost: a grammar's partial hypothesis is cheap). ``garbage_weight``: 0 turns the out-of-grammar model off (frequent
     non-command words and a phone loop offered beside the commands; an utterance they win is dropped);
     ``garbage_phones`` False keeps only the words (more synthetic commands heard, a few real
-    out-of-grammar sentences let through: see the README's figures).
+    out-of-grammar sentences let through: see the README's figures). ``window``, ``ratio``,
+    ``vad_mode``, ``final_silence_s``, ``frame_s``, ``preroll_s``: endpointing, see
+    :class:`~nvp_hri.speech.base.AudioRecognizer` (a hypothesis is a whole command when the grammar's
+    FSG accepts it). ``hmm`` / ``mllr``: a speaker adaptation (:mod:`nvp_hri.speech.adapt`).
     Other keywords go to the PocketSphinx ``Config`` (``beam``, ``wip``, ...).
     """
 
@@ -54,8 +57,9 @@ class PocketSphinxRecognizer(AudioRecognizer):
 
     def __init__(self, window: float = 0.3, ratio: float = 0.9, vad_mode: int = 2, max_utterance_s: float = 10.0,
                  partial_every_s: float = 0.05, garbage_weight: float | None = 1.0, garbage_phones: bool = True,
-                 final_silence_s: float | None = 0.06, frame_s: float = 0.01, **decoder_config):
-        super().__init__(window, ratio, vad_mode, max_utterance_s, final_silence_s, frame_s)
+                 final_silence_s: float | None = 0.06, frame_s: float = 0.01, preroll_s: float = 0.2,
+                 **decoder_config):
+        super().__init__(window, ratio, vad_mode, max_utterance_s, final_silence_s, frame_s, preroll_s)
         # A word insertion penalty a little stronger than the default 0.65: fewer inserted words on
         # the espeak corpus (measured: 50 vs 44 of 87 commands exact on clean speech).
         decoder_config.setdefault("wip", 0.05)

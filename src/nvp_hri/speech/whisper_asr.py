@@ -41,7 +41,8 @@ class WhisperRecognizer(AudioRecognizer):
     name = "whisper"
 
     def __init__(self, model_path: str | Path | None = None, window: float = 0.3, ratio: float = 0.9,
-                 vad_mode: int = 2, max_utterance_s: float = 10.0, compute_type: str = "int8"):
+                 vad_mode: int = 2, max_utterance_s: float = 10.0, compute_type: str = "int8", beam_size: int = 1,
+                 cpu_threads: int = 0):
         if not model_path:
             raise ConfigError(f"whisper needs a CTranslate2 model folder: pass --whisper-model PATH ({MODELS_URL})")
         path = Path(model_path)
@@ -52,7 +53,8 @@ class WhisperRecognizer(AudioRecognizer):
         except ImportError:
             raise DependencyMissing("whisper needs `pip install 'nvp-hri[whisper]'`") from None
         super().__init__(window, ratio, vad_mode, max_utterance_s)
-        self._model = WhisperModel(str(path), device="cpu", compute_type=compute_type)
+        self._model = WhisperModel(str(path), device="cpu", compute_type=compute_type, cpu_threads=cpu_threads)
+        self.beam_size = beam_size
         self._vocab = grammar_words()
         self._prompt = "Robot commands: pick this up, confirm, put it there, pour it ninety degrees, slowly, done, stop."
         self._buf: list[bytes] = []
@@ -66,7 +68,9 @@ class WhisperRecognizer(AudioRecognizer):
 
     def _end(self) -> tuple[str, list[tuple[str, float, float]]]:
         audio = np.frombuffer(b"".join(self._buf), "<i2").astype(np.float32) / 32768.0
-        segments, _ = self._model.transcribe(audio, language="en", initial_prompt=self._prompt, beam_size=5,
-                                             condition_on_previous_text=False, vad_filter=False)
+        segments, _ = self._model.transcribe(audio, language="en", initial_prompt=self._prompt,
+                                             beam_size=self.beam_size, condition_on_previous_text=False,
+                                             vad_filter=False, without_timestamps=True)
         text = " ".join(s.text for s in segments)
+        self.last_raw_text = text
         return map_to_grammar(text, self._vocab), []
