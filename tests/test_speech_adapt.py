@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -124,7 +125,7 @@ def test_sendump_converts_to_mixture_weights_sphinxtrain_reads(tmp_path):
 @needs_tools
 def test_map_adaptation_fits_held_out_speech_of_the_speaker_better(map_adaptation, held_out, held_out_noisy,
                                                                      base_fit):
-    res = map_adaptation
+    res = map_adaptation  # method "auto", the default
     assert res.method == "map" and res.utterances == 24 and not res.failed
     assert res.fit_after > res.fit_before
     for name in A.MODEL_FILES + (A.ADAPTATION_FILE,):
@@ -132,6 +133,9 @@ def test_map_adaptation_fits_held_out_speech_of_the_speaker_better(map_adaptatio
     assert not (res.folder / "mixture_weights").exists()
     record = json.loads((res.folder / A.ADAPTATION_FILE).read_text())
     assert record["options"] == {"hmm": str(res.folder)} and record["augment_snr_db"] == 10.0
+    # "auto" chose MAP because it fitted held-out enrolment recordings better than MLLR did.
+    fits = record["validation"]
+    assert fits["map"] > fits["mllr"] and fits["map"] > fits["unadapted"]
     assert A.load_adaptation(res.folder) == res
     # Sentences the model was not adapted on, said by the same voice.
     after = A.acoustic_fit(held_out, hmm=res.folder)
@@ -151,6 +155,27 @@ def test_a_cell_file_loads_the_adaptation_through_asr_options(map_adaptation, en
     listener = PocketSphinxRecognizer.from_cell(cell)
     assert listener.recognizer.decoder.config["hmm"] == str(map_adaptation.folder)
     listener.close()
+
+
+LIBRIVOX = Path("/usr/share/pocketsphinx/test/data/librivox")
+
+
+@needs_tools
+@pytest.mark.skipif(not (LIBRIVOX / "transcription").is_file(), reason="pocketsphinx-testdata not installed")
+def test_auto_takes_mllr_for_25_seconds_of_a_real_reader(tmp_path):
+    """Five real LibriVox sentences of one reader: too little speech for MAP, which fits the held-out
+    sentence worse than MLLR does, so "auto" writes an MLLR transform."""
+    enrol = tmp_path / "enrol"
+    enrol.mkdir()
+    for line in (LIBRIVOX / "transcription").read_text().splitlines():
+        words, name = line.replace("<s>", "").replace("</s>", "").rsplit("(", 1)
+        name = name.strip(" )")
+        shutil.copy(LIBRIVOX / f"{name}.wav", enrol / f"{name}.wav")
+        (enrol / f"{name}.txt").write_text(words.strip() + "\n")
+    res = A.adapt(A.read_enrolment(enrol), tmp_path / "reader")
+    fits = json.loads((res.folder / A.ADAPTATION_FILE).read_text())["validation"]
+    assert res.method == "mllr" and fits["map"] < fits["mllr"], fits
+    assert res.utterances == 5 and res.fit_after > res.fit_before
 
 
 @needs_tools

@@ -5,11 +5,12 @@ fits poorly is heard far better after adaptation on that speaker's own recording
 SphinxTrain does the statistics, as CMU Sphinx documents it: ``sphinx_fe`` computes features with the
 model's own ``feat.params``, ``bw`` collects Baum-Welch counts along the transcripts, and then
 
-- ``map`` (default): ``map_adapt`` re-estimates means, variances, mixture weights and transitions
+- ``map``: ``map_adapt`` re-estimates means, variances, mixture weights and transitions
   (maximum a posteriori, the speaker-independent model as the prior) into a new model folder, which
   the recogniser loads with ``hmm=FOLDER``;
 - ``mllr``: ``mllr_solve`` estimates one linear transform of all the means, a small file the
-  recogniser applies with ``mllr=FOLDER/mllr_matrix`` (needs less speech, gains less).
+  recogniser applies with ``mllr=FOLDER/mllr_matrix`` (needs less speech, gains less);
+- ``auto`` (default): whichever of the two fits held-out enrolment recordings better.
 
 An enrolment folder holds ``NAME.wav`` (16-bit PCM, 16 kHz or more, mono or averaged) and
 ``NAME.txt`` (what was said, in words of the pronunciation dictionary) per utterance;
@@ -522,18 +523,68 @@ def acoustic_fit(items: list[Utterance], hmm: str | Path | None = None, mllr: st
     return fit
 
 
-def adapt(items: list[Utterance], out: str | Path, method: str = "map", force: bool = False,
+def _estimate(ws: _Workspace, method: str, acc: Path, dest: Path, scratch: Path) -> tuple[Path, ...]:
+    """Adapted parameters from ``bw``'s counts in ``acc``: MAP means, variances and transition matrices
+    into ``dest`` (mixture weights into ``scratch``), or ``dest/mllr_matrix``. Returns the arguments
+    of :meth:`_Workspace.bw` that score with them."""
+    model, tools = ws.model, ws.tools
+    if method == "map":
+        mixw = scratch / f"map_mixture_weights-{len(list(scratch.glob('map_mixture_weights-*')))}"
+        _run(tools["map_adapt"], [
+            "-moddeffn", str(ws.mdef), "-ts2cbfn", ws.ts2cb,
+            "-meanfn", str(model / "means"), "-varfn", str(model / "variances"), "-mixwfn", str(ws.mixw),
+            "-tmatfn", str(model / "transition_matrices"), "-accumdir", str(acc),
+            "-mapmeanfn", str(dest / "means"), "-mapvarfn", str(dest / "variances"),
+            "-mapmixwfn", str(mixw), "-maptmatfn", str(dest / "transition_matrices")], scratch / "map_adapt.log")
+        return dest / "means", dest / "variances", mixw, dest / "transition_matrices", ws.mdef, None
+    _run(tools["mllr_solve"], ["-meanfn", str(model / "means"), "-varfn", str(model / "variances"),
+                               "-outmllrfn", str(dest / "mllr_matrix"), "-accumdir", str(acc)],
+         scratch / "mllr_solve.log")
+    return (model / "means", model / "variances", ws.mixw, model / "transition_matrices", ws.mdef,
+            dest / "mllr_matrix")
+
+
+def _noisy(items: list[Utterance], augment_snr_db: float | None) -> list[Utterance]:
+    return items + (with_noise(items, augment_snr_db) if augment_snr_db is not None else [])
+
+
+def _choose_method(items: list[Utterance], augment_snr_db: float | None, model: Path, dictionary: Path,
+                   tools: dict[str, str], scratch: Path) -> tuple[str, dict[str, float]]:
+    """Adapt with each method on four fifths of the recordings and keep the one whose model fits the
+    other fifth best (MAP re-estimates every Gaussian and needs more speech than MLLR's one transform;
+    measured: on 4 real sentences of one reader MAP fitted a held-out fifth sentence worse than the
+    unadapted model, MLLR better). Returns the method and the held-out fits."""
+    chosen = set(range(4, len(items), 5)) or {len(items) - 1}
+    held = [u for k, u in enumerate(items) if k in chosen]
+    rest = [u for k, u in enumerate(items) if k not in chosen]
+    (scratch / "train").mkdir()
+    (scratch / "held").mkdir()
+    ws = _Workspace(_noisy(rest, augment_snr_db), model, dictionary, tools, scratch / "train")
+    base = (model / "means", model / "variances", ws.mixw, model / "transition_matrices", ws.mdef)
+    ws.bw(scratch / "train" / "acc", *base)
+    hw = _Workspace(held, model, dictionary, tools, scratch / "held")
+    fits = {"unadapted": hw.bw(scratch / "held" / "acc-unadapted", *base)[0]}
+    for method in METHODS:
+        (scratch / method).mkdir()
+        params = _estimate(ws, method, scratch / "train" / "acc", scratch / method, scratch)
+        fits[method] = hw.bw(scratch / "held" / f"acc-{method}", *params[:5], mllr=params[5])[0]
+    return max(METHODS, key=lambda m: fits[m]), {k: round(v, 3) for k, v in fits.items()}
+
+
+def adapt(items: list[Utterance], out: str | Path, method: str = "auto", force: bool = False,
           augment_snr_db: float | None = 10.0) -> Adaptation:
     """Adapt the bundled en-US model to the speaker of ``items`` and write the adaptation folder ``out``.
 
-    ``method``: "map" (a new model folder, for ``hmm``) or "mllr" (``mllr_matrix``, for ``mllr``).
+    ``method``: "map" (a new model folder, for ``hmm``), "mllr" (``mllr_matrix``, for ``mllr``), or
+    "auto" (default): the one that fits held-out recordings better (:func:`_choose_method`; its fits
+    are in ``adaptation.json`` under ``validation``), then adapted on all of them.
     ``augment_snr_db``: also adapt on a copy of every recording with pink noise this far below the
     speech (:func:`with_noise`; None: the recordings alone). The fits are over all of them.
     Everything is made in a temporary folder beside ``out`` and moved into place at the end, so a
     failure leaves no half-written adaptation. An existing ``out`` is replaced only with ``force``.
     """
-    if method not in METHODS:
-        raise ConfigError(f"adaptation method {method!r}; known: {', '.join(METHODS)}")
+    if method not in METHODS + ("auto",):
+        raise ConfigError(f"adaptation method {method!r}; known: auto, {', '.join(METHODS)}")
     out = Path(out).absolute()
     if out.exists() and not force:
         raise ConfigError(f"{out} exists; choose another folder or pass force=True (--force)")
@@ -543,44 +594,37 @@ def adapt(items: list[Utterance], out: str | Path, method: str = "map", force: b
     tools = find_tools()
     model, dictionary = default_model()
     _check_words(items, dictionary)
-    train = items + (with_noise(items, augment_snr_db) if augment_snr_db is not None else [])
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         with tempfile.TemporaryDirectory(prefix="nvp-hri-adapt-") as tmp:
-            ws = _Workspace(train, model, dictionary, tools, Path(tmp))
+            scratch = Path(tmp)
+            validation = None
+            if method == "auto":
+                (scratch / "validation").mkdir()
+                method, validation = _choose_method(items, augment_snr_db, model, dictionary, tools,
+                                                    scratch / "validation")
+            (scratch / "all").mkdir()
+            ws = _Workspace(_noisy(items, augment_snr_db), model, dictionary, tools, scratch / "all")
             base = (model / "means", model / "variances", ws.mixw, model / "transition_matrices", ws.mdef)
-            before, failed = ws.bw(Path(tmp) / "acc", *base)
+            before, failed = ws.bw(scratch / "acc", *base)
             failed = tuple(f for f in failed if f in {u.name for u in items})  # a noisy copy may not align
             if len(items) - len(failed) < MIN_UTTERANCES:
                 raise AdaptationFailed(f"only {len(items) - len(failed)} utterances could be aligned to their "
                                        f"transcripts (failed: {', '.join(failed)})")
-            acc = str(Path(tmp) / "acc")
+            params = _estimate(ws, method, scratch / "acc", staging, scratch)
+            after, _ = ws.bw(scratch / "acc_after", *params[:5], mllr=params[5])
             if method == "map":
-                mixw = Path(tmp) / "map_mixture_weights"
-                _run(tools["map_adapt"], [
-                    "-moddeffn", str(ws.mdef), "-ts2cbfn", ws.ts2cb,
-                    "-meanfn", str(model / "means"), "-varfn", str(model / "variances"), "-mixwfn", str(ws.mixw),
-                    "-tmatfn", str(model / "transition_matrices"), "-accumdir", acc,
-                    "-mapmeanfn", str(staging / "means"), "-mapvarfn", str(staging / "variances"),
-                    "-mapmixwfn", str(mixw), "-maptmatfn", str(staging / "transition_matrices")],
-                    Path(tmp) / "map_adapt.log")
-                after, _ = ws.bw(Path(tmp) / "acc_after", staging / "means", staging / "variances", mixw,
-                                 staging / "transition_matrices", ws.mdef)
-                _run(tools["mk_s2sendump"], ["-pocketsphinx", "yes", "-moddeffn", str(ws.mdef), "-mixwfn", str(mixw),
-                                             "-sendumpfn", str(staging / "sendump")], Path(tmp) / "mk_s2sendump.log")
+                _run(tools["mk_s2sendump"], ["-pocketsphinx", "yes", "-moddeffn", str(ws.mdef), "-mixwfn",
+                                             str(params[2]), "-sendumpfn", str(staging / "sendump")],
+                     scratch / "mk_s2sendump.log")
                 for name in ("mdef", "feat.params", "noisedict"):
                     shutil.copy2(model / name, staging / name)
-            else:
-                _run(tools["mllr_solve"], ["-meanfn", str(model / "means"), "-varfn", str(model / "variances"),
-                                           "-outmllrfn", str(staging / "mllr_matrix"), "-accumdir", acc],
-                     Path(tmp) / "mllr_solve.log")
-                after, _ = ws.bw(Path(tmp) / "acc_after", *base, mllr=staging / "mllr_matrix")
         result = Adaptation(out, method, len(items) - len(failed), round(sum(u.seconds for u in items), 2),
                             round(before, 3), round(after, 3), failed)
         record = {k: v for k, v in asdict(result).items() if k != "folder"}
         record.update(base_model=str(model), dictionary=str(dictionary), options=result.options,
-                      augment_snr_db=augment_snr_db,
+                      augment_snr_db=augment_snr_db, validation=validation,
                       fit="mean log-likelihood per 10 ms frame of the enrolment, Baum-Welch aligned")
         (staging / ADAPTATION_FILE).write_text(json.dumps(record, indent=1) + "\n")
         if out.exists():

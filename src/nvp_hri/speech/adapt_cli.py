@@ -3,13 +3,13 @@
 Examples::
 
     nvp-hri adapt enrol/ --prompts              # write enrol/eNNN.txt prompts (record each as eNNN.wav)
-    nvp-hri adapt enrol/ --out speaker/         # adapt on enrol/*.wav + *.txt → speaker/ (MAP model)
+    nvp-hri adapt enrol/ --out speaker/         # adapt on enrol/*.wav + *.txt → speaker/
     nvp-hri adapt enrol/ --out speaker-mllr/ --method mllr
     nvp-hri adapt enrol/ --espeak en-gb --out speaker/   # a synthetic speaker, for testing
     nvp-hri listen --wav command.wav --adaptation speaker/
 
 The cell file then loads it with ``[asr.options]`` ``hmm = "/abs/path/speaker"`` (MAP) or
-``mllr = "/abs/path/speaker-mllr/mllr_matrix"`` (MLLR), as the command prints.
+``mllr = "/abs/path/speaker/mllr_matrix"`` (MLLR), as the command prints (``asr_options``).
 """
 
 from __future__ import annotations
@@ -23,8 +23,9 @@ def register(subparsers) -> None:
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("enrolment", help="folder of NAME.wav + NAME.txt recordings (or where --prompts writes)")
     p.add_argument("--out", default=None, help="adaptation folder to write (required unless --prompts)")
-    p.add_argument("--method", default="map", choices=("map", "mllr"),
-                   help="map: a new model folder (default, gains most); mllr: one transform of the means")
+    p.add_argument("--method", default="auto", choices=("auto", "map", "mllr"),
+                   help="map: a new model folder (gains most, given enough speech); mllr: one transform of the "
+                        "means; auto (default): the one that fits held-out recordings better")
     p.add_argument("--prompts", action="store_true", help="write the prompts to record as NAME.txt and exit")
     p.add_argument("--espeak", metavar="VOICE", default=None,
                    help="speak the prompts with espeak-ng into the enrolment folder first (testing)")
@@ -54,5 +55,7 @@ def cmd_adapt(args) -> int:
                      augment_snr_db=None if args.no_augment else args.augment_snr)
     print(json.dumps({"folder": str(result.folder), "method": result.method, "utterances": result.utterances,
                       "seconds": result.seconds, "fit_before": result.fit_before, "fit_after": result.fit_after,
-                      "failed": list(result.failed), "asr_options": result.options}, indent=1))
+                      "failed": list(result.failed), "asr_options": result.options,
+                      "validation": json.loads((result.folder / A.ADAPTATION_FILE).read_text())["validation"]},
+                     indent=1))
     return 0
