@@ -5,12 +5,13 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+import wave
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from nvp_hri.errors import ConfigError, DependencyMissing, InputFileError
+from nvp_hri.errors import AdaptationFailed, ConfigError, DependencyMissing, InputFileError
 from nvp_hri.speech import adapt as A
 from nvp_hri.speech.audio import write_wav
 from nvp_hri.speech.corpus import FLOOR_RMS, SPEECH_RMS, _level, command_texts, have_espeak, synthesize
@@ -207,12 +208,15 @@ def test_bad_enrolments_are_refused_and_nothing_is_written(enrolment, tmp_path):
     (d / "e003.wav").unlink()
     (d / "e004.wav").write_bytes(b"")
     write_wav(d / "e005.wav", np.zeros(16000, np.int16))
+    with wave.open(str(d / "e007.wav"), "wb") as w:  # 24-bit
+        w.setnchannels(1), w.setsampwidth(3), w.setframerate(16000), w.writeframes(b"\x00\x10\x00" * 16000)
     (d / "e006.txt").write_text("  \n")
     with pytest.raises(InputFileError) as err:
         A.read_enrolment(d)
     msg = str(err.value)
     assert "e002.wav is sampled at 8000 Hz" in msg and "e003.txt has no recording" in msg
     assert "e004.wav is not a readable WAV" in msg and "e005.wav is silent" in msg and "e006.txt is empty" in msg
+    assert "e007.wav: 24-bit samples" in msg
     with pytest.raises(InputFileError, match="no such enrolment folder"):
         A.read_enrolment(tmp_path / "nowhere")
     few = A.read_enrolment(enrolment)[:3]
@@ -233,7 +237,7 @@ def test_a_failing_tool_leaves_no_half_written_adaptation(enrolment, tmp_path, m
         A.adapt(items, out)
     tools = A.find_tools()
     monkeypatch.setattr(A, "find_tools", lambda: {**tools, "map_adapt": shutil.which("false")})
-    with pytest.raises(A.AdaptationFailed, match=r"failed \(exit 1\)"):
+    with pytest.raises(AdaptationFailed, match=r"failed \(exit 1\)"):
         A.adapt(items, out, force=True)
     assert [p.name for p in tmp_path.iterdir()] == ["speaker"] and (out / "keep").is_file()
 

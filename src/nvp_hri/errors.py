@@ -98,3 +98,8 @@ class EnvelopeViolation(ExecutionError, ValueError):
 class RobotFault(ExecutionError):
     """The arm stopped on its own (protective or emergency stop, lost connection, stalled control
     loop); the message carries the robot's safety status. Nothing is retried."""
+
+
+class AdaptationFailed(NvpHriError, RuntimeError):
+    """Speaker adaptation failed: a SphinxTrain program failed on the enrolment (the message has the
+    end of its log), or too few recordings could be aligned to their transcripts."""

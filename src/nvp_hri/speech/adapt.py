@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, DependencyMissing, InputFileError, NvpHriError
+from ..errors import AdaptationFailed, ConfigError, DependencyMissing, InputFileError
 from ..language.vocabulary import NUMBER_WORDS
 from .base import SAMPLE_RATE
 
@@ -78,10 +78,6 @@ GENERAL_PROMPTS = (
     "she usually measures the sugar with a spoon",
     "the boy threw the orange toy over the wall",
 )
-
-
-class AdaptationFailed(NvpHriError, RuntimeError):
-    """A SphinxTrain program failed on the enrolment; the message has the end of its log."""
 
 
 @dataclass(frozen=True)
@@ -267,7 +263,11 @@ def read_enrolment(folder: str | Path) -> list[Utterance]:
         if rate < SAMPLE_RATE:
             problems.append(f"{name}.wav is sampled at {rate} Hz; the model needs {SAMPLE_RATE} Hz or more")
             continue
-        samples = read_wav(wavs[name])
+        try:
+            samples = read_wav(wavs[name])
+        except InputFileError as exc:  # e.g. 24-bit samples
+            problems.append(str(exc).replace(str(wavs[name]), f"{name}.wav"))
+            continue
         if len(samples) < MIN_SECONDS * SAMPLE_RATE:
             problems.append(f"{name}.wav holds {len(samples) / SAMPLE_RATE:.2f} s of audio (under {MIN_SECONDS} s)")
         elif np.abs(samples.astype(np.int32)).max() < 16:
