@@ -117,8 +117,9 @@ class Adaptation:
 
 # -- prompts and enrolment folders ----------------------------------------------------------------
 def enrolment_prompts(n_commands: int = 40, seed: int = 0) -> list[str]:
-    """Prompts to read for an enrolment: ``n_commands`` commands made from the vocabulary (every
-    spoken command word at least once where ``n_commands`` allows), then :data:`GENERAL_PROMPTS`.
+    """Prompts to read for an enrolment: ``n_commands`` commands made from the vocabulary (each one
+    chosen for the command words not said yet, so that they cover most of them), then
+    :data:`GENERAL_PROMPTS`.
 
     None of them is a sentence of the speech benchmark's corpus (``corpus.command_texts()``), so a
     measurement after adaptation is not made on the very sentences the model was adapted to.
