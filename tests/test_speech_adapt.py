@@ -5,11 +5,13 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+import wave
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from nvp_hri.errors import ConfigError, DependencyMissing, InputFileError
+from nvp_hri.errors import AdaptationFailed, ConfigError, DependencyMissing, InputFileError
 from nvp_hri.speech import adapt as A
 from nvp_hri.speech.audio import write_wav
 from nvp_hri.speech.corpus import FLOOR_RMS, SPEECH_RMS, _level, command_texts, have_espeak, synthesize
@@ -124,7 +126,7 @@ def test_sendump_converts_to_mixture_weights_sphinxtrain_reads(tmp_path):
 @needs_tools
 def test_map_adaptation_fits_held_out_speech_of_the_speaker_better(map_adaptation, held_out, held_out_noisy,
                                                                      base_fit):
-    res = map_adaptation
+    res = map_adaptation  # method "auto", the default
     assert res.method == "map" and res.utterances == 24 and not res.failed
     assert res.fit_after > res.fit_before
     for name in A.MODEL_FILES + (A.ADAPTATION_FILE,):
@@ -132,6 +134,9 @@ def test_map_adaptation_fits_held_out_speech_of_the_speaker_better(map_adaptatio
     assert not (res.folder / "mixture_weights").exists()
     record = json.loads((res.folder / A.ADAPTATION_FILE).read_text())
     assert record["options"] == {"hmm": str(res.folder)} and record["augment_snr_db"] == 10.0
+    # "auto" chose MAP because it fitted held-out enrolment recordings better than MLLR did.
+    fits = record["validation"]
+    assert fits["map"] > fits["mllr"] and fits["map"] > fits["unadapted"]
     assert A.load_adaptation(res.folder) == res
     # Sentences the model was not adapted on, said by the same voice.
     after = A.acoustic_fit(held_out, hmm=res.folder)
@@ -151,6 +156,27 @@ def test_a_cell_file_loads_the_adaptation_through_asr_options(map_adaptation, en
     listener = PocketSphinxRecognizer.from_cell(cell)
     assert listener.recognizer.decoder.config["hmm"] == str(map_adaptation.folder)
     listener.close()
+
+
+LIBRIVOX = Path("/usr/share/pocketsphinx/test/data/librivox")
+
+
+@needs_tools
+@pytest.mark.skipif(not (LIBRIVOX / "transcription").is_file(), reason="pocketsphinx-testdata not installed")
+def test_auto_takes_mllr_for_25_seconds_of_a_real_reader(tmp_path):
+    """Five real LibriVox sentences of one reader: too little speech for MAP, which fits the held-out
+    sentence worse than MLLR does, so "auto" writes an MLLR transform."""
+    enrol = tmp_path / "enrol"
+    enrol.mkdir()
+    for line in (LIBRIVOX / "transcription").read_text().splitlines():
+        words, name = line.replace("<s>", "").replace("</s>", "").rsplit("(", 1)
+        name = name.strip(" )")
+        shutil.copy(LIBRIVOX / f"{name}.wav", enrol / f"{name}.wav")
+        (enrol / f"{name}.txt").write_text(words.strip() + "\n")
+    res = A.adapt(A.read_enrolment(enrol), tmp_path / "reader")
+    fits = json.loads((res.folder / A.ADAPTATION_FILE).read_text())["validation"]
+    assert res.method == "mllr" and fits["map"] < fits["mllr"], fits
+    assert res.utterances == 5 and res.fit_after > res.fit_before
 
 
 @needs_tools
@@ -182,12 +208,15 @@ def test_bad_enrolments_are_refused_and_nothing_is_written(enrolment, tmp_path):
     (d / "e003.wav").unlink()
     (d / "e004.wav").write_bytes(b"")
     write_wav(d / "e005.wav", np.zeros(16000, np.int16))
+    with wave.open(str(d / "e007.wav"), "wb") as w:  # 24-bit
+        w.setnchannels(1), w.setsampwidth(3), w.setframerate(16000), w.writeframes(b"\x00\x10\x00" * 16000)
     (d / "e006.txt").write_text("  \n")
     with pytest.raises(InputFileError) as err:
         A.read_enrolment(d)
     msg = str(err.value)
     assert "e002.wav is sampled at 8000 Hz" in msg and "e003.txt has no recording" in msg
     assert "e004.wav is not a readable WAV" in msg and "e005.wav is silent" in msg and "e006.txt is empty" in msg
+    assert "e007.wav: 24-bit samples" in msg
     with pytest.raises(InputFileError, match="no such enrolment folder"):
         A.read_enrolment(tmp_path / "nowhere")
     few = A.read_enrolment(enrolment)[:3]
@@ -208,7 +237,7 @@ def test_a_failing_tool_leaves_no_half_written_adaptation(enrolment, tmp_path, m
         A.adapt(items, out)
     tools = A.find_tools()
     monkeypatch.setattr(A, "find_tools", lambda: {**tools, "map_adapt": shutil.which("false")})
-    with pytest.raises(A.AdaptationFailed, match=r"failed \(exit 1\)"):
+    with pytest.raises(AdaptationFailed, match=r"failed \(exit 1\)"):
         A.adapt(items, out, force=True)
     assert [p.name for p in tmp_path.iterdir()] == ["speaker"] and (out / "keep").is_file()
 
