@@ -47,14 +47,14 @@ def word_errors(ref: list[str], hyp: list[str]) -> int:
 
 
 #: Bench-only variants: the default recogniser without its out-of-grammar (garbage) model, and the
-#: default adapted to each corpus voice (``nvp-hri adapt``: MAP on a synthetic enrolment of prompts
-#: that are not the test commands, made with the same voice).
+#: default adapted to each corpus voice (``nvp-hri adapt``, method "auto", on a synthetic enrolment
+#: of prompts that are not the test commands, made with the same voice).
 NO_GARBAGE = "pocketsphinx/no-garbage"
 ADAPTED = "pocketsphinx/adapted"
 
 
 class _Adaptations:
-    """One MAP adaptation per espeak voice, made on first use in a temporary folder."""
+    """One adaptation per espeak voice, made on first use in a temporary folder."""
 
     def __init__(self):
         import tempfile
@@ -62,6 +62,7 @@ class _Adaptations:
         self._tmp = tempfile.TemporaryDirectory(prefix="nvp-hri-bench-adapt-")
         self.options: dict[str, dict] = {}
         self.seconds: dict[str, float] = {}
+        self.methods: dict[str, str] = {}
 
     def __call__(self, voice: str) -> dict:
         if voice not in self.options:
@@ -73,6 +74,7 @@ class _Adaptations:
             result = adapt(read_enrolment(root / f"enrol-{voice}"), root / f"adapted-{voice}")
             self.seconds[voice] = round(time.perf_counter() - t0, 1)
             self.options[voice] = result.options
+            self.methods[voice] = result.method
         return self.options[voice]
 
 
@@ -213,7 +215,8 @@ def run(args) -> dict:
         results[name] = {"corpus": per, "real_speech": _real_speech(lambda n=name: _build(n, args)),
                          "false_accepts": _false_accepts(lambda n=name: _build(n, args), args.speech_noise_minutes, rng)}
         if name == ADAPTED:  # real speech and noise go through the first voice's adaptation
-            results[name]["adaptation"] = {"method": "map", "voice_for_real_speech_and_noise": VOICES[0],
+            results[name]["adaptation"] = {"method": args.speech_adaptations.methods,
+                                           "voice_for_real_speech_and_noise": VOICES[0],
                                            "seconds_to_adapt": args.speech_adaptations.seconds}
     _print(results)
     return results
