@@ -33,7 +33,10 @@ def register(subparsers) -> None:
     p.add_argument("--whisper-model", default=None, help="folder of a faster-whisper (CTranslate2) model")
     p.add_argument("--vad-mode", type=int, default=2, help="voice activity strictness 0 (loose) .. 3 (strict)")
     p.add_argument("--endpoint-window", type=float, default=0.3,
-                   help="seconds of non-speech that end an utterance (window of the endpointer)")
+                   help="seconds of non-speech that end any utterance (window of the endpointer)")
+    p.add_argument("--final-silence", type=float, default=0.06,
+                   help="seconds of quiet after a whole command that end it early (pocketsphinx; "
+                        "negative: off, wait for the window)")
     p.add_argument("--no-garbage", action="store_true",
                    help="pocketsphinx without its out-of-grammar model: more commands heard, more false ones")
     p.add_argument("--adaptation", default=None, help="pocketsphinx adapted to a speaker: a folder from `nvp-hri adapt`")
@@ -51,7 +54,9 @@ def recognizer_from_args(args):
         kwargs["model_path"] = args.vosk_model
     elif name == "whisper":
         kwargs["model_path"] = args.whisper_model
-    elif name == "pocketsphinx" and args.no_garbage:
+    if name == "pocketsphinx":
+        kwargs["final_silence_s"] = args.final_silence if args.final_silence >= 0 else None
+    if name == "pocketsphinx" and args.no_garbage:
         kwargs["garbage_weight"] = 0
     if name == "pocketsphinx" and args.adaptation:
         from .adapt import load_adaptation
