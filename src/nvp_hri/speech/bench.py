@@ -4,7 +4,7 @@ test recordings, and on minutes of noise and babble with no command in them.
 
 Figures: commands exact (the parsed events equal those of the reference text), word error rate,
 real-time factor (CPU seconds per second of audio), end of speech → command (endpointing delay plus
-decoding; decoding alone beside it), and false accepts on noise (any command; approval or finish
+decoding, over the utterances that became a command; decoding alone beside it), and false accepts on noise (any command; approval or finish
 words, which must never appear).
 """
 
@@ -114,8 +114,9 @@ def score_stream(recs, segments) -> dict:
         ref = tokenize(s.text)
         errors += word_errors(ref, tokenize(hyp))
         words += len(ref)
-        if hits:
-            r = recs[hits[-1]]
+        commands = [k for k in hits if recs[k].events]
+        if commands:  # end of speech → command: over the utterances that became a command
+            r = recs[commands[-1]]
             lat.append(max(0.0, r.t_endpoint - s.t_end) + r.decode_s)
             dec.append(r.decode_s)
     extra = [r for k, r in enumerate(recs) if k not in used and r.events]
