@@ -72,5 +72,4 @@ class WhisperRecognizer(AudioRecognizer):
                                              beam_size=self.beam_size, condition_on_previous_text=False,
                                              vad_filter=False, without_timestamps=True)
         text = " ".join(s.text for s in segments)
-        self.last_raw_text = text
         return map_to_grammar(text, self._vocab), []
