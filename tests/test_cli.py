@@ -105,6 +105,7 @@ def test_bench_reports_every_stage(tmp_path, capsys):
 
 
 def test_demo_with_an_unreachable_llm_moves_nothing_unless_the_grammar_planner_may_take_over(tmp_path, capsys):
+    pytest.importorskip("openai", reason="the openai planner is the llm extra: pip install 'nvp-hri[llm]'")
     base = ["demo", "--scenario", "S1", "--out", "", "--planner", "openai", "--llm-base-url",
             "http://127.0.0.1:9/v1", "--llm-model", "any", "--llm-timeout", "5"]
     out = tmp_path / "runs.json"

@@ -23,7 +23,7 @@ def pick_and_place(travel_z):
     return Plan((
         Move((0.5, 0.0, 0.30), 90.0), Move((0.5, 0.0, 0.055), 90.0), Grasp(0, 0.085),
         Move((0.5, 0.0, travel_z), 90.0), Move((0.5, 0.45, travel_z), 90.0),
-        Move((0.5, 0.45, 0.014 + 0.08)), Release(), Move((0.5, 0.45, 0.30)), Home(),
+        Move((0.5, 0.45, 0.014 + 0.055 + 0.01), 90.0), Release(), Move((0.5, 0.45, 0.30), 90.0), Home(),
     ), safe_height=travel_z)
 
 
@@ -116,11 +116,14 @@ def test_robots_accept_only_checked_plans():
             approve(bad, cross_check(bad, SCENE, config=CFG), SCENE, CFG.home_tcp)
         good = approve(plan, v, SCENE, CFG.home_tcp)
         with pytest.raises(ExecutionError):  # a colliding plan swapped into a sealed one
-            robot.execute(CheckedPlan(bad, good.verdict, good.start_tcp, None, good.scene_digest, good.seal))
+            robot.execute(CheckedPlan(bad, good.verdict, good.start, None, good.scene_digest, good.seal))
         with pytest.raises(ExecutionError):  # a hand-made seal
-            robot.execute(CheckedPlan(plan, v, good.start_tcp, None, good.scene_digest, "0" * 64))
+            robot.execute(CheckedPlan(plan, v, good.start, None, good.scene_digest, "0" * 64))
+        with pytest.raises(ValueError, match="differs from the state"):  # a seal for another start
+            approve(plan, v, SCENE, (0.5, 0.3, 0.3))
+        elsewhere = (0.5, 0.3, 0.3)
         with pytest.raises(ExecutionError, match="away from where the arm is"):
-            robot.execute(approve(plan, v, SCENE, (0.5, 0.3, 0.3)))
+            robot.execute(approve(plan, cross_check(plan, SCENE, elsewhere, CFG), SCENE))
         robot.execute(good)
         assert robot.ran == [good]
 

@@ -10,7 +10,7 @@ import pytest
 from nvp_hri.errors import ConfigError, EnvelopeViolation
 from nvp_hri.planning.language import Grasp, Home, Move, Plan, Pour, Release
 from nvp_hri.robots.base import build_robot
-from nvp_hri.safety.crosscheck import approve, cross_check
+from nvp_hri.safety.crosscheck import CrossCheckConfig, approve, cross_check
 from nvp_hri.safety.envelope import Box, Envelope, EnvelopeConfig, check_envelope, person_keep_out
 from nvp_hri.scene import Scene, SceneObject
 
@@ -22,8 +22,9 @@ OPERATOR = {"left_shoulder": [1.08, -0.01, 0.32], "right_shoulder": [1.08, 0.37,
 
 
 def pick(width=0.08, speed=None, goal=(0.5, 0.1, 0.25)):
+    """Pick the cup, lift it, put it back where it stood, retreat, go home."""
     return Plan((Move(goal, speed=speed), Move((0.5, 0.1, 0.07)), Grasp(0, width), Move((0.5, 0.1, 0.25)),
-                 Release(), Home()), 0.2)
+                 Move((0.5, 0.1, 0.075)), Release(), Move((0.5, 0.1, 0.25)), Home()), 0.2)
 
 
 def verdict(plan, start=HOME, here=HOME, cfg=None, keep=(), reach=None):
@@ -98,7 +99,9 @@ def test_every_backend_refuses_before_sending(tmp_path):
     record = tmp_path / "commands.jsonl"
     with build_robot("dry-run", stream=out, record=record) as robot:
         far = Plan((Move((0.94, 0.5, 0.05)),), 0.2)  # inside the workspace box, beyond a UR5's reach
-        verdict = cross_check(far, SCENE, robot.state().tcp)
+        assert "unreachable" in " ".join(cross_check(far, SCENE, robot.state().tcp).problems)  # the whole-arm check
+        # ...and the robot refuses it on its own, given a verdict of the swept boxes alone.
+        verdict = cross_check(far, SCENE, robot.state().tcp, CrossCheckConfig(whole_arm=False))
         with pytest.raises(EnvelopeViolation, match="unreachable"):
             robot.execute(approve(far, verdict, SCENE, robot.state().tcp))
         fast = pick(speed=0.5)
@@ -106,13 +109,13 @@ def test_every_backend_refuses_before_sending(tmp_path):
             robot.execute(approve(fast, cross_check(fast, SCENE, HOME), SCENE, HOME))
         assert out.getvalue() == ""
         result = robot.execute(approve(pick(), cross_check(pick(), SCENE, HOME), SCENE, HOME))
-        assert result.ok and result.steps_done == 6
+        assert result.ok and result.steps_done == 8
         assert np.allclose(robot.state().tcp, HOME)
     lines = out.getvalue().splitlines()
-    assert sum("movel(p[" in ln for ln in lines) == 4 and sum("set_tool_digital_out" in ln for ln in lines) == 4
+    assert sum("movel(p[" in ln for ln in lines) == 6 and sum("set_tool_digital_out" in ln for ln in lines) == 4
     assert all("v=0.250" in ln for ln in lines if "movel" in ln)
     rows = [json.loads(ln) for ln in record.read_text().splitlines()]
-    assert [r["kind"] for r in rows].count("movel") == 4 and rows[-1]["t"] > rows[0]["t"]
+    assert [r["kind"] for r in rows].count("movel") == 6 and rows[-1]["t"] > rows[0]["t"]
     assert rows[1]["duration_s"] == pytest.approx((0.18 / 0.25) + 0.25 / 1.2, abs=1e-3)
 
 

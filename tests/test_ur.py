@@ -26,11 +26,12 @@ MOTION = {"moveL", "moveJ", "setToolDigitalOut"}
 
 def pick_and_place(speed=None) -> Plan:
     return Plan((Move((0.5, 0.1, 0.25), speed=speed), Move((0.5, 0.1, 0.07)), Grasp(0, 0.08),
-                 Move((0.5, 0.1, 0.25)), Move((0.5, -0.2, 0.25)), Release(), Home()), safe_height=0.2)
+                 Move((0.5, 0.1, 0.25)), Move((0.5, -0.2, 0.25)), Move((0.5, -0.2, 0.08)), Release(),
+                 Move((0.5, -0.2, 0.25)), Home()), safe_height=0.2)
 
 
-def checked(plan, start=HOME):
-    verdict = cross_check(plan, SCENE, start)
+def checked(plan, start=HOME, held=None):
+    verdict = cross_check(plan, SCENE, start, held=held)
     assert verdict.ok, verdict.reasons()
     return approve(plan, verdict, SCENE, start)
 
@@ -79,10 +80,10 @@ def test_connect_sets_tcp_and_payload_then_executes_with_capped_speeds(arm):
         assert all(c[1] == "10.0.0.7" for c in arm.calls[:3])
         result = robot.execute(checked(pick_and_place()))
         assert result.ok, result.failure
-        assert result.steps_done == 7
+        assert result.steps_done == 9
     motion = [c for c in arm.calls if c[0] in MOTION]
     assert [c[0] for c in motion] == ["moveL", "moveL", "setToolDigitalOut", "setToolDigitalOut", "moveL", "moveL",
-                                      "setToolDigitalOut", "setToolDigitalOut", "moveL"]
+                                      "moveL", "setToolDigitalOut", "setToolDigitalOut", "moveL", "moveL"]
     assert [c[1:] for c in motion if c[0] == "setToolDigitalOut"] == [(0, True), (1, False), (0, False), (1, True)]
     moves = [c for c in motion if c[0] == "moveL"]
     assert all(c[2] <= 0.25 + 1e-12 and c[3] <= 1.2 + 1e-12 and c[4] is True for c in moves)  # caps, async
@@ -131,7 +132,8 @@ def test_a_fault_during_motion_stops_and_sends_nothing_more(arm, fault, text):
         assert "stopL" in after and not set(after) & MOTION
         if fault != "stall_during":  # the arm is still faulted: the next plan is refused before any command
             n = len(arm.calls)
-            again = robot.execute(checked(Plan((Move((0.5, 0.1, 0.3)),), 0.2), robot.state().tcp))
+            state = robot.state()
+            again = robot.execute(checked(Plan((Move((0.5, 0.1, 0.3)),), 0.2), state.tcp, state.held))
             assert not again.ok and "not starting" in again.failure
             assert not [c for c in arm.calls[n:] if c[0] in MOTION]
     assert not any("unlock" in name.lower() or "reconnect" in name.lower() for name in arm.names())

@@ -9,6 +9,7 @@ along base z — i.e. d is the object's vertical height above the table.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,9 @@ import numpy as np
 
 from .errors import InputFileError
 
+#: How far (m) the measured table plane may lie from the base frame's z = 0 (the base stands on the
+#: table); a scene whose table is farther off is a perception or calibration fault, not a table.
+MAX_TABLE_OFFSET = 0.10
 #: An object is graspable when its narrower horizontal extent is at most the opening minus this (m).
 GRASP_MARGIN = 0.005
 
@@ -135,9 +139,14 @@ class Scene:
                 raise bad(f"{where}.graspable: expected true/false")
             objects.append(SceneObject(idx, vecs["centroid"], vecs["size"], graspable, vecs.get("center")))
         table = data.get("table_height", 0.0)
-        if isinstance(table, bool) or not isinstance(table, (int, float)):
-            raise bad("table_height: expected metres")
-        return cls(tuple(objects), float(opening), float(table))
+        try:
+            table_z = float(table) if not isinstance(table, bool) and isinstance(table, (int, float)) else math.nan
+        except OverflowError:
+            table_z = math.nan
+        if not math.isfinite(table_z) or abs(table_z) > MAX_TABLE_OFFSET:
+            raise bad(f"table_height: expected metres within ±{MAX_TABLE_OFFSET} of the robot base "
+                      f"(the base stands on the table, z = 0), got {table!r}")
+        return cls(tuple(objects), float(opening), table_z)
 
     @classmethod
     def load(cls, path: str | Path) -> Scene:

@@ -580,7 +580,9 @@ class LiveLoop:
             return [(max(i, 0), why) for i, why in zip(v.steps, v.reasons)]
 
         try:
-            outcome = plan_and_check(self.planner, PlanRequest(intent, scene, state), self.check, 4, refusals)
+            keep_out = (*self.envelope.config.keep_out, *self.envelope.person_boxes)
+            outcome = plan_and_check(self.planner, PlanRequest(intent, scene, state), self.check, 4, refusals,
+                                     keep_out=keep_out)
         except PlanRejected as exc:
             rec.refused, rec.attempts = str(exc), len(exc.attempts)
             self.events.emit("plan", self.clock(), attempts=rec.attempts, ok=False, plan=None, refused=rec.refused)
@@ -660,8 +662,11 @@ class LiveLoop:
 
     def _person_in_the_way(self, checked) -> str | None:
         """The operator (padded) now overlaps the plan's path: conservative, the whole plan counts."""
+        from ..robots.base import body_reach
+
         start = checked.start_tcp
-        verdict = self.envelope.check(checked.plan, start, start, self.robot.home_tcp, moving=True)
+        verdict = self.envelope.check(checked.plan, start, start, self.robot.home_tcp, moving=True,
+                                      body_reach=body_reach(checked.verdict))
         hits = [r for r in verdict.reasons if "operator" in r]
         return f"operator in the arm's path ({hits[0]})" if hits else None
 

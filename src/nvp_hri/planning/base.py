@@ -46,11 +46,16 @@ class PlannerConfig:
 
 @dataclass(frozen=True)
 class RobotState:
-    """Where the arm is when the plan starts: TCP (metres, base frame), gripper yaw (deg), held Γ index."""
+    """Where the arm is when the plan starts, as the robot reports it: TCP (metres, base frame),
+    gripper yaw and tilt (deg, see :mod:`nvp_hri.planning.language`), the held Γ index, the six
+    joint angles (rad, shoulder pan → wrist 3) and the exact orientation when the robot knows them."""
 
     tcp: tuple[float, float, float]
     yaw_deg: float = 0.0
     held: int | None = None
+    tilt_deg: float = 0.0
+    joints: tuple[float, ...] | None = None
+    quat: tuple[float, float, float, float] | None = None  # exact orientation (x, y, z, w), if known
 
 
 @dataclass(frozen=True)
@@ -108,7 +113,7 @@ class PlanOutcome:
 def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConfig,
                    max_attempts: int = 4,
                    reachability: Callable[[Plan], list[tuple[int, str]]] | None = None,
-                   fallback: Planner | None = None) -> PlanOutcome:
+                   fallback: Planner | None = None, keep_out=()) -> PlanOutcome:
     """Plan, cross-check, and feed failures back until a plan passes or the budget is spent.
 
     ``reachability``: the robot's own check of a plan that passed the cross-check (IK of every
@@ -117,15 +122,16 @@ def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConf
     uses up an attempt and goes back to the planner as a verdict with that reason.
     ``fallback``: a planner that gets its own ``max_attempts`` once ``planner``'s are spent; the
     outcome's ``planner`` and ``note`` then say that it was the fallback's plan that passed.
+    ``keep_out``: boxes the whole arm must stay out of (the operator's, from the envelope).
     Raises PlanRejected (with every attempt's verdict) when no attempt passes: nothing moves then.
     """
     try:
-        outcome = _plan_loop(planner, request, check, max_attempts, reachability)
+        outcome = _plan_loop(planner, request, check, max_attempts, reachability, keep_out)
     except PlanRejected as exc:
         if fallback is None:
             raise
         try:
-            outcome = _plan_loop(fallback, request, check, max_attempts, reachability)
+            outcome = _plan_loop(fallback, request, check, max_attempts, reachability, keep_out)
         except PlanRejected as exc2:
             raise PlanRejected(f"{exc}; then the {fallback.name} planner: {exc2}", exc.verdicts + exc2.verdicts,
                                exc.attempts + exc2.attempts) from None
@@ -135,7 +141,7 @@ def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConf
 
 
 def _plan_loop(planner: Planner, request: PlanRequest, check: CrossCheckConfig, max_attempts: int,
-               reachability: Callable[[Plan], list[tuple[int, str]]] | None) -> PlanOutcome:
+               reachability: Callable[[Plan], list[tuple[int, str]]] | None, keep_out=()) -> PlanOutcome:
     if max_attempts < 1:
         raise ConfigError("plan_and_check: max_attempts must be >= 1")
     attempts: list[Attempt] = []
@@ -151,16 +157,18 @@ def _plan_loop(planner: Planner, request: PlanRequest, check: CrossCheckConfig, 
         except PlanningError as exc:
             attempts.append(Attempt(None, None, str(exc), time.perf_counter() - t0))
             break  # the planner itself says it cannot do this intent: retrying changes nothing
-        verdict = _crosscheck.cross_check(plan, request.scene, np.asarray(request.state.tcp), check,
-                              start_yaw_deg=request.state.yaw_deg)
+        state = request.state
+        verdict = _crosscheck.cross_check(plan, request.scene, np.asarray(state.tcp), check, state.yaw_deg,
+                                          start_tilt_deg=state.tilt_deg, start_quat=state.quat, held=state.held,
+                                          start_joints=state.joints, keep_out=keep_out)
         if verdict.ok and reachability is not None:
             refused = reachability(plan)
             if refused:
                 verdict = _crosscheck.Verdict(False, (), tuple(f"step {i}: {why}" for i, why in refused), verdict.segments,
-                                  tuple(i for i, _ in refused))
+                                              tuple(i for i, _ in refused), verdict.start, verdict.held, verdict.motions)
         attempts.append(Attempt(plan, verdict, None, time.perf_counter() - t0))
         if verdict.ok:
-            return PlanOutcome(_crosscheck.approve(plan, verdict, request.scene, request.state.tcp, request.state.held), attempts,
+            return PlanOutcome(_crosscheck.approve(plan, verdict, request.scene), attempts,
                                planner.name)
         verdicts.append(verdict)
     reasons = attempts[-1].error or "; ".join(attempts[-1].verdict.reasons()[:4])

@@ -222,7 +222,8 @@ class GrammarPlanner(Planner):
         if b.held is None:
             raise PlanningError("nothing is held to drop")
         x, y = self.config.drop_zone
-        z = b.scene.table_height + self._hang(b) + 0.05
+        # Let go just above the table there: a release in mid-air is refused by the cross-check.
+        z = b.scene.table_height + self._hang(b) + self.config.place_drop
         b.travel([x, y], z)
         b.move([x, y, z], ("descend_drop",))
         b.add(Release(), ("release",))

@@ -13,6 +13,7 @@ from ..planning.language import Grasp, Home, Move, Plan, Pour, Release
 from ..registry import build_backend
 from ..safety.crosscheck import CheckedPlan
 from ..safety.envelope import Envelope, EnvelopeVerdict
+from ..safety.motion import ToolPose, turn_deg
 
 
 @dataclass
@@ -131,6 +132,9 @@ class Robot(ABC):
         if not self._connected:
             raise DeviceNotConnected(f"{self.name}: call connect() (or use it as a context manager) first")
 
+    #: How far (deg) the tool's orientation may be from the one the plan was checked from.
+    start_turn_tolerance_deg: float = 2.0
+
     @property
     def start_tolerance(self) -> float:
         """How far (m) the TCP may be from where the checked plan starts."""
@@ -158,17 +162,29 @@ class Robot(ABC):
         if not gap <= self.start_tolerance:
             raise ExecutionError(f"refusing to execute: the plan was checked from a TCP {gap * 1000:.0f} mm "
                                  "away from where the arm is; plan and check again from here")
-        verdict = self.check_envelope(checked.plan, checked.start_tcp)
+        turn = turn_deg(pose_of(state), checked.start)
+        if not turn <= self.start_turn_tolerance_deg:
+            raise ExecutionError(f"refusing to execute: the plan was checked from a tool orientation {turn:.1f}° "
+                                 f"away from the arm's (yaw {state.yaw_deg:.0f}°, tilt {state.tilt_deg:.0f}°); "
+                                 "plan and check again from here")
+        # Whether the gripper holds something is the robot's to say; which Γ index it has is the
+        # perception's (indices are given anew with every scene), so only the first is compared.
+        if (state.held is None) != (checked.start_held is None):
+            raise ExecutionError(f"refusing to execute: the plan was checked holding "
+                                 f"{_what(checked.start_held)}, the arm holds {_what(state.held)}")
+        verdict = self.check_envelope(checked.plan, checked.start_tcp, body_reach(checked.verdict))
         if not verdict.ok:
             raise EnvelopeViolation("refusing to execute, outside the safety envelope: " + "; ".join(verdict.reasons[:4]),
                                     verdict.reasons)
 
-    def check_envelope(self, plan: Plan, start_tcp=None) -> EnvelopeVerdict:
+    def check_envelope(self, plan: Plan, start_tcp=None, body_reach: float = 0.0) -> EnvelopeVerdict:
         """The envelope's verdict on ``plan`` from ``start_tcp`` (default: where the arm is now),
-        including this robot's own reachability check of every waypoint."""
+        including this robot's own reachability check of every waypoint. ``body_reach``: how far (m)
+        what the gripper holds reaches from the TCP (:func:`body_reach` of the plan's verdict); the
+        envelope never takes less than its ``tool_radius``."""
         here = self.state().tcp
         verdict = self.envelope.check(plan, here if start_tcp is None else start_tcp, here, self.home_tcp,
-                                      reach=self.check_reachable)
+                                      reach=self.check_reachable, body_reach=body_reach)
         self.last_envelope = verdict
         return verdict
 
@@ -202,6 +218,21 @@ class Robot(ABC):
         robot itself raised (a protective stop is cleared on the robot, by a person)."""
         self._stop_event.clear()
         self.stop_requested_wall = None
+
+
+def body_reach(verdict) -> float:
+    """How far (m) the held object reaches from the TCP over a checked plan's motions, from what
+    the cross-check swept (0 when nothing is held or the verdict has no segments)."""
+    return max((seg.held_reach for seg in getattr(verdict, "segments", ())), default=0.0)
+
+
+def _what(held: int | None) -> str:
+    return "nothing" if held is None else "an object"
+
+
+def pose_of(state: RobotState) -> ToolPose:
+    """The TCP pose of a robot state (its exact orientation when the robot reports one)."""
+    return ToolPose(tuple(state.tcp), state.yaw_deg, state.tilt_deg, state.quat)
 
 
 ROBOTS: dict[str, str] = {"sim": "nvp_hri.robots.sim:SimRobot", "ur": "nvp_hri.robots.ur:URRobot",

@@ -15,11 +15,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ..errors import ExecutionError
 from ..planning.base import RobotState
 from ..safety.crosscheck import CheckedPlan
 from ..safety.envelope import Envelope
+from ..safety.motion import ToolPose, motions, pose_from_rotation, trajectory
 from .base import ExecutionResult, Robot
 from .urscript import URCommand, URConfig, compile_plan
 
@@ -45,43 +47,50 @@ class DryRunRobot(Robot):
         self._arm = None  # a SimRobot on the bare UR5 model: IK for the checks
         self.tcp = np.asarray(self.home_tcp, float)
         self.yaw = 0.0
+        self.tilt = 0.0
+        self.quat: tuple | None = None  # exact orientation after a stop part way through a turn
+        self.joints: np.ndarray | None = None  # the UR5 model's joints at the virtual TCP
         self.held: int | None = None
         self.commands_sent: list[URCommand] = []
         self.clock = 0.0  # expected robot time of everything rehearsed so far (s)
 
     def connect(self) -> None:
         if self.use_kinematics and self._arm is None:
-            from .kinematics import ArmModel
-            from .sim import SimRobot
+            from ..safety.crosscheck import shared_arm
 
-            self._model = ArmModel(self.home_tcp, self.envelope.config.gripper_max_width)
-            self._arm = SimRobot(self._model, envelope=self.envelope)
-            self._arm.connect()
+            self._arm = shared_arm(self.envelope.config.gripper_max_width)
+            self.joints = self._arm.home_joints(self.home_tcp)
         super().connect()
 
     def disconnect(self) -> None:
-        if self._model is not None:
-            self._model.close()
-            self._model, self._arm = None, None
+        self._arm = None
         super().disconnect()
 
+    def pose(self) -> ToolPose:
+        return ToolPose(tuple(float(v) for v in self.tcp), self.yaw, self.tilt, self.quat)
+
     def state(self) -> RobotState:
-        return RobotState(tuple(float(v) for v in self.tcp), self.yaw, self.held)
+        joints = None if self.joints is None else tuple(float(v) for v in self.joints)
+        quat = tuple(float(v) for v in Rotation.from_matrix(self.pose().rotation).as_quat())
+        return RobotState(tuple(float(v) for v in self.tcp), self.yaw, self.held, self.tilt, joints, quat)
 
     def check_reachable(self, plan, scene=None) -> list[tuple[int, str]]:
+        """The UR5's kinematics along the motions the controller would make from the virtual pose."""
         if self._arm is None:
             return []
-        self._sync_arm()
-        return self._arm.check_reachable(plan, scene)
+        from .sim import arm_reachable
 
-    def _sync_arm(self) -> None:
-        """Put the kinematic model where the virtual TCP is (IK from its current joints)."""
-        arm = self._arm
-        if np.linalg.norm(arm.tcp_position() - self.tcp) > 1e-4 or abs(arm.yaw - self.yaw) > 1e-6:
-            q = arm._ik(self.tcp, self.yaw, 0.0)
+        return arm_reachable(self._arm, plan, self.pose(), self.home_tcp, self.held, self.joints)
+
+    def _arrive(self, pose: ToolPose) -> None:
+        """The virtual arm is now at ``pose`` (its model's joints follow by IK from the last ones)."""
+        self.tcp = pose.xyz
+        self.yaw, self.tilt, self.quat = pose.yaw_deg, pose.tilt_deg, pose.quat
+        if self._arm is not None and self.joints is not None:
+            q = self._arm.ik(pose.xyz, pose.rotation, self.joints)
             if q is None:
                 raise ExecutionError(f"dry-run: no IK solution at the virtual TCP {np.round(self.tcp, 3).tolist()}")
-            arm.yaw, arm.tilt = self.yaw, 0.0
+            self.joints = q
 
     def _emit(self, cmd: URCommand) -> None:
         line = f"t={self.clock:8.3f} s  step {cmd.step:2d} {cmd.phase:<9} {cmd.script()}"
@@ -106,7 +115,9 @@ class DryRunRobot(Robot):
         if self._stop_event.is_set():
             return ExecutionResult(ok=False, steps_done=0, failure="stopped: say or press resume first", stopped=True)
         plan = checked.plan
-        commands = compile_plan(plan, self.tcp, self.yaw, self.home_tcp, self.config, self.envelope.config)
+        commands = compile_plan(plan, self.tcp, self.yaw, self.home_tcp, self.config, self.envelope.config,
+                                self.tilt, self.quat, self.held)
+        motion_of = iter(motions(trajectory(plan, self.pose(), self.home_tcp, self.held)))
         last_of_step = {c.step: k for k, c in enumerate(commands)}
         held = checked.start_held
         for k, cmd in enumerate(commands):
@@ -123,15 +134,14 @@ class DryRunRobot(Robot):
                 done = min(1.0, (time.perf_counter() - t0) / (end - t0))
             self.clock += cmd.duration_s * done
             result.duration_s += cmd.duration_s * done
-            if done < 1.0:  # stopped mid-command: a move ends part way along its line
-                if cmd.kind == "movel":
-                    self.tcp = self.tcp + done * (np.asarray(cmd.tcp, float) - self.tcp)
+            motion = next(motion_of) if cmd.kind == "movel" else None
+            if done < 1.0:  # stopped mid-command: a move ends part way along its line and its turn
+                if motion is not None:
+                    self._arrive(pose_from_rotation(motion.positions([done])[0], motion.rotations([done])[0]))
                 self._stopped(cmd, result)
                 break
-            if cmd.kind == "movel":
-                self.tcp = np.asarray(cmd.tcp, float)
-                step = plan.steps[cmd.step]
-                self.yaw = float(getattr(step, "yaw_deg", self.yaw)) if step.action == "move" else self.yaw
+            if motion is not None:
+                self._arrive(motion.end)
             step = plan.steps[cmd.step]
             if cmd.kind == "sleep" and step.action == "grasp":
                 held = step.target

@@ -1,8 +1,10 @@
 """The simulated UR5 in the PyBullet cell, executed kinematically.
 
-Each motion is the straight TCP line the cross-check swept, cut into ≤ 5 mm / ≤ 2° sub-steps; each
-sub-step is solved by damped-least-squares IK (PyBullet), checked for accuracy, joint limits and
-joint jumps, and applied. A held object rides rigidly with the TCP. After every sub-step the
+The arm follows the motion model every backend shares (:mod:`nvp_hri.safety.motion`): each
+controller motion is the TCP's straight line with the tool turning along the shortest rotation, as a
+UR controller's ``movel`` does, cut into ≤ 5 mm / ≤ 2° sub-steps; each sub-step is solved by the
+UR5's closed-form IK nearest the current joints (as the controller's own linear-move IK), checked
+for joint limits and joint jumps, and applied. A held object rides rigidly with the TCP. After every sub-step the
 simulator's own contact query runs: any contact of the arm, the gripper or the held object with
 something other than the held object is a *protective stop* — execution aborts, as a real UR would.
 Released objects fall and settle under physics. Durations are robot time at the commanded speed.
@@ -24,9 +26,10 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import ExecutionError, RobotFault
 from ..planning.base import RobotState
-from ..planning.language import Grasp, Home, Move, Pour, Release
-from ..safety.crosscheck import CheckedPlan, tool_rotation
+from ..planning.language import Grasp
+from ..safety.crosscheck import CheckedPlan, shared_arm
 from ..safety.envelope import Envelope, EnvelopeConfig
+from ..safety.motion import GripperAction, Motion, ToolPose, tool_rotation, trajectory
 from ..sim.cell import REST_JOINTS, _quiet_c_stdout
 from .base import ExecutionResult, Robot, phase_of
 
@@ -69,13 +72,15 @@ class SimRobot(Robot):
         self._T_tcp_obj: np.ndarray | None = None
         self._mouth_local: np.ndarray | None = None
         self.home_joints: np.ndarray | None = None
+        self.arm = shared_arm(cell.config.gripper_max_opening)  # the UR5's kinematics, shared with the check
+        self._rotation: np.ndarray | None = None  # exact tool orientation after a stop mid-turn
 
     # -- lifecycle ------------------------------------------------------------------------------
     def connect(self) -> None:
         super().connect()
         if self.home_joints is None:
             self._set_joints(np.array(REST_JOINTS))
-            q = self._ik(np.asarray(self.cell.config.home_tcp), 0.0, 0.0)
+            q = self._ik(np.asarray(self.cell.config.home_tcp), 0.0, 0.0, seed=np.array(REST_JOINTS))
             if q is None:
                 raise ExecutionError(f"home TCP {self.cell.config.home_tcp} is not reachable")
             self.home_joints = q
@@ -83,7 +88,15 @@ class SimRobot(Robot):
         self._set_fingers(self.cell.config.gripper_max_opening)
 
     def state(self) -> RobotState:
-        return RobotState(tuple(float(v) for v in self.tcp_position()), self.yaw, self.held_index)
+        pos, R = self.tcp_pose()
+        quat = tuple(float(v) for v in Rotation.from_matrix(R).as_quat())
+        return RobotState(tuple(float(v) for v in pos), self.yaw, self.held_index, self.tilt,
+                          tuple(float(v) for v in self._joints()), quat)
+
+    def pose(self) -> ToolPose:
+        """The TCP pose now, with its exact orientation."""
+        st = self.state()
+        return ToolPose(st.tcp, st.yaw_deg, st.tilt_deg, st.quat)
 
     def self_filter_boxes(self, pad: float = 0.02) -> list[tuple[np.ndarray, np.ndarray]]:
         """Axis-aligned boxes (base frame, metres) around every link of the arm and gripper at the
@@ -117,119 +130,47 @@ class SimRobot(Robot):
     def tcp_position(self) -> np.ndarray:
         return self.tcp_pose()[0]
 
-    def _ik(self, pos: np.ndarray, yaw: float, tilt: float) -> np.ndarray | None:
-        """Joint angles putting the TCP at ``pos`` with the given orientation, or None if unreachable."""
-        R = tool_rotation(yaw, tilt)
-        quat = Rotation.from_matrix(R).as_quat()
-        cell = self.cell
-        lower, upper = cell.joint_lower, cell.joint_upper
-        # Plain DLS seeded from the current joints: PyBullet's null-space variant (limits + rest
-        # poses) converges less accurately, and small steps from the current pose keep the branch.
-        for _ in range(4):
-            sol = self.p.calculateInverseKinematics(
-                cell.robot, cell.tcp_link, pos.tolist(), quat.tolist(),
-                maxNumIterations=200, residualThreshold=1e-6)
-            q = np.asarray(sol[: len(cell.arm_joints)])
+    def _ik(self, pos: np.ndarray, yaw: float, tilt: float, seed=None, rotation=None) -> np.ndarray | None:
+        """Joint angles putting the TCP at ``pos`` with the given orientation (``rotation``, else
+        yaw/tilt), the closed-form solution nearest ``seed`` (default: the current joints), or None."""
+        R = tool_rotation(yaw, tilt) if rotation is None else rotation
+        q = self.arm.ik(np.asarray(pos, float), R, self._joints() if seed is None else seed)
+        if q is not None:
             self._set_joints(q)
-            p_now, R_now = self.tcp_pose()
-            pos_err = np.linalg.norm(p_now - pos)
-            ang_err = np.degrees(Rotation.from_matrix(R_now.T @ R).magnitude())
-            if pos_err < self.ik_tolerance and ang_err < 1.0:
-                if np.any(q < lower) or np.any(q > upper):
-                    return None
-                return q
-        return None
+        return q
 
-    #: Links whose boxes are checked against the scene (the gripper and what it carries are the
-    #: cross-check's; the long upper arm and forearm have boxes too loose to be useful).
-    WRIST_LINKS = ("wrist_1_link", "wrist_2_link", "wrist_3_link")
-
-    def check_reachable(self, plan, scene=None, clearance: float = 0.01) -> list[tuple[int, str]]:
-        """IK of every waypoint in order from the current joints, and of a pour's tilt every 10°,
-        refusing joint-limit violations and wrist flips (> 1 rad between neighbouring samples).
-        With a ``scene``, each tilted pose's wrist links (the arm's own model) must also stay
-        ``clearance`` away from every Γ box (untilted, the cross-check's tool box covers them)."""
-        saved = self._joints()
-        key = (plan.to_json(), tuple(np.round(saved, 6)), round(self.yaw, 6), round(self.tilt, 6))
-        cached = self._reach_cache
-        if cached is not None and cached[0] == key and (cached[1] or scene is None):
-            return []  # this plan passed from these joints already (with the scene if asked now)
-        yaw, tilt = self.yaw, self.tilt
-        refused: list[tuple[int, str]] = []
-        q_prev = saved
-        pos = self.tcp_position()
-        try:
-            for i, step in enumerate(plan.steps):
-                if isinstance(step, (Move, Home)):
-                    goal = np.asarray(step.position if isinstance(step, Move) else self.cell.config.home_tcp, float)
-                    y1, t1 = (step.yaw_deg, step.tilt_deg) if isinstance(step, Move) else (yaw, 0.0)
-                    samples = [(pos + s * (goal - pos), yaw + s * (y1 - yaw), tilt + s * (t1 - tilt))
-                               for s in np.linspace(0.0, 1.0, 5)[1:]]
-                    pos, yaw, tilt = goal, y1, t1
-                elif isinstance(step, Pour):
-                    angles = np.linspace(tilt, step.angle_deg, max(2, int(abs(step.angle_deg - tilt) / 10) + 1))[1:]
-                    samples = [(pos, yaw, a) for a in angles]
-                else:
-                    continue
-                q_step_start = q_prev
-                for p_s, y_s, t_s in samples:
-                    q = self._ik(np.asarray(p_s), y_s, t_s)
-                    if q is None:
-                        refused.append((i, f"no IK solution at {np.round(p_s, 3).tolist()} (yaw {y_s:.0f}°, tilt {t_s:.0f}°)"))
-                        break
-                    if np.max(np.abs(q - q_prev)) > 1.0:
-                        refused.append((i, f"wrist flip near {np.round(p_s, 3).tolist()} (tilt {t_s:.0f}°)"))
-                        break
-                    # Gripper down, the wrist stands above the TCP inside the cross-check's tool box;
-                    # tilted (pouring), it swings out of it, so then its own links are checked.
-                    tilted = abs(t_s) > 1.0
-                    touched = self._wrist_touches(scene, clearance, plan.carried) if scene is not None and tilted else None
-                    if touched:
-                        refused.append((i, touched))
-                        break
-                    q_prev = q
-                else:
-                    if isinstance(step, Pour):  # the pour tilts back the same way: the next motion starts untilted
-                        q_prev = q_step_start
-                        self._set_joints(q_step_start)
-                    continue
-                break  # the rest of the plan starts from an unreachable pose: stop at the first refusal
-        finally:
-            self._set_joints(saved)
-        if not refused:
-            self._reach_cache = (key, scene is not None)
-        return refused
-
-    def _wrist_touches(self, scene, clearance: float, carried) -> str | None:
-        for name in self.WRIST_LINKS:
-            lo, hi = self.p.getAABB(self.cell.robot, self.cell.link_index[name])
-            lo, hi = np.asarray(lo) - clearance, np.asarray(hi) + clearance
-            for o in scene.objects:
-                if o.index != carried and np.all(lo <= o.box_max) and np.all(hi >= o.box_min):
-                    return f"the {name} would touch object {o.index}"
-        return None
+    def check_reachable(self, plan, scene=None) -> list[tuple[int, str]]:
+        """The arm's own kinematics along the motions it would make from where it is now: the
+        closed-form IK at every sample, inside the joint limits, without a wrist flip. (The links
+        against the scene are the cross-check's, on the same model.)"""
+        return arm_reachable(self.arm, plan, self.pose(), self.home_tcp, self.held_index, self._joints())
 
     # -- execution --------------------------------------------------------------------------------
     def _execute(self, checked: CheckedPlan) -> ExecutionResult:
         if self._stop_event.is_set():
             return ExecutionResult(ok=False, steps_done=0, failure="stopped: say or press resume first", stopped=True)
         result = ExecutionResult(ok=True, steps_done=0, first_command_wall=time.perf_counter())
+        plan = checked.plan
+        items = trajectory(plan, self.pose(), self.home_tcp, self.held_index)
+        last_of_step = {item.step: k for k, item in enumerate(items)}
         try:
-            for i, step in enumerate(checked.plan.steps):
+            for k, item in enumerate(items):
+                i = item.step
                 if self._stop_event.is_set():
                     self._halt(i, result)
-                self.phase = phase_of(checked.plan, i)
-                if isinstance(step, Move):
-                    self._move(i, np.asarray(step.position), step.yaw_deg, step.tilt_deg, step.speed, result)
-                elif isinstance(step, Home):
-                    self._move(i, np.asarray(self.cell.config.home_tcp), self.yaw, 0.0, None, result)
-                elif isinstance(step, Grasp):
-                    self._grasp(i, step, result)
-                elif isinstance(step, Release):
+                self.phase = phase_of(plan, i)
+                if isinstance(item, Motion):
+                    self._move(i, item, result)
+                elif item.kind == "grasp":
+                    self._grasp(i, plan.steps[i], result)
+                elif item.kind == "release":
                     self._release(i, result)
-                elif isinstance(step, Pour):
-                    self._pour(i, step, result)
-                result.steps_done = i + 1
+                elif item.kind == "pour_hold":
+                    self._pour_hold(i, result)
+                if last_of_step[i] == k:
+                    result.steps_done = i + 1
+            # Steps with no motion at all (a move to where the arm already is) count as done too.
+            result.steps_done = max(result.steps_done, len(plan.steps)) if result.ok else result.steps_done
         except ExecutionError as exc:
             result.ok = False
             result.failure = str(exc)
@@ -257,24 +198,22 @@ class SimRobot(Robot):
         self._last_step_wall = time.perf_counter()
         return max(due, self._last_step_wall)
 
-    def _move(self, i: int, goal: np.ndarray, yaw: float, tilt: float, speed: float | None,
-              result: ExecutionResult) -> None:
-        start = self.tcp_position()
-        yaw0, tilt0 = self.yaw, self.tilt
-        dist = float(np.linalg.norm(goal - start))
-        n = max(1, int(np.ceil(dist / self.step_m)),
-                int(np.ceil(max(abs(yaw - yaw0), abs(tilt - tilt0)) / self.step_deg)))
-        v = min(self.envelope.cap_speed(speed, self.max_speed), self.max_speed)
-        rot_time = max(abs(yaw - yaw0), abs(tilt - tilt0)) / self.wrist_speed_deg
+    def _move(self, i: int, motion: Motion, result: ExecutionResult) -> None:
+        """One controller motion: the TCP along its line, the tool along the shortest rotation."""
+        s_all, positions, rotations = motion.samples(self.step_m, self.step_deg)
+        dist, turn = motion.distance, motion.turn_deg
+        v = min(self.envelope.cap_speed(motion.speed, self.max_speed), self.max_speed)
+        rot_time = turn / self.wrist_speed_deg
+        n = len(s_all) - 1
         step_time = max(dist / v, rot_time) / n  # robot seconds per sub-step at cruise
         q_prev = self._joints()
         due = self._last_step_wall = time.perf_counter()
         braking: int | None = None  # sub-steps left to brake once a stop is seen
-        for s in np.linspace(0.0, 1.0, n + 1)[1:]:
+        for k in range(1, n + 1):
             scale = self.realtime  # read every sub-step: the pace may change mid-motion
             if self._stop_event.is_set():
                 if braking is None:
-                    # Braking from cruise at a constant deceleration along the same line: v/a seconds
+                    # Braking from cruise at a constant deceleration along the same path: v/a seconds
                     # over v²/2a metres (for a turn, the wrist's speed over the same time).
                     t_brake = (v / self.stop_deceleration if dist / v >= rot_time
                                else self.wrist_speed_deg / self.wrist_deceleration_deg)
@@ -291,19 +230,20 @@ class SimRobot(Robot):
                 due += brake_dt / scale if scale > 0 else 0.0
             else:
                 due += step_time / scale if scale > 0 else 0.0
-            pos = start + s * (goal - start)
-            y, t = yaw0 + s * (yaw - yaw0), tilt0 + s * (tilt - tilt0)
-            q = self._ik(pos, y, t)
+            pos, R = positions[k], rotations[k]
+            q = self._ik(pos, 0.0, 0.0, seed=q_prev, rotation=R)
             if q is None:
                 self._set_joints(q_prev)
-                raise ExecutionError(f"step {i}: no IK solution at {np.round(pos, 3).tolist()} "
-                                     f"(yaw {y:.0f}°, tilt {t:.0f}°)")
+                raise ExecutionError(f"step {i}: no IK solution at {np.round(pos, 3).tolist()}")
             if np.max(np.abs(q - q_prev)) > self.max_joint_jump:
                 self._set_joints(q_prev)
                 raise ExecutionError(f"step {i}: joint jump of {np.max(np.abs(q - q_prev)):.2f} rad at "
                                      f"{np.round(pos, 3).tolist()} (singularity or IK branch change)")
             q_prev = q
-            self.yaw, self.tilt = y, t
+            f = float(s_all[k])
+            self.yaw = motion.start.yaw_deg + f * (motion.end.yaw_deg - motion.start.yaw_deg)
+            self.tilt = motion.start.tilt_deg + f * (motion.end.tilt_deg - motion.start.tilt_deg)
+            self._rotation = None if k == n else R
             self._carry()
             self._check_contacts(i, result)
             self.control_steps += 1
@@ -431,12 +371,10 @@ class SimRobot(Robot):
             result.stopped, result.stop_requested_wall, result.standstill_wall = True, self.stop_requested_wall, standstill
             raise ExecutionError(f"step {i}: stopped on request")
 
-    def _pour(self, i: int, step: Pour, result: ExecutionResult) -> None:
+    def _pour_hold(self, i: int, result: ExecutionResult) -> None:
+        """At the pour's angle: record where the mouth is and what lies under it, then hold."""
         if self.held_body is None:
             raise ExecutionError(f"step {i}: pour with nothing held")
-        tilt0 = self.tilt
-        pos = self.tcp_position()
-        self._move(i, pos, self.yaw, step.angle_deg, None, result)
         posb, orn = self.p.getBasePositionAndOrientation(self.held_body)
         Rb = Rotation.from_quat(orn).as_matrix()
         tilt = float(np.degrees(np.arccos(np.clip(Rb[2, 2], -1.0, 1.0))))
@@ -448,7 +386,25 @@ class SimRobot(Robot):
             lo, hi = self.cell.aabb(o.body)
             if lo[0] <= mouth[0] <= hi[0] and lo[1] <= mouth[1] <= hi[1] and mouth[2] >= hi[2]:
                 under = o.body
-        result.events.append({"type": "pour", "step": i, "body": self.held_body, "tilt_deg": round(tilt, 2), "commanded_deg": abs(step.angle_deg),
-                              "mouth": np.round(mouth, 4).tolist(), "over_body": under})
+        result.events.append({"type": "pour", "step": i, "body": self.held_body, "tilt_deg": round(tilt, 2),
+                              "commanded_deg": abs(self.tilt), "mouth": np.round(mouth, 4).tolist(), "over_body": under})
         result.duration_s += 0.5  # hold the pour
-        self._move(i, pos, self.yaw, tilt0, None, result)
+
+
+def arm_reachable(arm, plan, start: ToolPose, home_tcp, held, joints) -> list[tuple[int, str]]:
+    """(step, reason) for the first motion of ``plan`` the UR5 cannot make from ``joints``: no IK
+    inside the joint limits, or a wrist flip, along the motion model's samples."""
+    q = np.asarray(joints, dtype=float)
+    for item in trajectory(plan, start, home_tcp, held):
+        if not isinstance(item, Motion):
+            continue
+        _, positions, rotations = item.samples(0.02, 4.0)
+        for pos, R in zip(positions, rotations):
+            q_next = arm.ik(pos, R, q)
+            if q_next is None:
+                return [(item.step, f"no IK solution at {np.round(pos, 3).tolist()} (yaw {item.end.yaw_deg:.0f}°, "
+                                    f"tilt {item.end.tilt_deg:.0f}°)")]
+            if np.max(np.abs(q_next - q)) > arm.max_joint_step:
+                return [(item.step, f"wrist flip near {np.round(pos, 3).tolist()} (tilt {item.end.tilt_deg:.0f}°)")]
+            q = q_next
+    return []

@@ -7,7 +7,8 @@ payload, IK), ``rtde_receive.RTDEReceiveInterface`` (pose, safety status) and
 
 Execution of a checked plan (the commands of :mod:`nvp_hri.robots.urscript`):
 
-* each motion is ``moveL(pose, speed, acceleration, asynchronous=True)`` with the envelope's caps;
+* each motion of the shared motion model (:mod:`nvp_hri.safety.motion`, turns cut into ≤ 30°
+  pieces) is ``moveL(pose, speed, acceleration, asynchronous=True)`` with the envelope's caps;
   its return value is checked (ur_rtde returns False instead of raising on a protective or
   emergency stop). While it runs, this thread polls at the RTDE rate: the stop event (→ ``stopL``),
   the protective/emergency stop flags and safety mode, both connections, and whether RTDE samples
@@ -29,13 +30,14 @@ import math
 import time
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError, DependencyMissing, ExecutionError, RobotFault
 from ..planning.base import RobotState
 from ..safety.crosscheck import CheckedPlan
 from ..safety.envelope import Envelope
 from .base import ExecutionResult, Robot
-from .urscript import URCommand, URConfig, compile_plan, from_controller_pose
+from .urscript import URCommand, URConfig, compile_plan, controller_rotation, from_controller_pose
 
 #: RTDE ``safety_mode`` values (UR controller documentation).
 SAFETY_MODES = {1: "NORMAL", 2: "REDUCED", 3: "PROTECTIVE_STOP", 4: "RECOVERY", 5: "SAFEGUARD_STOP",
@@ -125,8 +127,17 @@ class URRobot(Robot):
         pose = self._r.getActualTCPPose()
         if len(pose) != 6:
             raise RobotFault(f"ur: getActualTCPPose returned {pose!r}; {self.safety_status()}")
-        tcp, yaw, _ = from_controller_pose(pose, self.config.base_yaw_deg)
-        return RobotState(tuple(float(v) for v in tcp), float(yaw), self.held)
+        tcp, yaw, tilt = from_controller_pose(pose, self.config.base_yaw_deg)
+        quat = tuple(float(v) for v in Rotation.from_matrix(controller_rotation(pose, self.config.base_yaw_deg)).as_quat())
+        return RobotState(tuple(float(v) for v in tcp), float(yaw), self.held, float(tilt), self._actual_q(), quat)
+
+    def _actual_q(self) -> tuple[float, ...] | None:
+        """The six joint angles (rad) the controller reports, or None if it reports none usable."""
+        try:
+            q = [float(v) for v in self._r.getActualQ()]
+        except Exception:  # an older ur_rtde or a link problem: the check then solves IK from the pose
+            return None
+        return tuple(q) if len(q) == 6 and all(math.isfinite(v) for v in q) else None
 
     def safety_status(self) -> str:
         """The robot's own account of its safety state, from RTDE receive (never raises)."""
@@ -162,11 +173,13 @@ class URRobot(Robot):
 
     # -- checks -----------------------------------------------------------------------------------
     def commands(self, checked_or_plan, start_tcp=None, start_yaw_deg: float | None = None) -> list[URCommand]:
+        """The controller commands of a plan from the arm's pose now (its exact orientation)."""
         plan = getattr(checked_or_plan, "plan", checked_or_plan)
         state = self.state()
         return compile_plan(plan, state.tcp if start_tcp is None else start_tcp,
                             state.yaw_deg if start_yaw_deg is None else start_yaw_deg,
-                            self.home_tcp, self.config, self.envelope.config)
+                            self.home_tcp, self.config, self.envelope.config, state.tilt_deg,
+                            state.quat if start_yaw_deg is None else None, state.held)
 
     def check_reachable(self, plan, scene=None) -> list[tuple[int, str]]:
         """The controller's own kinematics: IK must have a solution and the pose must be inside the

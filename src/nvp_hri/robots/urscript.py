@@ -1,8 +1,11 @@
 """A checked plan as the commands a UR controller receives: what the ``ur`` backend sends through
 ur_rtde and what the ``dry-run`` backend prints (as URScript), with the same caps and timings.
 
-* Every motion is ``movel`` (a straight TCP line, the line the cross-check swept). ``movej`` is not
-  used: a joint move's TCP path is not that line.
+* Every motion is one ``movel`` per motion of the shared motion model
+  (:func:`nvp_hri.safety.motion.trajectory`): the controller moves the TCP along the straight line
+  and turns the tool along the shortest rotation, which is exactly what the cross-check swept; turns
+  over 30° are already cut into several motions there. ``movej`` is not used: a joint move's TCP
+  path is not a line.
 * Poses are ``p[x, y, z, rx, ry, rz]`` in the *controller's* base frame: metres and a rotation
   vector (radians). ``base_yaw_deg`` is the rotation about z from this project's base frame to the
   controller's (ur_description's ``base_link``, which the simulated arm uses, is turned 180° from
@@ -23,9 +26,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError
-from ..planning.language import Grasp, Home, Move, Plan, Pour, Release
-from ..safety.crosscheck import tool_rotation
+from ..planning.language import Plan
 from ..safety.envelope import EnvelopeConfig
+from ..safety.motion import Motion, ToolPose, tool_rotation, trajectory
 from .base import phase_of
 
 
@@ -141,12 +144,19 @@ def _rz(deg: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def to_controller_pose(tcp, yaw_deg: float, tilt_deg: float, base_yaw_deg: float) -> tuple[float, ...]:
-    """TCP position (base frame) + gripper yaw/tilt → the controller's p[x, y, z, rx, ry, rz]."""
+def to_controller_pose(tcp, yaw_deg: float, tilt_deg: float, base_yaw_deg: float, rotation=None) -> tuple[float, ...]:
+    """TCP position (base frame) + gripper yaw/tilt (or the exact ``rotation``, base <- tool) → the
+    controller's p[x, y, z, rx, ry, rz]."""
     Rz = _rz(base_yaw_deg)
     pos = Rz @ np.asarray(tcp, float)
-    rotvec = Rotation.from_matrix(Rz @ tool_rotation(yaw_deg, tilt_deg)).as_rotvec()
+    R = tool_rotation(yaw_deg, tilt_deg) if rotation is None else np.asarray(rotation, float)
+    rotvec = Rotation.from_matrix(Rz @ R).as_rotvec()
     return tuple(float(v) for v in (*pos, *rotvec))
+
+
+def controller_rotation(pose, base_yaw_deg: float) -> np.ndarray:
+    """The tool's exact orientation (base <- tool, this project's base frame) of a controller pose."""
+    return _rz(-base_yaw_deg) @ Rotation.from_rotvec(np.asarray(pose, float)[3:6]).as_matrix()
 
 
 def from_controller_pose(pose, base_yaw_deg: float) -> tuple[np.ndarray, float, float]:
@@ -164,46 +174,38 @@ def from_controller_pose(pose, base_yaw_deg: float) -> tuple[np.ndarray, float, 
 
 
 def compile_plan(plan: Plan, start_tcp, start_yaw_deg: float, home_tcp, config: URConfig,
-                 envelope: EnvelopeConfig) -> list[URCommand]:
-    """The controller commands for ``plan`` from ``start_tcp`` (base frame, m) and yaw (deg)."""
+                 envelope: EnvelopeConfig, start_tilt_deg: float = 0.0, start_quat=None,
+                 held: int | None = None) -> list[URCommand]:
+    """The controller commands for ``plan`` from the TCP pose ``start_tcp`` (base frame, m),
+    ``start_yaw_deg`` / ``start_tilt_deg`` (or the exact ``start_quat``): one ``movel`` per
+    motion of the shared motion model, the gripper's outputs and waits."""
     v = min(config.speed, envelope.max_tcp_speed)
     a = min(config.acceleration, envelope.max_tcp_acceleration)
-    tcp = np.asarray(start_tcp, float)
-    yaw, tilt = float(start_yaw_deg), 0.0
+    start = ToolPose(tuple(float(x) for x in start_tcp), float(start_yaw_deg), float(start_tilt_deg),
+                     None if start_quat is None else tuple(start_quat))
     out: list[URCommand] = []
-
-    def movel(i: int, goal, yaw1: float, tilt1: float, speed: float | None) -> None:
-        nonlocal tcp, yaw, tilt
-        goal = np.asarray(goal, float)
-        dist = float(np.linalg.norm(goal - tcp))
-        turn = math.radians(max(abs(yaw1 - yaw), abs(tilt1 - tilt)))
-        if dist < 1e-6 and turn > 0:
-            sv, sa = config.rotation_speed, config.rotation_acceleration
-            t = motion_time(turn, sv, sa)
-        else:
-            sv, sa = min(v, speed) if speed is not None else v, a
-            t = max(motion_time(dist, sv, sa), motion_time(turn, config.rotation_speed, config.rotation_acceleration))
-        out.append(URCommand("movel", i, phase_of(plan, i), to_controller_pose(goal, yaw1, tilt1, config.base_yaw_deg),
-                             tuple(float(x) for x in goal), sv, sa, duration_s=t))
-        tcp, yaw, tilt = goal, yaw1, tilt1
-
-    def gripper(i: int, outputs: list[tuple[int, bool]]) -> None:
-        for o, level in outputs:
-            out.append(URCommand("set_tool_digital_out", i, phase_of(plan, i), output=o, level=level))
-        out.append(URCommand("sleep", i, phase_of(plan, i), duration_s=config.gripper.gripper_time_s))
-
-    for i, step in enumerate(plan.steps):
-        if isinstance(step, Move):
-            movel(i, step.position, step.yaw_deg, step.tilt_deg, step.speed)
-        elif isinstance(step, Home):
-            movel(i, home_tcp, yaw, 0.0, None)
-        elif isinstance(step, Grasp):
-            gripper(i, config.gripper.close())
-        elif isinstance(step, Release):
-            gripper(i, config.gripper.open())
-        elif isinstance(step, Pour):
-            back = tilt
-            movel(i, tcp, yaw, step.angle_deg, None)
+    for item in trajectory(plan, start, home_tcp, held):
+        i = item.step
+        phase = phase_of(plan, i)
+        if isinstance(item, Motion):
+            dist = item.distance
+            turn = math.radians(item.turn_deg)
+            if dist < 1e-6 and turn > 0:
+                sv, sa = config.rotation_speed, config.rotation_acceleration
+                t = motion_time(turn, sv, sa)
+            else:
+                sv, sa = (min(v, item.speed) if item.speed is not None else v), a
+                t = max(motion_time(dist, sv, sa), motion_time(turn, config.rotation_speed, config.rotation_acceleration))
+            end = item.end
+            out.append(URCommand("movel", i, "pour" if item.kind.startswith("pour") else phase,
+                                 to_controller_pose(end.position, end.yaw_deg, end.tilt_deg, config.base_yaw_deg,
+                                                    end.rotation if end.quat is not None else None),
+                                 tuple(float(x) for x in end.position), sv, sa, duration_s=t))
+        elif item.kind in ("grasp", "release"):
+            outputs = config.gripper.close() if item.kind == "grasp" else config.gripper.open()
+            for o, level in outputs:
+                out.append(URCommand("set_tool_digital_out", i, phase, output=o, level=level))
+            out.append(URCommand("sleep", i, phase, duration_s=config.gripper.gripper_time_s))
+        elif item.kind == "pour_hold":
             out.append(URCommand("sleep", i, "pour", duration_s=0.5))  # hold the pour
-            movel(i, tcp, yaw, back, None)
     return out

@@ -160,12 +160,15 @@ def _segment_hits(p0: np.ndarray, p1: np.ndarray, box: Box) -> bool:
 
 def check_envelope(plan: Plan, start_tcp, current_tcp, config: EnvelopeConfig, home_tcp,
                    keep_out: Sequence[Box] = (),
-                   reach: Callable[[Plan], list[tuple[int, str]]] | None = None) -> EnvelopeVerdict:
+                   reach: Callable[[Plan], list[tuple[int, str]]] | None = None,
+                   body_reach: float = 0.0) -> EnvelopeVerdict:
     """Check ``plan`` (starting at ``start_tcp``, the arm being at ``current_tcp``) against the envelope.
 
     ``keep_out``: extra boxes (the operator's) besides the configured ones; ``reach``: the robot's own
-    kinematic check, run only when everything else passed (it is the slow part). Never raises on a
-    bad plan: every defect is a reason in the verdict.
+    kinematic check, run only when everything else passed (it is the slow part); ``body_reach``: how
+    far (m) what the gripper carries reaches from the TCP — every keep-out box is grown by
+    ``max(tool_radius, body_reach)``, so a long carried object cannot reach into one unseen. Never
+    raises on a bad plan: every defect is a reason in the verdict.
     """
     import time
 
@@ -189,7 +192,8 @@ def check_envelope(plan: Plan, start_tcp, current_tcp, config: EnvelopeConfig, h
             refuse(-1, f"the plan starts {gap * 1000:.0f} mm from where the arm is "
                        f"(tolerance {config.start_tolerance * 1000:.0f} mm); plan again from here")
     ws_lo, ws_hi = np.asarray(config.workspace_min), np.asarray(config.workspace_max)
-    boxes = [b.padded(config.tool_radius) for b in (*config.keep_out, *keep_out)]
+    grow = max(config.tool_radius, float(body_reach) if math.isfinite(body_reach) else math.inf)
+    boxes = [b.padded(grow) for b in (*config.keep_out, *keep_out)]
     tcp = start
     for i, step in enumerate(plan.steps):
         if isinstance(step, (Move, Home)):
@@ -259,9 +263,12 @@ class Envelope:
     def person_boxes(self) -> tuple[Box, ...]:
         return self.person_boxes_for(False)
 
-    def check(self, plan: Plan, start_tcp, current_tcp, home_tcp, reach=None, moving: bool = False) -> EnvelopeVerdict:
-        """``moving``: the plan is already running (the operator's pad shrinks by the motion tolerance)."""
-        return check_envelope(plan, start_tcp, current_tcp, self.config, home_tcp, self.person_boxes_for(moving), reach)
+    def check(self, plan: Plan, start_tcp, current_tcp, home_tcp, reach=None, moving: bool = False,
+              body_reach: float = 0.0) -> EnvelopeVerdict:
+        """``moving``: the plan is already running (the operator's pad shrinks by the motion tolerance);
+        ``body_reach``: see :func:`check_envelope`."""
+        return check_envelope(plan, start_tcp, current_tcp, self.config, home_tcp, self.person_boxes_for(moving), reach,
+                              body_reach)
 
     def cap_speed(self, speed: float | None, default: float | None = None) -> float:
         """The speed a robot may command for a requested ``speed`` (m/s): never above the cap."""
