@@ -41,7 +41,8 @@ def test_target_plan_check_chain(tmp_path, capsys):
     plan.pop("attempts")
     plan_file.write_text(json.dumps(plan))
     code, verdict, _ = run(capsys, "check", "--scene", str(scene), "--plan", str(plan_file))
-    assert code == 0 and verdict == {"ok": True, "collisions": [], "problems": []}
+    assert code == 0 and verdict == {"ok": True, "collisions": [], "problems": [],
+                                     "envelope": {"ok": True, "reasons": [], "steps": []}}
 
     plan["steps"] = [{"action": "move", "position": [0.45, -0.1, 0.04]}]  # straight down into the cup
     plan_file.write_text(json.dumps(plan))

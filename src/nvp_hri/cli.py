@@ -124,16 +124,39 @@ def cmd_plan(args) -> int:
 
 
 def cmd_check(args) -> int:
+    """One verdict, the robot's: the cross-check (gripper, held object and whole arm along the motions
+    the controller makes) and the cell's safety envelope with the UR5's own reachability."""
     from .planning.language import Plan
-    from .safety.crosscheck import CrossCheckConfig, cross_check
+    from .robots.base import body_reach
+    from .robots.sim import arm_reachable
+    from .safety.crosscheck import CrossCheckConfig, cross_check, shared_arm
+    from .safety.envelope import EnvelopeConfig, check_envelope
+    from .safety.motion import ToolPose
     from .scene import Scene, read_json
 
     scene = Scene.load(args.scene)
     plan = Plan.from_dict(read_json(args.plan))
-    check = CrossCheckConfig()
-    verdict = cross_check(plan, scene, tuple(args.start) if args.start else None, check)
-    _print(verdict.to_dict())
-    return 0 if verdict.ok else 1
+    if args.config:
+        from .config import load_cell
+
+        cell = load_cell(args.config)
+        check, envelope = CrossCheckConfig(home_tcp=tuple(cell.home_tcp)), cell.envelope
+    else:
+        check, envelope = CrossCheckConfig(), EnvelopeConfig(gripper_max_width=scene.gripper_max_opening)
+    start = tuple(args.start) if args.start else tuple(check.home_tcp)
+    verdict = cross_check(plan, scene, start, check, args.start_yaw, start_tilt_deg=args.start_tilt, held=args.held,
+                          keep_out=envelope.keep_out)
+    pose = ToolPose(start, args.start_yaw, args.start_tilt)
+    out = verdict.to_dict()
+    if verdict.start is not None:
+        arm = shared_arm(scene.gripper_max_opening)
+        q0 = arm.ik(pose.xyz, pose.rotation, arm.home_joints(check.home_tcp))
+        reach = (lambda p: arm_reachable(arm, p, pose, check.home_tcp, args.held, q0)) if q0 is not None else None
+        env = check_envelope(plan, start, start, envelope, check.home_tcp, reach=reach, body_reach=body_reach(verdict))
+        out["envelope"] = env.to_dict()
+        out["ok"] = verdict.ok and env.ok
+    _print(out)
+    return 0 if out["ok"] else 1
 
 
 def cmd_demo(args) -> int:
@@ -209,10 +232,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--held", type=int, default=None, help="Γ index already in the gripper")
     p.set_defaults(func=cmd_plan)
 
-    p = sub.add_parser("check", help="scene + plan → cross-check verdict (JSON)")
+    p = sub.add_parser("check", help="scene + plan → the robot's verdict: cross-check + envelope (JSON)")
     p.add_argument("--scene", required=True)
     p.add_argument("--plan", required=True)
     p.add_argument("--start", type=float, nargs=3, default=None, help="start TCP x y z (m); default home")
+    p.add_argument("--start-yaw", type=float, default=0.0, help="start gripper yaw (deg about base z)")
+    p.add_argument("--start-tilt", type=float, default=0.0, help="start gripper tilt (deg about base x)")
+    p.add_argument("--held", type=int, default=None,
+                   help="Γ index the gripper holds at the start (the plan's own 'carried' is not trusted)")
+    p.add_argument("--config", default=None, help="cell file whose envelope and home to check against")
     p.set_defaults(func=cmd_check)
 
     for module in COMMAND_MODULES:

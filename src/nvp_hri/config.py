@@ -240,6 +240,8 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     home = r.vec("home_tcp", (0.22, 0.0, 0.48))
+    if home[2] < 0.10:
+        raise r.error("home_tcp", f"z = {home[2]} m: home must be at least 0.10 m above the table (z = 0)")
     record = r.text("record", None)
     options["robot"] = dict(r.get("options", {}) or {})
     r.done()
@@ -264,6 +266,10 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
     for key in ("max_tcp_speed", "max_tcp_acceleration", "start_tolerance", "tool_radius", "person_pad", "torso_depth",
                 "person_motion_tolerance"):
         kw[key] = e.number(key, getattr(defaults, key))
+    collaborative = e.get("collaborative", True)
+    if not isinstance(collaborative, bool):
+        raise e.error("collaborative", "expected true or false")
+    kw["collaborative"] = collaborative
     e.done()
     try:
         envelope = EnvelopeConfig(keep_out=tuple(boxes), gripper_min_width=min_w, gripper_max_width=max_w, **kw)

@@ -172,3 +172,5 @@ def read_json(path: str | Path) -> Any:
         raise InputFileError(f"{path}: file not found") from None
     except json.JSONDecodeError as exc:
         raise InputFileError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except (ValueError, RecursionError) as exc:  # a number too long to convert, nesting too deep
+        raise InputFileError(f"{path}: not readable JSON ({type(exc).__name__}: {str(exc)[:120]})") from None

@@ -34,6 +34,14 @@ from .crosscheck import segment_hits_box
 
 #: ISO 10218-1 reduced speed for collaborative operation: 250 mm/s at the TCP.
 ISO_10218_REDUCED_SPEED = 0.25
+#: The UR5's rated tool speed (m/s): no setting may go above it.
+UR5_RATED_TCP_SPEED = 1.0
+#: The most a plan's start may be from where the arm is (m), and the least margin around the operator (m).
+MAX_START_TOLERANCE = 0.02
+MIN_PERSON_PAD = 0.10
+#: How far the workspace box may reach (m): the UR5 reaches 0.85 m from its shoulder, plus the gripper.
+MAX_WORKSPACE_XY = 1.0
+MAX_WORKSPACE_Z = 1.1
 
 
 def _vec3(value, where: str) -> tuple[float, float, float]:
@@ -89,6 +97,9 @@ class EnvelopeConfig:
     #: While the arm moves, the operator must come this much further into the pad before the arm
     #: stops: hysteresis, so that a skeleton's joint noise near the edge does not stop it.
     person_motion_tolerance: float = 0.05
+    #: A person shares the cell: the TCP speed stays at most the ISO 10218-1 reduced speed. Only a
+    #: cell without people (``collaborative = false``) may go faster, up to the arm's rated speed.
+    collaborative: bool = True
 
     def __post_init__(self) -> None:
         lo = _vec3(self.workspace_min, "envelope.workspace_min")
@@ -101,15 +112,39 @@ class EnvelopeConfig:
         for b in self.keep_out:
             if not isinstance(b, Box):
                 raise ConfigError("envelope.keep_out: expected Box entries")
-        for name, top in (("max_tcp_speed", 3.0), ("max_tcp_acceleration", 150.0)):
+        if not isinstance(self.collaborative, bool):
+            raise ConfigError(f"envelope.collaborative: expected true or false, got {self.collaborative!r}")
+        speed_cap = ISO_10218_REDUCED_SPEED if self.collaborative else UR5_RATED_TCP_SPEED
+        for name, top in (("max_tcp_speed", speed_cap), ("max_tcp_acceleration", 150.0)):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= top):
-                raise ConfigError(f"envelope.{name}: expected a number in (0, {top}], got {v!r}")
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= top + 1e-12):
+                why = ""
+                if name == "max_tcp_speed" and self.collaborative and isinstance(v, (int, float)) \
+                        and math.isfinite(v) and ISO_10218_REDUCED_SPEED < v <= UR5_RATED_TCP_SPEED:
+                    why = (f" (the ISO 10218-1 reduced speed while a person shares the cell; only a cell "
+                           f"without people, envelope.collaborative = false, may go up to the UR5's rated "
+                           f"{UR5_RATED_TCP_SPEED} m/s)")
+                raise ConfigError(f"envelope.{name}: expected a number in (0, {top}], got {v!r}{why}")
+        if not self.collaborative and self.max_tcp_speed > ISO_10218_REDUCED_SPEED:
+            import warnings
+
+            warnings.warn(f"envelope.max_tcp_speed = {self.max_tcp_speed} m/s is above the collaborative "
+                          f"{ISO_10218_REDUCED_SPEED} m/s: no person may be in the cell", stacklevel=3)
+        for axis, (a, b) in enumerate(zip(lo, hi)):
+            bound = (-MAX_WORKSPACE_XY, MAX_WORKSPACE_XY) if axis < 2 else (-0.05, MAX_WORKSPACE_Z)
+            if a < bound[0] or b > bound[1]:
+                raise ConfigError(f"envelope.workspace_min/max: the {'xyz'[axis]} range {a}..{b} m reaches beyond "
+                                  f"the arm ({bound[0]}..{bound[1]} m)")
         for name in ("start_tolerance", "tool_radius", "person_pad", "torso_depth", "gripper_min_width",
                      "person_motion_tolerance"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"envelope.{name}: expected a number >= 0, got {v!r}")
+        if self.start_tolerance > MAX_START_TOLERANCE:
+            raise ConfigError(f"envelope.start_tolerance: {self.start_tolerance} m; at most {MAX_START_TOLERANCE} m "
+                              "(a plan is checked from where the arm is)")
+        if self.person_pad < MIN_PERSON_PAD:
+            raise ConfigError(f"envelope.person_pad: {self.person_pad} m; at least {MIN_PERSON_PAD} m around the operator")
         if self.person_motion_tolerance > self.person_pad:
             raise ConfigError("envelope.person_motion_tolerance: must not exceed envelope.person_pad")
         if not 0 < self.gripper_max_width <= 0.3 or self.gripper_min_width >= self.gripper_max_width:
