@@ -20,6 +20,7 @@ Base frame, metres, radians for joints.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -116,6 +117,10 @@ class ArmModel:
             self.robot = self.p.loadURDF(str(build_ur5_urdf(gripper_max_opening)), [0, 0, 0], useFixedBase=True)
         self.max_joint_step = float(max_joint_step)
         pb = self.p
+        # The per-sample calls, bound once (the bound client makes a partial on every attribute).
+        self._reset_many = functools.partial(p.resetJointStatesMultiDof, physicsClientId=self.client)
+        self._get_aabb = functools.partial(p.getAABB, physicsClientId=self.client)
+        self._closest = functools.partial(p.getClosestPoints, physicsClientId=self.client)
         self.arm_joints, self.finger_joints, self.link_names = [], [], {}
         lower, upper = [], []
         for j in range(pb.getNumJoints(self.robot)):
@@ -157,8 +162,7 @@ class ArmModel:
 
     # -- kinematics -------------------------------------------------------------------------------
     def _set(self, q) -> None:
-        for j, v in zip(self.arm_joints, q):
-            self.p.resetJointState(self.robot, j, float(v))
+        self._reset_many(self.robot, self.arm_joints, [[float(v)] for v in q])
 
     def set_fingers(self, opening: float) -> None:
         for j in self.finger_joints:
@@ -196,6 +200,36 @@ class ArmModel:
         if not len(q):
             return None
         return q[int(np.argmax(-np.max(np.abs(q - seed), axis=1)))]
+
+    def path_ik(self, positions, rotations, seed) -> tuple[list[np.ndarray], str | None]:
+        """Joints along samples of a motion, each the solution nearest the previous one (as the
+        controller's own IK follows a linear move). Returns (joints so far, why it stops or None)."""
+        n = len(positions)
+        T = np.zeros((n, 4, 4))
+        T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = rotations, positions, 1.0
+        T = _T_BASE_DH @ T @ self._T_tcp_tool0
+        lower, upper, two_pi = self.joint_lower, self.joint_upper, 2 * np.pi
+        q = np.asarray(seed, dtype=float)
+        out: list[np.ndarray] = []
+        solve = self._ik.inverse_kinematics
+        for k in range(n):
+            sols = solve(np.ascontiguousarray(T[k]))
+            if not sols:
+                return out, f"no IK solution inside the joint limits at {np.round(positions[k], 3).tolist()}"
+            c = np.array(sols)
+            c = c + two_pi * np.round((q - c) / two_pi)
+            c = np.where(c < lower, c + two_pi, np.where(c > upper, c - two_pi, c))
+            ok = np.all((c >= lower - 1e-9) & (c <= upper + 1e-9) & np.isfinite(c), axis=1)
+            if not ok.any():
+                return out, f"no IK solution inside the joint limits at {np.round(positions[k], 3).tolist()}"
+            jump = np.where(ok, np.max(np.abs(c - q), axis=1), np.inf)
+            best = int(np.argmin(jump))
+            if out and jump[best] > self.max_joint_step:
+                return out, (f"the wrist would flip near {np.round(positions[k], 3).tolist()} "
+                             f"({jump[best]:.2f} rad between samples: a singularity)")
+            q = c[best]
+            out.append(q)
+        return out, None
 
     def home_joints(self, home_tcp, yaw_deg: float = 0.0, tilt_deg: float = 0.0) -> np.ndarray:
         """The elbow-up solution at ``home_tcp`` nearest the folded rest pose (the simulated arm's)."""
@@ -235,12 +269,12 @@ class ArmModel:
         """{(link, obstacle index): distance} of every link-obstacle pair nearer than ``query[link]``
         (m) at the current joints: link AABBs against the boxes first, PyBullet's exact
         closest points on the collision meshes only for the pairs that pass."""
-        pb = self.p
         out: dict[tuple[int, int], float] = {}
         lo_all, hi_all = self._obstacle_lo, self._obstacle_hi
         if lo_all is None:
             return out
-        boxes = np.array([pb.getAABB(self.robot, link) for link in self.collision_links])  # (links, 2, 3)
+        aabb, robot = self._get_aabb, self.robot
+        boxes = np.array([aabb(robot, link) for link in self.collision_links])  # (links, 2, 3)
         lo = boxes[:, 0, None, :] - query[:, None, None]
         hi = boxes[:, 1, None, :] + query[:, None, None]
         overlap = np.all((lo <= hi_all[None]) & (hi >= lo_all[None]), axis=2) & self._allowed  # (links, obstacles)
@@ -249,7 +283,7 @@ class ArmModel:
             if o.index in exempt:
                 continue
             link = self.collision_links[k]
-            for cp in pb.getClosestPoints(self.robot, body, float(query[k]), linkIndexA=link):
+            for cp in self._closest(robot, body, float(query[k]), linkIndexA=link):
                 key = (link, o.index)
                 out[key] = min(out.get(key, np.inf), float(cp[8]))
         return out
@@ -268,19 +302,10 @@ class ArmModel:
         out = ArmSweep()
         t_ik = time.perf_counter()
         s, positions, rotations = motion.samples(step_m, step_deg)
-        q = np.asarray(q_start, dtype=float)
-        qs = []
-        for k in range(len(s)):
-            q_next = self.ik(positions[k], rotations[k], q)
-            if q_next is None:
-                out.unreachable = (f"no IK solution inside the joint limits at {np.round(positions[k], 3).tolist()}")
-                return out
-            if k > 0 and np.max(np.abs(q_next - q)) > self.max_joint_step:
-                out.unreachable = (f"the wrist would flip near {np.round(positions[k], 3).tolist()} "
-                                   f"({np.max(np.abs(q_next - q)):.2f} rad between samples: a singularity)")
-                return out
-            q = q_next
-            qs.append(q)
+        qs, why = self.path_ik(positions, rotations, q_start)
+        if why is not None:
+            out.unreachable = why
+            return out
         out.joints = qs
         out.samples = len(qs)
         out.ik_s = time.perf_counter() - t_ik

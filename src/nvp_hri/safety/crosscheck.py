@@ -333,21 +333,28 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
     boxes = {o.index: (np.asarray(o.box_min, float), np.asarray(o.box_max, float)) for o in scene.objects}
     items = trajectory(plan, start, cfg.home_tcp, held)
     steps = plan.steps
-    exempt_for: dict[int, frozenset[int]] = {}  # motion position in items -> exempt Γ indices
-    for k, item in enumerate(items):
-        if not isinstance(item, Motion):
-            continue
+    def exempt(k: int, motion: Motion) -> frozenset[int]:
+        """Γ indices motion ``k`` may touch: contact is meant only on straight vertical moves."""
         nxt = items[k + 1] if k + 1 < len(items) else None
         prv = items[k - 1] if k > 0 else None
-        ex = set()
-        # The fingers straddle the object they close on: only on a straight, vertical final descent.
-        if isinstance(nxt, GripperAction) and nxt.kind == "grasp" and item.is_vertical and item.end.xyz[2] <= item.start.xyz[2]:
+        ex: set[int] = set()
+        if not motion.is_vertical:
+            return frozenset()
+        down = motion.end.xyz[2] <= motion.start.xyz[2]
+        # The fingers straddle the object they close on, on the final descent onto it...
+        if isinstance(nxt, GripperAction) and nxt.kind == "grasp" and down:
             ex.add(nxt.target)
-        # ...and leave the object they let go of: only on a straight, vertical retreat upwards.
-        if isinstance(prv, GripperAction) and prv.kind == "release" and prv.held is not None \
-                and item.is_vertical and item.end.xyz[2] >= item.start.xyz[2]:
-            ex.add(prv.held)
-        exempt_for[k] = frozenset(ex)
+        if isinstance(prv, GripperAction) and not down:
+            # ...leave the object they let go of, on the retreat from it...
+            if prv.kind == "release" and prv.held is not None:
+                ex.add(prv.held)
+            # ...and lift the grasped object off what it stood on.
+            if prv.kind == "grasp" and prv.target in boxes:
+                lo, hi = boxes[prv.target]
+                ex.update(j for j, (blo, bhi) in boxes.items() if j != prv.target
+                          and abs(bhi[2] - lo[2]) <= cfg.support_tolerance
+                          and np.all(blo[:2] < hi[:2]) and np.all(bhi[:2] > lo[:2]))
+        return frozenset(ex)
 
     def sweep(i: int, motion: Motion, exclude: frozenset[int], held_now: int | None) -> None:
         rel_lo, rel_hi = body.extent_of(motion)
@@ -378,8 +385,9 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
                 problems.append(f"step {i}: position {np.round(goal, 3).tolist()} is outside the workspace "
                                 f"{list(cfg.workspace_min)}..{list(cfg.workspace_max)}")
                 checked_steps.add(i)
-            sweep(i, item, exempt_for[k], held_now)
-            arm_motions.append((i, item, exempt_for[k], held_now, {k: v for k, v in boxes.items()}))
+            ex = exempt(k, item)
+            sweep(i, item, ex, held_now)
+            arm_motions.append((i, item, ex, held_now, dict(boxes)))
             continue
         pose = item.pose
         p_now = pose.xyz

@@ -20,13 +20,13 @@ Frames and units: base frame, metres, degrees (yaw about base z, tilt about base
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
-from ..geometry import rotation_about_axis
 from ..planning.language import Grasp, Home, Move, Plan, Pour, Release
 
 #: The largest turn (deg) one controller motion makes; larger planned turns are split.
@@ -40,10 +40,33 @@ VERTICAL_TURN_TOLERANCE_DEG = 0.5
 def tool_rotation(yaw_deg: float, tilt_deg: float) -> np.ndarray:
     """Rotation base <- tool of the gripper pointing down (tool z = -base z), turned by ``yaw_deg``
     about base z (0: fingers close along base y) and then tilted by ``tilt_deg`` about base x."""
-    down = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
-    yaw = rotation_about_axis([0, 0, 1], np.radians(yaw_deg))
-    tilt = rotation_about_axis([1, 0, 0], np.radians(tilt_deg))
-    return tilt @ yaw @ down
+    cy, sy = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    ct, st = math.cos(math.radians(tilt_deg)), math.sin(math.radians(tilt_deg))
+    # Rx(tilt) @ Rz(yaw) @ diag(1, -1, -1), multiplied out.
+    return np.array([[cy, sy, 0.0], [ct * sy, -ct * cy, st], [st * sy, -st * cy, -ct]])
+
+
+def _log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad) of the rotation matrix R."""
+    cos = (np.trace(R) - 1.0) / 2.0
+    angle = math.acos(min(1.0, max(-1.0, cos)))
+    if angle < 1e-9:
+        return np.zeros(3)
+    if angle > math.pi - 1e-3:  # near a half turn the skew part vanishes: use the general routine
+        return Rotation.from_matrix(R).as_rotvec()
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return w * (angle / (2.0 * math.sin(angle)))
+
+
+def _exp(rotvecs: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of rotation vectors (n, 3) (Rodrigues' formula)."""
+    theta = np.linalg.norm(rotvecs, axis=1)
+    k = np.divide(rotvecs, theta[:, None], out=np.zeros_like(rotvecs), where=theta[:, None] > 1e-12)
+    K = np.zeros((len(rotvecs), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    s, c = np.sin(theta)[:, None, None], (1.0 - np.cos(theta))[:, None, None]
+    return np.eye(3) + s * K + c * (K @ K)
 
 
 @dataclass(frozen=True)
@@ -70,7 +93,7 @@ class ToolPose:
 
 def turn_deg(a: ToolPose, b: ToolPose) -> float:
     """Angle (deg) of the shortest rotation from orientation ``a`` to ``b``."""
-    return float(np.degrees(Rotation.from_matrix(a.rotation.T @ b.rotation).magnitude()))
+    return float(np.degrees(np.linalg.norm(_log(a.rotation.T @ b.rotation))))
 
 
 @dataclass(frozen=True)
@@ -87,13 +110,19 @@ class Motion:
     speed: float | None = None
     held: int | None = None
 
+    @functools.cached_property
+    def _relative(self) -> tuple[np.ndarray, np.ndarray]:
+        """(R0, rotation vector of R0ᵀ R1): the turn as one rotation about a fixed tool axis."""
+        R0 = self.start.rotation
+        return R0, _log(R0.T @ self.end.rotation)
+
     @property
     def distance(self) -> float:
         return float(np.linalg.norm(self.end.xyz - self.start.xyz))
 
-    @property
+    @functools.cached_property
     def turn_deg(self) -> float:
-        return turn_deg(self.start, self.end)
+        return float(np.degrees(np.linalg.norm(self._relative[1])))
 
     @property
     def is_vertical(self) -> bool:
@@ -113,11 +142,12 @@ class Motion:
         return self.start.xyz + s * (self.end.xyz - self.start.xyz)
 
     def rotations(self, s) -> np.ndarray:
+        """Orientations at ``s``: R0 · exp(s · log(R0ᵀ R1)), the shortest rotation at a constant rate."""
         s = np.asarray(s, dtype=float)
-        R0, R1 = self.start.rotation, self.end.rotation
+        R0, rv = self._relative
         if self.turn_deg < 1e-9:
             return np.repeat(R0[None], len(s), axis=0)
-        return Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([R0, R1])))(s).as_matrix()
+        return R0 @ _exp(s[:, None] * rv)
 
 
 @dataclass(frozen=True)
