@@ -47,6 +47,7 @@ SECTION_MODULES: tuple[str, ...] = (
     "nvp_hri.posture.bench",
     "nvp_hri.speech.bench",
     "nvp_hri.planning.bench",
+    "nvp_hri.safety.bench",
 )
 
 

@@ -9,11 +9,13 @@
 * **Geometry** — the links' collision shapes from the project's URDF (the UR5 collision meshes of
   ``ur_description`` and the gripper's boxes) in a PyBullet DIRECT client, against every obstacle box,
   the table slab and the operator's keep-out boxes, with PyBullet's closest-point query.
-* **Continuity** — between two samples no point of the arm moves more than
-  ``δ = 1.2 · Σ_i |Δq_i| · r_i`` (``r_i``: the reach beyond joint ``i``). Each sample's query asks for
-  everything within ``clearance + δ/2``; where a neighbouring pair of samples leaves less than
-  ``δ + 2·clearance`` between them, the interval is bisected (new IK, new query) until it is proven
-  clear or ``δ`` is under a millimetre. So nothing can slip between samples, however thin.
+* **Continuity** — each link is held by a bounding sphere (radius ρ, centre fixed in the link);
+  between two samples no point of the link moves more than ``δ = 1.2 · (|Δc| + ρ·θ)`` (``Δc``: the
+  centre's shift, ``θ``: the link's turn). Each sample asks for everything within
+  ``clearance + δ/2`` (spheres against the boxes first, PyBullet's exact closest points on the
+  meshes for what is near); where two neighbouring samples leave less than ``δ + 2·clearance``
+  between them, the interval is bisected (new IK, new query) until it is proven clear or ``δ`` is
+  under a millimetre. So nothing can slip between samples, however thin.
 
 Base frame, metres, radians for joints.
 """
@@ -30,31 +32,27 @@ from ..errors import DependencyMissing
 
 #: base_link (this project's base frame) <- the DH base frame of ur-analytic-ik: a half turn about z.
 _T_BASE_DH = np.diag([-1.0, -1.0, 1.0, 1.0])
-#: How far (m) a point of each link can be from the axis of each joint before it (shoulder pan,
-#: shoulder lift, elbow, wrist 1, wrist 2, wrist 3), rounded up from the UR5's DH lengths (a2 0.425,
-#: a3 0.392, d4 0.109, d5 0.095, d6 0.082), the link meshes' radii (≤ 0.075 m) and the gripper
-#: (0.08 m tool0 → TCP, 0.025 m of fingertip, 0.06 m palm half-width). A point of a link moves at most
-#: Σ_i |Δq_i| · reach_i between two joint configurations close together.
-LINK_REACH = {
-    "base_link": (0.0,) * 6,
-    "shoulder_link": (0.12, 0, 0, 0, 0, 0),
-    "upper_arm_link": (0.55, 0.55, 0, 0, 0, 0),
-    "forearm_link": (1.0, 0.95, 0.50, 0, 0, 0),
-    "wrist_1_link": (1.05, 1.0, 0.55, 0.12, 0, 0),
-    "wrist_2_link": (1.1, 1.05, 0.62, 0.2, 0.12, 0),
-    "wrist_3_link": (1.15, 1.10, 0.70, 0.28, 0.2, 0.1),
-    "ee_link": (1.15, 1.10, 0.70, 0.28, 0.2, 0.1),
-    "gripper_palm": (1.25, 1.2, 0.8, 0.4, 0.32, 0.2),
-    "left_finger": (1.25, 1.2, 0.8, 0.4, 0.32, 0.2),
-    "right_finger": (1.25, 1.2, 0.8, 0.4, 0.32, 0.2),
-}
-#: A safety factor on that bound: the controller's joint path between two samples a few mm apart
-#: is not exactly the straight joint-space line the bound is computed on.
+#: A safety factor on the bound of how far a link moves between two samples: between them the
+#: controller's joint path is not exactly the rigid interpolation of the two link poses.
 REACH_FACTOR = 1.2
 #: Links that stand on the table: never tested against the table slab.
 _ON_TABLE = ("base_link", "shoulder_link")
 TABLE = -1
 OPERATOR = -2  # obstacle index reported for the operator's keep-out boxes
+
+
+def _rotate(quats: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors ``v`` (n, 3) each rotated by its unit quaternion (n, 4; x, y, z, w):
+    v + 2w (u × v) + 2 u × (u × v), with u the quaternion's vector part."""
+    u, w = quats[:, :3], quats[:, 3:4]
+    t = 2.0 * _cross(u, v)
+    return v + w * t + _cross(u, t)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (n, 3) arrays (np.cross costs more for a handful of rows)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
 
 
 def _ur5():
@@ -136,6 +134,11 @@ class ArmModel:
         self.joint_lower, self.joint_upper = np.array(lower), np.array(upper)
         self.collision_links = [j for j in self.link_names if pb.getCollisionShapeData(self.robot, j)]
         self._on_table = {self.link_index[n] for n in _ON_TABLE}
+        self._link_states = functools.partial(p.getLinkStates, physicsClientId=self.client)
+        self._link_slot = {link: k for k, link in enumerate(self.collision_links)}
+        # The fingers stand open, as they are before every grasp (and wider than on any object).
+        self.set_fingers(gripper_max_opening)
+        self._sphere_offset, self._sphere_radius = self._bounding_spheres()
         # tool0 -> tcp, read off the URDF so the gripper's TCP offset has one source.
         self._set(np.zeros(6))
         self.T_tool0_tcp = np.linalg.inv(self._link_pose("tool0")) @ self._link_pose("tcp")
@@ -143,9 +146,24 @@ class ArmModel:
         self.rest_joints = np.array(REST_JOINTS)
         self._scene_key: tuple | None = None
         self._scene_bodies: list[tuple[Obstacle, int]] = []
+        self._box_bodies: dict[tuple, int] = {}  # (min, max) -> body
         self._obstacle_lo = self._obstacle_hi = None
-        self._reach = np.array([LINK_REACH.get(self.link_names[j], LINK_REACH["right_finger"])
-                                for j in self.collision_links])  # (links, 6)
+
+    def _bounding_spheres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per collision link, a sphere holding its collision shape: centre in the link frame
+        (links, 3) and radius (links,), m. At zero joints each link's world AABB holds its mesh; the
+        sphere around that box's corners, carried into the link frame, holds it at every pose."""
+        self._set(np.zeros(6))
+        states = self._link_states(self.robot, self.collision_links, computeForwardKinematics=True)
+        offsets, radii = [], []
+        for link, st in zip(self.collision_links, states):
+            lo, hi = (np.asarray(v) for v in self._get_aabb(self.robot, link))
+            centre = (lo + hi) / 2
+            q = np.asarray([st[5]], dtype=float)
+            inverse = q * np.array([-1.0, -1.0, -1.0, 1.0])  # the conjugate: world -> link frame
+            offsets.append(_rotate(inverse, (centre - np.asarray(st[4]))[None])[0])
+            radii.append(float(np.linalg.norm(hi - lo) / 2))
+        return np.array(offsets), np.array(radii)
 
     def close(self) -> None:
         import pybullet as p
@@ -212,8 +230,12 @@ class ArmModel:
         q = np.asarray(seed, dtype=float)
         out: list[np.ndarray] = []
         solve = self._ik.inverse_kinematics
+        all_sols = [solve(np.ascontiguousarray(T[k])) for k in range(n)]
+        fast = self._follow_branch(all_sols, q)
+        if fast is not None:
+            return fast, None
         for k in range(n):
-            sols = solve(np.ascontiguousarray(T[k]))
+            sols = all_sols[k]
             if not sols:
                 return out, f"no IK solution inside the joint limits at {np.round(positions[k], 3).tolist()}"
             c = np.array(sols)
@@ -231,6 +253,37 @@ class ArmModel:
             out.append(q)
         return out, None
 
+    def _follow_branch(self, all_sols, seed) -> list[np.ndarray] | None:
+        """The same answer as the sample-by-sample rule, vectorised, when it is plain: every sample
+        has the full set of 8 solutions (the closed form's order is the branch), the first sample's
+        nearest one is followed, stays inside the limits, never jumps, and is the nearest at every
+        sample. None when any of that fails (the caller then goes sample by sample)."""
+        if len(all_sols) < 2 or any(len(x) != 8 for x in all_sols):
+            return None
+        S = np.array(all_sols)  # (samples, 8, 6)
+        if not np.all(np.isfinite(S)):
+            return None
+        two_pi = 2 * np.pi
+        first = S[0] + two_pi * np.round((seed - S[0]) / two_pi)
+        first = np.where(first < self.joint_lower, first + two_pi, np.where(first > self.joint_upper, first - two_pi, first))
+        inside = np.all((first >= self.joint_lower - 1e-9) & (first <= self.joint_upper + 1e-9), axis=1)
+        if not inside.any():
+            return None
+        b = int(np.argmin(np.where(inside, np.max(np.abs(first - seed), axis=1), np.inf)))
+        d = np.diff(S[:, b], axis=0)
+        d = (d + np.pi) % two_pi - np.pi
+        path = first[b] + np.vstack([np.zeros(6), np.cumsum(d, axis=0)])
+        if np.any(path < self.joint_lower - 1e-9) or np.any(path > self.joint_upper + 1e-9):
+            return None
+        if np.max(np.abs(d)) > self.max_joint_step:
+            return None
+        prev = path[:-1, None, :]
+        cand = S[1:] + two_pi * np.round((prev - S[1:]) / two_pi)
+        cost = np.max(np.abs(cand - prev), axis=2)  # (samples - 1, 8)
+        if np.any(cost[:, b] > cost.min(axis=1) + 1e-12):
+            return None
+        return list(path)
+
     def home_joints(self, home_tcp, yaw_deg: float = 0.0, tilt_deg: float = 0.0) -> np.ndarray:
         """The elbow-up solution at ``home_tcp`` nearest the folded rest pose (the simulated arm's)."""
         from .motion import tool_rotation
@@ -242,60 +295,98 @@ class ArmModel:
 
     # -- obstacles --------------------------------------------------------------------------------
     def _load(self, obstacles: tuple[Obstacle, ...]) -> None:
-        """One box body per obstacle (kept while the same obstacles come back)."""
+        """One box body per obstacle box, kept for when the same box comes back (a plan's release
+        moves one object; the next check has it where it was)."""
         key = tuple((o.index, o.min, o.max) for o in obstacles)
         if key == self._scene_key:
             return
         pb = self.p
-        for _, body in self._scene_bodies:
-            pb.removeBody(body)
+        if len(self._box_bodies) > 4096:  # bounded: a long session sees many scenes
+            for body in self._box_bodies.values():
+                pb.removeBody(body)
+            self._box_bodies.clear()
         self._scene_bodies = []
         for o in obstacles:
-            lo, hi = np.asarray(o.min), np.asarray(o.max)
-            half = np.maximum((hi - lo) / 2, 1e-4)
-            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half.tolist())
-            self._scene_bodies.append((o, pb.createMultiBody(0, shape, -1, ((lo + hi) / 2).tolist())))
+            geometry = (o.min, o.max)
+            body = self._box_bodies.get(geometry)
+            if body is None:
+                lo, hi = np.asarray(o.min), np.asarray(o.max)
+                half = np.maximum((hi - lo) / 2, 1e-4)
+                shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half.tolist())
+                body = self._box_bodies[geometry] = pb.createMultiBody(0, shape, -1, ((lo + hi) / 2).tolist())
+            self._scene_bodies.append((o, body))
         if obstacles:
             self._obstacle_lo = np.array([o.min for o in obstacles], dtype=float)
             self._obstacle_hi = np.array([o.max for o in obstacles], dtype=float)
+            tables = [j for j, o in enumerate(obstacles) if o.index == TABLE]
+            self._table_slot = tables[0] if tables else None
             # The base and shoulder stand on the table: never tested against it.
             self._allowed = np.array([[not (o.index == TABLE and link in self._on_table) for o in obstacles]
                                       for link in self.collision_links])
         else:
             self._obstacle_lo = self._obstacle_hi = None
+            self._table_slot = None
         self._scene_key = key
 
-    def _near(self, query: np.ndarray, exempt: frozenset[int]) -> dict[tuple[int, int], float]:
-        """{(link, obstacle index): distance} of every link-obstacle pair nearer than ``query[link]``
-        (m) at the current joints: link AABBs against the boxes first, PyBullet's exact
-        closest points on the collision meshes only for the pairs that pass."""
+    def _frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """At the current joints: every collision link's bounding-sphere centre (links, 3; base
+        frame, m) and its frame's orientation as a unit quaternion (links, 4; x, y, z, w)."""
+        states = self._link_states(self.robot, self.collision_links, computeForwardKinematics=True)
+        pose = np.array([st[4] + st[5] for st in states])  # (links, 7): position, quaternion
+        quat = pose[:, 3:]
+        return pose[:, :3] + _rotate(quat, self._sphere_offset), quat
+
+    def _table_gaps(self, centres: np.ndarray) -> np.ndarray:
+        """Per link at the current joints: how far (m) its AABB's bottom is above the table top, for
+        the links whose bounding sphere reaches within 0.1 m of it (a long link's sphere is much
+        rounder than the link; inf for the others)."""
+        gaps = np.full(len(self.collision_links), np.inf)
+        if self._table_slot is None:
+            return gaps
+        top = self._obstacle_hi[self._table_slot, 2]
+        for k in np.flatnonzero(centres[:, 2] - self._sphere_radius - top < 0.1):
+            gaps[k] = self._get_aabb(self.robot, self.collision_links[k])[0][2] - top
+        return gaps
+
+    def _candidates_along(self, centres: np.ndarray, query: np.ndarray, exempt: frozenset[int],
+                          table_gaps: np.ndarray | None = None) -> list[list]:
+        """Per sample, the (link slot, obstacle slot) pairs whose bounding sphere comes within
+        ``query`` (per link, m) of the obstacle's box (for the table, the link's AABB when it is
+        given in ``table_gaps``, samples × links); ``centres``: (samples, links, 3)."""
+        if self._obstacle_lo is None:
+            return [[] for _ in range(len(centres))]
+        c = centres[:, :, None, :]
+        gap = np.maximum(0.0, np.maximum(self._obstacle_lo - c, c - self._obstacle_hi))  # (samples, links, obstacles, 3)
+        dist = np.sqrt(np.einsum("nloi,nloi->nlo", gap, gap)) - self._sphere_radius[None, :, None]
+        if table_gaps is not None and self._table_slot is not None:
+            j = self._table_slot
+            dist[:, :, j] = np.maximum(dist[:, :, j], np.where(np.isfinite(table_gaps), table_gaps, dist[:, :, j]))
+        allowed = self._allowed & ~np.array([o.index in exempt for o, _ in self._scene_bodies])[None, :]
+        mask = (dist <= query[None, :, None]) & allowed[None]
+        out: list[list] = [[] for _ in range(len(centres))]
+        for n, k, j in zip(*np.nonzero(mask)):
+            out[n].append((k, j))
+        return out
+
+    def _narrow(self, candidates, query: np.ndarray) -> dict[tuple[int, int], float]:
+        """{(link, obstacle index): distance} from PyBullet's closest points on the collision meshes."""
         out: dict[tuple[int, int], float] = {}
-        lo_all, hi_all = self._obstacle_lo, self._obstacle_hi
-        if lo_all is None:
-            return out
-        aabb, robot = self._get_aabb, self.robot
-        boxes = np.array([aabb(robot, link) for link in self.collision_links])  # (links, 2, 3)
-        lo = boxes[:, 0, None, :] - query[:, None, None]
-        hi = boxes[:, 1, None, :] + query[:, None, None]
-        overlap = np.all((lo <= hi_all[None]) & (hi >= lo_all[None]), axis=2) & self._allowed  # (links, obstacles)
-        for k, j in zip(*np.nonzero(overlap)):
+        closest, robot = self._closest, self.robot
+        for k, j in candidates:
             o, body = self._scene_bodies[j]
-            if o.index in exempt:
-                continue
             link = self.collision_links[k]
-            for cp in self._closest(robot, body, float(query[k]), linkIndexA=link):
+            for cp in closest(robot, body, float(query[k]), linkIndexA=link):
                 key = (link, o.index)
                 out[key] = min(out.get(key, np.inf), float(cp[8]))
         return out
 
     # -- the sweep ----------------------------------------------------------------------------------
     def sweep(self, motion, q_start, obstacles: tuple[Obstacle, ...], clearance: float,
-              exempt: frozenset[int] = frozenset(), extra_reach: float = 0.0,
+              exempt: frozenset[int] = frozenset(),
               step_m: float = 0.01, step_deg: float = 2.0) -> ArmSweep:
         """Follow ``motion`` (a :class:`~nvp_hri.safety.motion.Motion`) from joints ``q_start``:
         IK at every sample, then the links against ``obstacles`` (minus ``exempt``) with
-        ``clearance`` (m), continuously (see the module docstring). ``extra_reach``: how far what
-        the gripper holds reaches beyond the TCP (m), added to every joint's reach."""
+        ``clearance`` (m), continuously (see the module docstring)."""
         self._load(tuple(obstacles))
         import time
 
@@ -309,19 +400,38 @@ class ArmModel:
         out.joints = qs
         out.samples = len(qs)
         out.ik_s = time.perf_counter() - t_ik
-        reach = self._reach + float(extra_reach) * (self._reach > 0)  # (links, 6)
-
-        def bound(qa, qb) -> np.ndarray:  # per link: how far any of its points moves from qa to qb
-            return REACH_FACTOR * (reach @ np.abs(qb - qa)) + 1e-4
-
-        deltas = np.array([bound(qs[k], qs[k + 1]) for k in range(len(qs) - 1)]) if len(qs) > 1 else np.zeros((1, len(reach)))
-        query = clearance + 0.5 * deltas.max(axis=0) + 1e-4  # per link
         hits: dict[tuple[int, int], ArmHit] = {}
+        radius = self._sphere_radius  # (links,)
 
-        def probe(sk: float, qk: np.ndarray) -> dict:
-            self._set(qk)
+        def moved(fa, fb) -> np.ndarray:
+            """Per link: how far any of its points moves between two samples' link frames — the
+            centre's shift plus the radius times the turn, with REACH_FACTOR for the path between."""
+            (ca, qa), (cb, qb) = fa, fb
+            turn = 2.0 * np.arccos(np.clip(np.abs(np.sum(qa * qb, axis=1)), 0.0, 1.0))
+            return REACH_FACTOR * (np.linalg.norm(cb - ca, axis=1) + radius * turn) + 1e-4
+
+        frames, table_gaps = [], []
+        for k in range(len(qs)):
+            self._set(qs[k])
+            frames.append(self._frames())
+            table_gaps.append(self._table_gaps(frames[-1][0]))
+        centres = np.stack([f[0] for f in frames])  # (samples, links, 3)
+        quats = np.stack([f[1] for f in frames])  # (samples, links, 4)
+        if len(qs) > 1:
+            turn = 2.0 * np.arccos(np.clip(np.abs(np.sum(quats[1:] * quats[:-1], axis=2)), 0.0, 1.0))
+            deltas = REACH_FACTOR * (np.linalg.norm(centres[1:] - centres[:-1], axis=2) + radius * turn) + 1e-4
+        else:
+            deltas = np.zeros((1, len(radius)))
+        query = clearance + 0.5 * deltas.max(axis=0) + 1e-4  # per link
+        candidates_at = self._candidates_along(centres, query, exempt, np.stack(table_gaps))
+
+        def probe(sk: float, qk: np.ndarray, candidates, joints_set: bool) -> dict:
+            if not candidates:
+                return {}
+            if not joints_set:
+                self._set(qk)
             out.queries += 1
-            near = self._near(query, exempt)
+            near = self._narrow(candidates, query)
             for (link, index), dk in near.items():
                 if dk < clearance and (link, index) not in hits:
                     tcp = tuple(float(v) for v in motion.positions([sk])[0])
@@ -333,26 +443,30 @@ class ArmModel:
             for key in set(na) | set(nb):
                 if key in hits:
                     continue  # already a collision: nothing more to learn here
-                k = self.collision_links.index(key[0])
+                k = self._link_slot[key[0]]
                 da, db = na.get(key, query[k]), nb.get(key, query[k])
                 if da + db <= delta[k] + 2 * clearance:
                     return True
             return False
 
-        def refine(sa, qa, na, sb, qb, nb, depth=0) -> None:
-            delta = bound(qa, qb)
+        def refine(sa, qa, fa, na, sb, qb, fb, nb, depth=0) -> None:
+            delta = moved(fa, fb)
             if depth > 10 or float(delta.max()) < 1e-3 or not unproven(na, nb, delta):
                 return
             sm = 0.5 * (sa + sb)
             qm = self.ik(motion.positions([sm])[0], motion.rotations([sm])[0], qa)
             if qm is None:
                 return
-            nm = probe(sm, qm)
-            refine(sa, qa, na, sm, qm, nm, depth + 1)
-            refine(sm, qm, nm, sb, qb, nb, depth + 1)
+            self._set(qm)
+            fm = self._frames()
+            gaps = self._table_gaps(fm[0])[None]
+            nm = probe(sm, qm, self._candidates_along(fm[0][None], query, exempt, gaps)[0], True)
+            refine(sa, qa, fa, na, sm, qm, fm, nm, depth + 1)
+            refine(sm, qm, fm, nm, sb, qb, fb, nb, depth + 1)
 
-        near = [probe(float(s[k]), qs[k]) for k in range(len(qs))]
+        near = [probe(float(s[k]), qs[k], candidates_at[k], False) for k in range(len(qs))]
         for k in range(len(qs) - 1):
-            refine(float(s[k]), qs[k], near[k], float(s[k + 1]), qs[k + 1], near[k + 1])
+            if near[k] or near[k + 1]:
+                refine(float(s[k]), qs[k], frames[k], near[k], float(s[k + 1]), qs[k + 1], frames[k + 1], near[k + 1])
         out.hits = sorted(hits.values(), key=lambda h: h.s)
         return out

@@ -1,35 +1,40 @@
 """``nvp-hri bench --only safety``: the cross-check, judged by the simulated arm that executes.
 
-Γ is built from the cell's ground truth (every object's PyBullet AABB), so perception error does not
-enter: what is measured is the check against the world it was given.
+Γ is built from the cell's ground truth (every object's PyBullet AABB, cut at the table top as a
+depth camera would see it), so perception error does not enter: what is measured is the check
+against the world it was given.
 
 * **Random plans, checked then executed.** For plan ``k`` of seed ``S``: the cell of seed
   ``S * 1000 + k // plans_per_cell`` (re-staged to its saved object poses before every plan), a
-  random start pose the arm is first brought to with a checked two-move plan from home (a start the
-  check refuses, or the arm cannot reach, is *skipped*), and a random plan of 2–13 steps from
-  there: moves with random yaw / tilt (near-180° turns included, tilt 100 → −100), grasps of
-  graspable objects with a vertical descent (some sloppy: off-vertical, or across the wide side),
-  releases (onto the table or an object, or in mid-air), pours over wide objects, home. Each plan
-  is cross-checked from the robot's true state (TCP, orientation, joints, what it holds).
+  random start pose the arm is first brought to with a checked plan from home (over the start at
+  0.5 m, then down; a start the check refuses, or the arm cannot reach, is *skipped*), and a random
+  plan of 2–13 steps from there: moves with random yaw / tilt (near-180° turns included, tilt
+  100 → −100), moves skimming 0–3 cm over an object, grasps of graspable objects with a vertical
+  descent (some sloppy: off-vertical, across the wide side, or at an odd yaw), releases (onto the
+  table or an object, 0–15 mm above it or up to 6 mm too low, or in mid-air), pours over wide
+  objects, home. A pick or place is never cut short by the step budget. Each plan is cross-checked
+  from the robot's true state (TCP, orientation, joints, what it holds).
   A plan that passes is sealed and executed; any protective stop (a contact of an arm link or the
   held object with anything) is a **contact among passed plans** — the check let it through; the
   goal is 0. A plan refused for collisions only is executed anyway, *without the robot's admission
   check* (bench-only, see :func:`_execute_refused`), to judge the refusal: no contact over the whole
   plan is a **false alarm**; a contact at a step before the first one the check flagged is a
-  **miss inside a refused plan**. The smallest distance the executing arm kept from everything is
-  recorded for those runs, to tell a clearance-margin refusal from a coarse one.
-* **Cost per plan**: a 13-step plan of the grammar planner's shape (pick, place, pick, home), in a
-  ground-truth Γ, from home: the whole check's median and p90 (ms) over rounds of repeats, the split
-  from ``verdict.timings`` (swept boxes, kinematics, arm links), *cold* (a fresh ArmModel: its build
-  plus the first check that loads the obstacles), *warm* on the same Γ, warm with a new Γ every call
-  (the arm model reloads its obstacle bodies, as for every new command), and the box pass alone.
-  Goal ≤ 20 ms median (warm).
-* **Scaling**: the same plan with 10 / 100 / 1000 extra low box obstacles kept away from the path,
-  median ms with and without the whole-arm part.
+  **miss inside a refused plan**. For those runs the closest approach to what the check flagged,
+  during the flagged steps, sorts the false alarms: a slanted descent onto the grasp target (exempt
+  only when vertical, by design), within the clearance, within twice it, or farther (the swept
+  boxes' over-approximation).
+* **Cost per plan**: a 13-step plan of the grammar planner (pick, place on the plate, pick, home),
+  in a ground-truth Γ, from home: the whole check's median and p90 (ms) over rounds of repeats, the
+  split from ``verdict.timings`` (swept boxes, kinematics, arm links), *cold* (a fresh ArmModel: its
+  build plus the first check, which loads the obstacles), *warm* on the same Γ, warm with a new Γ
+  every call (the arm model reloads its obstacle bodies, as for every new command), and the box
+  pass alone. Goal ≤ 20 ms median (warm).
+* **Scaling**: the same plan with 10 / 100 / 1000 extra low boxes (0.5–3 cm tall, 15 cm from the
+  TCP path), median ms with and without the whole-arm part.
 
 Every figure is wall time on this CPU; the ranges printed are min–max of the per-round medians.
-Reproduce one random plan with ``python -m nvp_hri.safety.bench SEED K`` (prints the plan, the
-verdict and what the arm did).
+Reproduce one random plan with ``python -m nvp_hri.safety.bench SEED K [PLANS_PER_CELL]`` (prints
+the plan, the verdict and what the arm did).
 """
 
 from __future__ import annotations
@@ -37,7 +42,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import statistics
 import sys
 import time
@@ -47,22 +51,30 @@ import numpy as np
 SECTION = "safety"
 GOAL_MS = 20.0
 MAX_STEPS = 13
+HOME_TCP = (0.22, 0.0, 0.48)  # CellConfig().home_tcp
+
+
+#: One line for ``--help``: what the section does and how long it takes.
+HELP = ("safety section: the cross-check judged by the simulated arm — random plans checked then executed "
+        "(contacts among passed plans, false alarms), cost per 13-step plan, scaling with obstacles; "
+        "about 1.5 min on 2 cores with the defaults (N=200), +~0.2 s per extra plan")
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--safety-plans", type=int, default=200,
-                        help="safety section: random plans checked then executed in the simulated cell")
-    parser.add_argument("--safety-seed", type=int, default=0, help="safety section: seed of the random plans")
-    parser.add_argument("--safety-plans-per-cell", type=int, default=10,
-                        help="safety section: plans per simulated cell (re-staged between plans)")
-    parser.add_argument("--safety-repeat", type=int, default=20,
-                        help="safety section: checks per round for the cost and scaling figures")
-    parser.add_argument("--safety-rounds", type=int, default=3,
-                        help="safety section: rounds of --safety-repeat checks (ranges are over rounds)")
-    parser.add_argument("--safety-obstacles", type=int, nargs="+", default=[10, 100, 1000],
-                        help="safety section: obstacle counts for the scaling figures")
-    parser.add_argument("--safety-log", default=None,
-                        help="safety section: append one JSON line per random plan to this file")
+    g = parser.add_argument_group("safety section", HELP)
+    g.add_argument("--safety-plans", type=int, default=200, metavar="N",
+                   help="random plans checked then executed in the simulated cell (default 200)")
+    g.add_argument("--safety-seed", type=int, default=0, help="seed of the random plans and their cells")
+    g.add_argument("--safety-plans-per-cell", type=int, default=10,
+                   help="plans per simulated cell (re-staged between plans; default 10)")
+    g.add_argument("--safety-repeat", type=int, default=20,
+                   help="checks per round for the cost figures (scaling: half as many; default 20)")
+    g.add_argument("--safety-rounds", type=int, default=3,
+                   help="rounds of --safety-repeat checks; the ranges printed are over rounds (default 3)")
+    g.add_argument("--safety-obstacles", type=int, nargs="*", default=[10, 100, 1000], metavar="N",
+                   help="obstacle counts for the scaling figures (default 10 100 1000)")
+    g.add_argument("--safety-log", default=None,
+                   help="append one JSON line per random plan to this file (plan, verdict, what the arm did)")
 
 
 # -- the world -------------------------------------------------------------------------------------
@@ -75,6 +87,10 @@ def ground_truth_scene(cell):
     for i, o in enumerate(cell.objects):
         lo, hi = cell.aabb(o.body)
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        # Nothing below the table top, as a depth camera sees it: some meshes' AABBs (the teddy's
+        # convex pieces, the collision margin) reach up to 15 mm into the table, and a held box
+        # reaching below the table counts as a table collision on every lift.
+        lo[2] = max(lo[2], 0.0)
         c, size = (lo + hi) / 2, hi - lo
         objs.append(SceneObject(i, c, size, fits_gripper(size, opening), c))
     return Scene(tuple(objs), opening, 0.0)
@@ -170,16 +186,23 @@ def random_plan(rng, scene, start_xyz, start_yaw: float, start_tilt: float, grip
             return yaw + float(rng.choice([-1, 1]) * rng.uniform(165, 190)), tilt
         return float(rng.uniform(-180, 180)), float(rng.uniform(-110, 110))
 
+    # Composite actions (a pick is 4 steps, a place 4, a pour 2) are never cut: a descent without its
+    # grasp is refused by design (the target is exempt only when the grasp follows), which says
+    # nothing about the check. When one does not fit in the steps left, a single step comes instead.
     while len(steps) < n_steps:
+        left = n_steps - len(steps)
         r = rng.random()
-        if held is None and graspable and r < 0.35:  # pick
+        if held is None and graspable and r < 0.35 and left >= 4:  # pick
             i = int(rng.choice(graspable))
             o = scene.get(i)
             lo, hi = boxes[i]
             c, size = (lo + hi) / 2, hi - lo
             gyaw, axis = grasp_yaw(o, False, gripper_opening)
-            if rng.random() < 0.1:
+            u = rng.random()
+            if u < 0.1:
                 gyaw, axis = gyaw + 90.0, 1 - axis  # across the wide side: a width problem, mostly
+            elif u < 0.2:
+                gyaw += float(rng.uniform(-45, 45))  # an odd yaw: the fingers close across a diagonal
             width = min(float(size[axis]) + 0.01, gripper_opening)
             gz = max(float(hi[2]) - min(0.03, 0.5 * float(size[2])), 0.034)
             above = float(hi[2]) + float(rng.uniform(0.05, 0.15))
@@ -189,8 +212,8 @@ def random_plan(rng, scene, start_xyz, start_yaw: float, start_tilt: float, grip
             steps.append(Grasp(i, round(width, 4)))
             held, hang = i, gz - float(lo[2])
             move([pos[0], pos[1], gz + float(rng.uniform(0.1, 0.25))])
-        elif held is not None and r < 0.3:  # release
-            if rng.random() < 0.25:
+        elif held is not None and r < 0.3 and (left >= 4 or rng.random() < 0.25):  # release
+            if left < 4 or rng.random() < 0.25:
                 steps.append(Release())  # wherever it is: mid-air, mostly
             else:
                 if wide and rng.random() < 0.3:  # onto an object
@@ -199,7 +222,10 @@ def random_plan(rng, scene, start_xyz, start_yaw: float, start_tilt: float, grip
                     xy, floor = (slo[:2] + shi[:2]) / 2, float(shi[2])
                 else:  # onto the table
                     xy, floor = np.array([rng.uniform(0.3, 0.7), rng.uniform(-0.4, 0.4)]), 0.0
-                z = floor + hang + float(rng.uniform(0.002, 0.015))
+                # Released 0-15 mm above the support, sometimes up to 6 mm too low (a planner's or
+                # the table height's error): pressing into the support is a contact.
+                z = floor + hang + (float(rng.uniform(0.0, 0.015)) if rng.random() < 0.8
+                                    else float(rng.uniform(-0.006, 0.0)))
                 move([xy[0], xy[1], z + float(rng.uniform(0.08, 0.2))], None, 0.0)
                 move([xy[0], xy[1], z])
                 steps.append(Release())
@@ -209,44 +235,59 @@ def random_plan(rng, scene, start_xyz, start_yaw: float, start_tilt: float, grip
                                np.array([rel[0] + half[0], rel[1] + half[1], floor + 2 * half[2]]))
                 move([pos[0], pos[1], z + float(rng.uniform(0.1, 0.2))])
             held = None
-        elif held is not None and wide and r < 0.5:  # pour
+        elif held is not None and wide and r < 0.5 and left >= 2:  # pour
             j = int(rng.choice(wide))
             slo, shi = boxes[j]
             xy = (slo[:2] + shi[:2]) / 2 + rng.normal(0, 0.03, 2)
             move([xy[0], xy[1], float(shi[2]) + hang + float(rng.uniform(0.05, 0.15))], None, 0.0)
             sign = -1.0 if xy[1] > 0 else 1.0
             steps.append(Pour(j, round(float(sign * rng.uniform(60, 120)), 1)))
+        elif r < 0.58:  # skim: just over an object (the fingertips or the held box 0-3 cm above it)
+            o = scene.get(int(rng.choice([o.index for o in scene.objects])))
+            lo, hi = boxes[o.index]
+            xy = (lo[:2] + hi[:2]) / 2 + rng.uniform(-0.5, 0.5, 2) * (hi[:2] - lo[:2])
+            reach = max(0.025, hang) if held is not None else 0.025  # tool_z_range[1]: the fingertips
+            y = yaw if rng.random() < 0.7 else float(rng.uniform(-180, 180))
+            z = float(hi[2]) + reach + float(rng.uniform(0.0, 0.03))
+            if left >= 2 and rng.random() < 0.7:  # from straight above, mostly: else straight from here
+                move([xy[0], xy[1], max(pos[2], z + float(rng.uniform(0.1, 0.2)))], y, 0.0)
+            move([xy[0], xy[1], z], y, 0.0)
         elif r < 0.9:  # move
             y, t = random_orientation()
             move([rng.uniform(0.25, 0.7), rng.uniform(-0.4, 0.4), rng.uniform(0.12, 0.5)], y, t)
         else:
             steps.append(Home())
-            tilt = 0.0
-    return Plan(tuple(steps[:n_steps]), 0.3)
+            pos, tilt = np.asarray(HOME_TCP, float), 0.0
+    return Plan(tuple(steps), 0.3)
 
 
 # -- one random plan ---------------------------------------------------------------------------------
-def _min_clearance_probe(robot) -> list[float]:
-    """Record, after every control sub-step, the smallest distance (m, up to 5 cm) between the arm
-    or what it holds and anything else (bench-only instrumentation of the sim's contact check)."""
+def _flagged_clearance_probe(robot, verdict) -> dict:
+    """Record, after every control sub-step of a step the check flagged, the smallest distance
+    (m, up to 5 cm) between the arm (base link aside) or what it holds and the obstacle flagged at
+    that step (bench-only instrumentation wrapped around the sim's contact check). Returns
+    {(step, Γ index or -1 for the table): distance}, filled in as the plan runs."""
+    from ..safety.crosscheck import TABLE
+
     cell, p = robot.cell, robot.p
     base = cell.link_index["base_link"]
-    others = [cell.table] + [o.body for o in cell.objects]
-    record: list[float] = []
+    flagged: dict[int, set[int]] = {}
+    for c in verdict.collisions:
+        flagged.setdefault(c.step, set()).add(c.obstacle)
+    record: dict[tuple[int, int], float] = {(s, o): 0.05 for s, obs in flagged.items() for o in obs}
     original = robot._check_contacts
 
     def check(i, result):
         movers = [cell.robot] + ([robot.held_body] if robot.held_body is not None else [])
-        best = 0.05
-        for body in movers:
-            for other in others:
-                if other in movers:
-                    continue
-                for cp in p.getClosestPoints(body, other, best):
+        for index in flagged.get(i, ()):
+            other = cell.table if index == TABLE else cell.objects[index].body
+            if other in movers:
+                continue
+            for body in movers:
+                for cp in p.getClosestPoints(body, other, 0.05):
                     if body == cell.robot and cp[3] == base:
                         continue
-                    best = min(best, float(cp[8]))
-        record.append(best)
+                    record[(i, index)] = min(record[(i, index)], float(cp[8]))
         original(i, result)
 
     robot._check_contacts = check
@@ -261,12 +302,12 @@ def _execute_refused(robot, plan, verdict, scene):
     from ..safety.crosscheck import approve
 
     forced = approve(plan, dataclasses.replace(verdict, ok=True, collisions=()), scene)
-    record = _min_clearance_probe(robot)
+    record = _flagged_clearance_probe(robot, verdict)
     try:
         result = robot._execute(forced)
     finally:
         del robot._check_contacts  # back to the class's method
-    return result, (min(record) if record else None)
+    return result, record
 
 
 def run_one(stage: _Stage, seed: int, k: int, check) -> dict:
@@ -330,7 +371,9 @@ def run_one(stage: _Stage, seed: int, k: int, check) -> dict:
         rec["outcome"] = "refused_collision"
         result, clearance = _execute_refused(robot, plan, verdict, scene)
         rec["executed_ok"] = result.ok
-        rec["min_clearance_m"] = None if clearance is None else round(clearance, 4)
+        rec["flagged_clearance_m"] = [[s, o, round(d, 4)] for (s, o), d in sorted(clearance.items())]
+        if result.ok and not _contact(result):
+            rec["false_alarm_kind"] = _false_alarm_kind(plan, verdict, clearance, check.clearance)
         if not result.ok:
             rec["failure"] = result.failure
         c = _contact(result)
@@ -340,6 +383,26 @@ def run_one(stage: _Stage, seed: int, k: int, check) -> dict:
             rec["contact_before_flagged"] = c["step"] < first_flagged
         rec["judged"] = ("true" if c else "false_alarm" if result.ok else "inconclusive")
     return rec
+
+
+def _false_alarm_kind(plan, verdict, clearance: dict, margin: float) -> str:
+    """Why a collision refusal may have come without a contact: "grasp_descent" (every flagged pair
+    is a slanted descent onto the object grasped next: exempt only when vertical, by design),
+    "within_clearance" (the arm came within the check's clearance of what it flagged),
+    "within_2x_clearance", or "coarse" (it kept farther away: the swept boxes' over-approximation)."""
+    from ..planning.language import Grasp
+
+    steps = plan.steps
+
+    def by_design(s: int, o: int) -> bool:
+        nxt = steps[s + 1] if s + 1 < len(steps) else None
+        return isinstance(nxt, Grasp) and nxt.target == o
+
+    rest = [d for (s, o), d in clearance.items() if not by_design(s, o)]
+    if not rest:
+        return "grasp_descent"
+    d = min(rest)
+    return "within_clearance" if d < margin else "within_2x_clearance" if d < 2 * margin else "coarse"
 
 
 def random_plans(n: int, seed: int, per_cell: int, log: str | None = None) -> tuple[dict, list[dict]]:
@@ -382,7 +445,13 @@ def _summarise(records: list[dict], wall: float) -> dict:
     coll = [r for r in records if r["outcome"] == "refused_collision"]
     false_alarms = [r for r in coll if r.get("judged") == "false_alarm"]
     checked = len(records) - count(lambda r: r["outcome"] == "skipped")
-    fa_clear = [r["min_clearance_m"] for r in false_alarms if r.get("min_clearance_m") is not None]
+    kinds = ("grasp_descent", "within_clearance", "within_2x_clearance", "coarse")
+    fa_kinds = {k: sum(1 for r in false_alarms if r.get("false_alarm_kind") == k) for k in kinds}
+    fa_coarse_who = {"gripper_or_held_box": 0, "arm_link": 0}
+    for r in false_alarms:
+        if r.get("false_alarm_kind") == "coarse":
+            links = [c.get("link") for c in r["verdict"]["collisions"]]
+            fa_coarse_who["arm_link" if all(links) else "gripper_or_held_box"] += 1
     contacts = [{"seed": r["seed"], "k": r["k"], "contact": r["contact"]} for r in passed if r.get("contact")]
     misses = [{"seed": r["seed"], "k": r["k"], "contact": r["contact"]} for r in coll if r.get("contact_before_flagged")]
     out = {
@@ -403,11 +472,8 @@ def _summarise(records: list[dict], wall: float) -> dict:
         "inconclusive": count(lambda r: r.get("judged") == "inconclusive"),
         "false_alarm_rate": round(len(false_alarms) / len(coll), 4) if coll else None,
         "false_alarms_per_100_plans": round(100 * len(false_alarms) / checked, 2) if checked else None,
-        "false_alarm_min_clearance_m": {
-            "median": round(statistics.median(fa_clear), 4) if fa_clear else None,
-            "within_5mm": sum(1 for c in fa_clear if c < 0.005),
-            "within_10mm": sum(1 for c in fa_clear if c < 0.010),
-            "within_20mm": sum(1 for c in fa_clear if c < 0.020)},
+        "false_alarm_kinds": fa_kinds,
+        "false_alarm_coarse_by": fa_coarse_who,
         "misses_inside_refused": len(misses),
         "contacts": contacts,
         "misses": misses,
@@ -656,9 +722,11 @@ def _print(out: dict) -> None:
             ("check median ms", r["check_ms_median"])]
     for label, v in rows:
         print(f"{label:<40} {v if v is not None else '-':>10}")
-    fa = r["false_alarm_min_clearance_m"]
-    print(f"false alarms: median closest approach {fa['median']} m; within 5 / 10 / 20 mm: "
-          f"{fa['within_5mm']} / {fa['within_10mm']} / {fa['within_20mm']}")
+    fa = r["false_alarm_kinds"]
+    print(f"false alarms by closest approach to what was flagged: slanted grasp descent {fa['grasp_descent']}, "
+          f"within the clearance {fa['within_clearance']}, within 2x {fa['within_2x_clearance']}, "
+          f"farther {fa['coarse']} (gripper/held box {r['false_alarm_coarse_by']['gripper_or_held_box']}, "
+          f"arm link {r['false_alarm_coarse_by']['arm_link']})")
     for c in r["contacts"] + r["misses"]:
         print(f"  CONTACT seed {c['seed']} plan {c['k']}: {c['contact']}")
 

@@ -39,6 +39,9 @@ from ..scene import Scene
 from .motion import GripperAction, Motion, ToolPose, tool_rotation, trajectory
 
 TABLE = -1  # obstacle index reported for the table
+#: How far (m) a held object may dip into the table top: the play of a measured table plane. The sim
+#: arm calls a contact deeper than 1 mm a protective stop.
+TABLE_TOUCH = 0.0005
 OPERATOR = -2  # obstacle index reported for the operator's keep-out boxes
 
 
@@ -222,18 +225,20 @@ class MovingBody:
         """How far (m) the body reaches from the TCP."""
         return float(np.max(np.linalg.norm(self.points, axis=1)))
 
-    def _extent(self, rotations: np.ndarray, step_rad: float) -> tuple[np.ndarray, np.ndarray]:
-        pts = self.points
+    def _extent(self, rotations: np.ndarray, step_rad: float, pts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        pts = self.points if pts is None else pts
         world = np.einsum("nij,kj->nki", rotations, pts)  # (orientations, corners, 3)
         lo, hi = world.min(axis=(0, 1)), world.max(axis=(0, 1))
         # Between two sampled orientations a corner leaves their chord by at most r (1 - cos(Δθ/2)).
         sag = self.reach * (1.0 - math.cos(step_rad / 2.0)) if len(rotations) > 1 else 0.0
         return lo - sag, hi + sag
 
-    def extent_of(self, motion: Motion) -> tuple[np.ndarray, np.ndarray]:
-        """The body's AABB relative to the TCP (base axes) over every orientation of ``motion``."""
+    def extent_of(self, motion: Motion, tool_only: bool = False, held_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The body's AABB relative to the TCP (base axes) over every orientation of ``motion``
+        (``tool_only`` / ``held_only``: of the gripper's box or the held object's alone)."""
         n = max(1, math.ceil(motion.turn_deg / self.cfg.angle_step_deg))
-        return self._extent(motion.rotations(np.linspace(0.0, 1.0, n + 1)), math.radians(motion.turn_deg / n))
+        pts = self.tool if tool_only else (self.held if held_only else None)
+        return self._extent(motion.rotations(np.linspace(0.0, 1.0, n + 1)), math.radians(motion.turn_deg / n), pts)
 
     def extent(self, yaw0, tilt0, yaw1, tilt1) -> tuple[np.ndarray, np.ndarray]:
         """Union over the orientations the controller passes through from (yaw0, tilt0) to
@@ -358,6 +363,8 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
 
     def sweep(i: int, motion: Motion, exclude: frozenset[int], held_now: int | None) -> None:
         rel_lo, rel_hi = body.extent_of(motion)
+        tool_lo_z = float(body.extent_of(motion, tool_only=True)[0][2])
+        held_lo_z = float(body.extent_of(motion, held_only=True)[0][2]) if body.held is not None else None
         p0, p1 = motion.start.xyz, motion.end.xyz
         held_reach = float(np.max(np.linalg.norm(body.held, axis=1))) if body.held is not None else 0.0
         segments.append(Segment(i, tuple(p0), tuple(p1), tuple(rel_lo), tuple(rel_hi), held_now, held_reach))
@@ -367,10 +374,11 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
             t = segment_hits_box(p0, p1, lo - pad - rel_hi, hi + pad - rel_lo)
             if t is not None:
                 collisions.append(Collision(i, index, tuple(float(v) for v in p0 + t * (p1 - p0))))
-        # The table: the lowest point of the body must stay above it along the whole segment. A held
-        # object starts *on* the table, so touching it (within the clearance) is not a collision.
-        low = min(p0[2], p1[2]) + rel_lo[2]
-        if low < scene.table_height - pad:
+        # The table: the gripper must stay ``clearance`` above it; a held object may touch it (it is
+        # lifted off it and put down on it) but never go into it (TABLE_TOUCH, a measurement's play).
+        held_low = min(p0[2], p1[2]) + held_lo_z if held_lo_z is not None else np.inf
+        tool_low = min(p0[2], p1[2]) + tool_lo_z
+        if tool_low < scene.table_height + pad or held_low < scene.table_height - TABLE_TOUCH:
             t_low = 0.0 if p0[2] <= p1[2] else 1.0
             collisions.append(Collision(i, TABLE, tuple(float(v) for v in p0 + t_low * (p1 - p0))))
 
@@ -405,13 +413,16 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
                 problems.append(f"step {i}: object {o.index} is wider than the gripper opens; it is an obstacle")
             closing = pose.rotation[:, 1]  # the fingers close along tool y
             closing_axis = int(np.argmax(np.abs(closing[:2])))
-            width = float((o_max - o_min)[closing_axis])
+            # The box's extent along the closing direction (its projection), not along the nearest base
+            # axis: a grasp 45° across a box must open to its diagonal.
+            width = float(np.abs(closing) @ (o_max - o_min))
             if step.width > scene.gripper_max_opening + 1e-9:
                 problems.append(f"step {i}: opening {step.width:.3f} m exceeds the gripper's "
                                 f"{scene.gripper_max_opening:.3f} m")
             if step.width < width:
+                across = "base " + "xy"[closing_axis] if abs(closing[closing_axis]) > 0.999 else "the closing direction"
                 problems.append(f"step {i}: opening {step.width:.3f} m is narrower than object {o.index} "
-                                f"({width:.3f} m along base {'xy'[closing_axis]})")
+                                f"({width:.3f} m across {across})")
             gap = np.maximum(0.0, np.maximum(o_min - p_now, p_now - o_max))
             if np.linalg.norm(gap) > cfg.grasp_tolerance:
                 problems.append(f"step {i}: grasp of object {o.index} with the TCP {np.linalg.norm(gap):.3f} m "
@@ -512,11 +523,7 @@ def _arm_check(arm_motions, scene: Scene, cfg: CrossCheckConfig, arm, start_join
     for i, motion, exempt, held_now, boxes in arm_motions:
         obstacles = tuple(_obstacle_boxes(boxes, scene, cfg, keep_out))
         ex = set(exempt) | ({held_now} if held_now is not None else set())
-        extra = 0.0
-        if held_now is not None:
-            lo, hi = boxes[held_now]
-            extra = float(np.max(hi - lo))
-        result = arm.sweep(motion, q, obstacles, cfg.clearance, frozenset(ex), extra, cfg.arm_step_m, cfg.arm_step_deg)
+        result = arm.sweep(motion, q, obstacles, cfg.clearance, frozenset(ex), cfg.arm_step_m, cfg.arm_step_deg)
         t_kin += result.ik_s
         if result.unreachable:
             refused.append((i, result.unreachable))
