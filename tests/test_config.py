@@ -45,7 +45,7 @@ def test_ur_example_is_valid_or_names_the_missing_backend():
     ({"envelope": {"workspace_min": [0, 0, "a"]}}, "envelope.workspace_min: expected 3 finite numbers"),
     ({"envelope": {"keep_out": [{"name": "bin", "min": [0, 0, 0], "max": [1, -1, 1]}]}},
      "envelope.keep_out[0]: bin: min"),
-    ({"camera": {"T_base_cam": [[1, 0, 0, 0], [0, 2, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}}, "camera.T_base_cam: expected a rigid"),
+    ({"camera": {"T_base_cam": [[1, 0, 0, 0], [0, 2, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}}, "camera.T_base_cam: not a rigid transform"),
     ({"camera": {"intrinsics": {"width": 640, "height": 480, "fx": -1, "fy": 1, "cx": 0, "cy": 0}}}, "camera.intrinsics.fx"),
     ({"sim": {"seed": 1.5}}, "sim.seed: expected an integer"),
     ({"live": {"person_timeout_s": 0}}, "live.person_timeout_s"),

@@ -11,7 +11,7 @@ import pytest
 from nvp_hri.cli import main
 from nvp_hri.config import parse_cell
 from nvp_hri.errors import ConfigError, ExecutionError, InputFileError
-from nvp_hri.planning.language import Grasp, Home, Move, Plan, Pour, Release
+from nvp_hri.actions import Grasp, Home, Move, Plan, Pour, Release
 from nvp_hri.robots.base import build_robot
 from nvp_hri.robots.urscript import URConfig, compile_plan, from_controller_pose
 from nvp_hri.safety.crosscheck import CrossCheckConfig, approve, cross_check, shared_arm

@@ -65,6 +65,7 @@ def cmd_parse(args) -> int:
 
 
 def cmd_target(args) -> int:
+    from .geometry import rigid_transform_from_json
     from .posture.pointing import pointing_ray, select_target
     from .posture.skeleton import Skeleton
     from .scene import Scene
@@ -73,7 +74,7 @@ def cmd_target(args) -> int:
     scene = Scene.load(args.scene)
     skel = Skeleton.load(args.skeleton)
     if skel.frame == "camera":
-        T = _rigid_transform(args.T_base_cam) if args.T_base_cam else CellConfig().T_base_cam
+        T = rigid_transform_from_json(args.T_base_cam) if args.T_base_cam else CellConfig().T_base_cam
         skel = skel.to_base(T)
     ray = pointing_ray(skel, args.ray, args.arm)
     est = select_target(ray, scene, args.action, metric=args.metric, ambiguity_margin=args.margin)
@@ -82,23 +83,6 @@ def cmd_target(args) -> int:
                   "kind": ray.kind, "arm": ray.arm}
     _print(out)
     return 0
-
-
-def _rigid_transform(text: str):
-    import numpy as np
-
-    from .errors import InputFileError
-
-    try:
-        T = np.asarray(json.loads(text), dtype=float)
-    except (json.JSONDecodeError, TypeError, ValueError):
-        raise InputFileError("--T-base-cam: expected a 4x4 JSON matrix of numbers") from None
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise InputFileError(f"--T-base-cam: expected a 4x4 matrix, got shape {T.shape}")
-    R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or not np.allclose(T[3], [0, 0, 0, 1]):
-        raise InputFileError("--T-base-cam: not a rigid transform (rotation part not orthonormal)")
-    return T
 
 
 def cmd_plan(args) -> int:
@@ -126,7 +110,7 @@ def cmd_plan(args) -> int:
 def cmd_check(args) -> int:
     """One verdict, the robot's: the cross-check (gripper, held object and whole arm along the motions
     the controller makes) and the cell's safety envelope with the UR5's own reachability."""
-    from .planning.language import Plan
+    from .actions import Plan
     from .robots.base import body_reach
     from .robots.sim import arm_reachable
     from .safety.crosscheck import CrossCheckConfig, cross_check, shared_arm

@@ -200,14 +200,12 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
         except ConfigError as exc:
             raise k.error("", str(exc)) from None
     if cam.get("T_base_cam") is not None:
-        try:
-            T = np.asarray(cam.get("T_base_cam"), dtype=float)
-        except (TypeError, ValueError):
-            raise cam.error("T_base_cam", "expected a 4x4 matrix of numbers") from None
-        R = T[:3, :3] if T.shape == (4, 4) else None
-        if (R is None or not np.all(np.isfinite(T)) or not np.allclose(R @ R.T, np.eye(3), atol=1e-4)
-                or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1])):
-            raise cam.error("T_base_cam", "expected a rigid 4x4 transform (orthonormal rotation, last row 0 0 0 1)")
+        from .geometry import rigid_transform_problem
+
+        problem = rigid_transform_problem(cam.get("T_base_cam"))
+        if problem:
+            raise cam.error("T_base_cam", problem)
+        T = np.asarray(cam.get("T_base_cam"), dtype=float)
     # A recording carries its own calibration (camera.json); the cell's, when given, replaces its T_base_cam.
     if backends.camera not in ("sim", "recording") and (intrinsics is None or T is None):
         raise cam.error("intrinsics" if intrinsics is None else "T_base_cam",

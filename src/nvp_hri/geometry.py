@@ -158,3 +158,38 @@ def perturb_direction(direction, sigma_deg: float, rng: np.random.Generator) -> 
     axis = np.cos(phi) * a + np.sin(phi) * b
     angle = np.radians(rng.normal(0.0, sigma_deg))
     return rotation_about_axis(axis, angle) @ d
+
+
+def rigid_transform_problem(T, atol: float = 1e-4) -> str | None:
+    """Why ``T`` is not a rigid 4x4 transform — shape, finiteness, an orthonormal rotation with
+    determinant +1, last row [0 0 0 1] — or None when it is one."""
+    try:
+        T = np.asarray(T, dtype=float)
+    except (TypeError, ValueError):
+        return "expected a 4x4 matrix of numbers"
+    if T.shape != (4, 4):
+        return f"expected a 4x4 matrix, got shape {T.shape}"
+    if not np.all(np.isfinite(T)):
+        return "expected finite numbers (no NaN or infinity)"
+    R = T[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=atol) or np.linalg.det(R) < 0:
+        return "not a rigid transform: the rotation part must be orthonormal with determinant +1"
+    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+        return "not a rigid transform: the last row must be [0 0 0 1]"
+    return None
+
+
+def rigid_transform_from_json(text: str, where: str = "--T-base-cam") -> np.ndarray:
+    """A rigid 4x4 transform from JSON text (a command-line flag), or InputFileError naming ``where``."""
+    import json
+
+    from .errors import InputFileError
+
+    try:
+        T = np.asarray(json.loads(text), dtype=float)
+    except (json.JSONDecodeError, TypeError, ValueError, RecursionError):
+        raise InputFileError(f"{where}: expected a 4x4 JSON matrix of numbers") from None
+    problem = rigid_transform_problem(T)
+    if problem:
+        raise InputFileError(f"{where}: {problem}")
+    return T

@@ -69,11 +69,11 @@ def cmd_record(args) -> int:
             raise ConfigError("--source: the recording folder to read (with --camera recording)")
         camera = build_camera("recording", folder=args.source)
     else:
-        from ..cli import _rigid_transform
+        from ..geometry import rigid_transform_from_json
 
         if not args.T_base_cam:
             raise ConfigError("--T-base-cam: the realsense camera needs its calibrated pose (nvp-hri calibrate)")
-        camera = build_camera("realsense", T_base_cam=_rigid_transform(args.T_base_cam), bag=args.bag)
+        camera = build_camera("realsense", T_base_cam=rigid_transform_from_json(args.T_base_cam), bag=args.bag)
     with camera, RecordingWriter(args.out) as writer:
         for _ in range(args.frames):
             writer.add(camera.read())

@@ -8,7 +8,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import PerceptionError
-from ..geometry import CameraIntrinsics
+from ..geometry import CameraIntrinsics, rigid_transform_problem
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,18 +58,10 @@ class RGBDFrame:
         if depth.dtype != np.float32:
             object.__setattr__(self, "depth", depth.astype(np.float32))
 
-        try:
-            T = np.asarray(self.T_base_cam, dtype=float)
-        except (TypeError, ValueError):
-            raise PerceptionError("RGBDFrame.T_base_cam: expected a 4x4 numeric matrix") from None
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-            raise PerceptionError(f"RGBDFrame.T_base_cam: expected a finite 4x4 matrix, got shape {T.shape}")
-        R = T[:3, :3]
-        if (not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9)
-                or not np.allclose(R.T @ R, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0):
-            raise PerceptionError("RGBDFrame.T_base_cam: not a rigid transform (rotation must be orthonormal, "
-                                  "det +1, last row [0 0 0 1])")
-        object.__setattr__(self, "T_base_cam", T)
+        problem = rigid_transform_problem(self.T_base_cam, atol=1e-5)
+        if problem:
+            raise PerceptionError(f"RGBDFrame.T_base_cam: {problem}")
+        object.__setattr__(self, "T_base_cam", np.asarray(self.T_base_cam, dtype=float))
 
         try:
             ts = float(self.timestamp)

@@ -11,7 +11,7 @@ from .base import (
                    build_planner,
                    plan_and_check,
 )
-from .language import ACTIONS, Grasp, Home, Move, Plan, Pour, Release
+from ..actions import ACTIONS, Grasp, Home, Move, Plan, Pour, Release
 
 __all__ = ["ACTIONS", "PLANNERS", "Attempt", "Grasp", "Home", "Move", "Plan", "PlanOutcome", "PlanRequest",
            "Planner", "PlannerConfig", "Pour", "Release", "RobotState", "build_planner", "plan_and_check"]

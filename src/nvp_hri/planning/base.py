@@ -14,11 +14,9 @@ from ..errors import ConfigError, PlanningError, PlanRejected, ReplyRejected
 from ..intent import Intent
 from ..registry import build_backend
 
-# The module, not its names: safety.crosscheck imports planning.language, so importing the safety
-# package first would otherwise meet this one half-initialised.
+from ..actions import Plan, RobotState
 from ..safety import crosscheck as _crosscheck
 from ..scene import Scene
-from .language import Plan
 
 if TYPE_CHECKING:
     from ..safety.crosscheck import CheckedPlan, CrossCheckConfig, Verdict
@@ -42,20 +40,6 @@ class PlannerConfig:
                      "place_drop", "pour_clearance"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"PlannerConfig.{name} must be >= 0 m")
-
-
-@dataclass(frozen=True)
-class RobotState:
-    """Where the arm is when the plan starts, as the robot reports it: TCP (metres, base frame),
-    gripper yaw and tilt (deg, see :mod:`nvp_hri.planning.language`), the held Γ index, the six
-    joint angles (rad, shoulder pan → wrist 3) and the exact orientation when the robot knows them."""
-
-    tcp: tuple[float, float, float]
-    yaw_deg: float = 0.0
-    held: int | None = None
-    tilt_deg: float = 0.0
-    joints: tuple[float, ...] | None = None
-    quat: tuple[float, float, float, float] | None = None  # exact orientation (x, y, z, w), if known
 
 
 @dataclass(frozen=True)

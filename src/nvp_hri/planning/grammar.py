@@ -18,7 +18,7 @@ from ..intent import Intent
 from ..safety.crosscheck import CrossCheckConfig, MovingBody, Verdict, tool_rotation
 from ..scene import Scene, SceneObject
 from .base import Planner, PlannerConfig, PlanRequest
-from .language import Grasp, Home, Move, Plan, Pour, Release, Step
+from ..actions import Grasp, Home, Move, Plan, Pour, Release, Step
 
 
 @dataclass(frozen=True)

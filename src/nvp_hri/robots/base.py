@@ -8,8 +8,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 from ..errors import DeviceNotConnected, EnvelopeViolation, ExecutionError
-from ..planning.base import RobotState
-from ..planning.language import Grasp, Home, Move, Plan, Pour, Release
+from ..actions import RobotState
+from ..actions import Grasp, Home, Move, Plan, Pour, Release
 from ..registry import build_backend
 from ..safety.crosscheck import CheckedPlan
 from ..safety.envelope import Envelope, EnvelopeVerdict

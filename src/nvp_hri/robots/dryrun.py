@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import ExecutionError
-from ..planning.base import RobotState
+from ..actions import RobotState
 from ..safety.crosscheck import CheckedPlan
 from ..safety.envelope import Envelope
 from ..safety.motion import ToolPose, motions, pose_from_rotation, trajectory

@@ -25,8 +25,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import ExecutionError, RobotFault
-from ..planning.base import RobotState
-from ..planning.language import Grasp
+from ..actions import RobotState
+from ..actions import Grasp
 from ..safety.crosscheck import CheckedPlan, shared_arm
 from ..safety.envelope import Envelope, EnvelopeConfig
 from ..safety.motion import GripperAction, Motion, ToolPose, tool_rotation, trajectory
@@ -202,7 +202,7 @@ class SimRobot(Robot):
         """One controller motion: the TCP along its line, the tool along the shortest rotation."""
         s_all, positions, rotations = motion.samples(self.step_m, self.step_deg)
         dist, turn = motion.distance, motion.turn_deg
-        v = min(self.envelope.cap_speed(motion.speed, self.max_speed), self.max_speed)
+        v = self.envelope.cap_speed(motion.speed, self.max_speed)
         rot_time = turn / self.wrist_speed_deg
         n = len(s_all) - 1
         step_time = max(dist / v, rot_time) / n  # robot seconds per sub-step at cruise

@@ -33,7 +33,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError, DependencyMissing, ExecutionError, RobotFault
-from ..planning.base import RobotState
+from ..actions import RobotState
 from ..safety.crosscheck import CheckedPlan
 from ..safety.envelope import Envelope
 from .base import ExecutionResult, Robot

@@ -26,8 +26,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError
-from ..planning.language import Plan
-from ..safety.envelope import EnvelopeConfig
+from ..actions import Plan
+from ..safety.envelope import EnvelopeConfig, commanded_speed
 from ..safety.motion import Motion, ToolPose, tool_rotation, trajectory
 from .base import phase_of
 
@@ -179,7 +179,6 @@ def compile_plan(plan: Plan, start_tcp, start_yaw_deg: float, home_tcp, config: 
     """The controller commands for ``plan`` from the TCP pose ``start_tcp`` (base frame, m),
     ``start_yaw_deg`` / ``start_tilt_deg`` (or the exact ``start_quat``): one ``movel`` per
     motion of the shared motion model, the gripper's outputs and waits."""
-    v = min(config.speed, envelope.max_tcp_speed)
     a = min(config.acceleration, envelope.max_tcp_acceleration)
     start = ToolPose(tuple(float(x) for x in start_tcp), float(start_yaw_deg), float(start_tilt_deg),
                      None if start_quat is None else tuple(start_quat))
@@ -194,7 +193,7 @@ def compile_plan(plan: Plan, start_tcp, start_yaw_deg: float, home_tcp, config: 
                 sv, sa = config.rotation_speed, config.rotation_acceleration
                 t = motion_time(turn, sv, sa)
             else:
-                sv, sa = (min(v, item.speed) if item.speed is not None else v), a
+                sv, sa = commanded_speed(item.speed, config.speed, envelope.max_tcp_speed), a
                 t = max(motion_time(dist, sv, sa), motion_time(turn, config.rotation_speed, config.rotation_acceleration))
             end = item.end
             out.append(URCommand("movel", i, "pour" if item.kind.startswith("pour") else phase,

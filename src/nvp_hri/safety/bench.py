@@ -142,7 +142,7 @@ def random_start(rng) -> tuple[tuple[float, float, float], float, float]:
 
 def start_plan(xyz, yaw, tilt):
     """From home: over the start at 0.5 m turning the tool, then straight down to it."""
-    from ..planning.language import Move, Plan
+    from ..actions import Move, Plan
 
     x, y, z = xyz
     steps = (Move((x, y, max(z, 0.5)), yaw, tilt),) + ((Move((x, y, z), yaw, tilt),) if z < 0.5 - 1e-6 else ())
@@ -152,7 +152,7 @@ def start_plan(xyz, yaw, tilt):
 def random_plan(rng, scene, start_xyz, start_yaw: float, start_tilt: float, gripper_opening: float):
     """A random plan of 2..13 steps from the given start (see the module docstring)."""
     from ..planning.grammar import grasp_yaw
-    from ..planning.language import Grasp, Home, Move, Plan, Pour, Release
+    from ..actions import Grasp, Home, Move, Plan, Pour, Release
 
     n_steps = int(rng.integers(2, MAX_STEPS + 1))
     steps: list = []
@@ -390,7 +390,7 @@ def _false_alarm_kind(plan, verdict, clearance: dict, margin: float) -> str:
     is a slanted descent onto the object grasped next: exempt only when vertical, by design),
     "within_clearance" (the arm came within the check's clearance of what it flagged),
     "within_2x_clearance", or "coarse" (it kept farther away: the swept boxes' over-approximation)."""
-    from ..planning.language import Grasp
+    from ..actions import Grasp
 
     steps = plan.steps
 
@@ -500,7 +500,7 @@ def pick_place_plan(seed: int = 1, tries: int = 30):
     from ..errors import NvpHriError
     from ..intent import Intent, IntentStep, Metrics
     from ..planning import PlanRequest, build_planner, plan_and_check
-    from ..planning.base import RobotState
+    from ..actions import RobotState
     from ..safety.crosscheck import CrossCheckConfig
     from ..sim.cell import CellConfig, SimCell
 

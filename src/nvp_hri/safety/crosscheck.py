@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigError
-from ..planning.language import Plan
+from ..actions import Plan
 from ..scene import Scene
 from .motion import GripperAction, Motion, ToolPose, tool_rotation, trajectory
 
@@ -243,7 +243,7 @@ class MovingBody:
     def extent(self, yaw0, tilt0, yaw1, tilt1) -> tuple[np.ndarray, np.ndarray]:
         """Union over the orientations the controller passes through from (yaw0, tilt0) to
         (yaw1, tilt1) — the motions :func:`~nvp_hri.safety.motion.trajectory` makes of that turn."""
-        from ..planning.language import Move
+        from ..actions import Move
 
         start = ToolPose((0.0, 0.0, 0.0), yaw0, tilt0)
         plan = Plan((Move((0.0, 0.0, 0.0), yaw1, tilt1),), 0.0)

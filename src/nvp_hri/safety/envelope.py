@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigError
-from ..planning.language import Grasp, Home, Move, Plan, Pour
+from ..actions import Grasp, Home, Move, Plan, Pour
 from .crosscheck import segment_hits_box
 
 #: ISO 10218-1 reduced speed for collaborative operation: 250 mm/s at the TCP.
@@ -305,7 +305,14 @@ class Envelope:
         return check_envelope(plan, start_tcp, current_tcp, self.config, home_tcp, self.person_boxes_for(moving), reach,
                               body_reach)
 
-    def cap_speed(self, speed: float | None, default: float | None = None) -> float:
-        """The speed a robot may command for a requested ``speed`` (m/s): never above the cap."""
-        v = speed if speed is not None else (default if default is not None else self.config.max_tcp_speed)
-        return min(float(v), self.config.max_tcp_speed)
+    def cap_speed(self, speed: float | None, robot_speed: float | None = None) -> float:
+        """The TCP speed (m/s) a robot commands: see :func:`commanded_speed`."""
+        return commanded_speed(speed, robot_speed, self.config.max_tcp_speed)
+
+
+def commanded_speed(requested: float | None, robot_speed: float | None, cap: float) -> float:
+    """The one rule for the TCP speed (m/s) a robot commands: what the plan asks (else the robot's
+    own speed), never above the robot's speed nor the envelope's ``cap``; slower requests are kept."""
+    limits = [cap] + ([float(robot_speed)] if robot_speed is not None else [])
+    v = float(requested) if requested is not None else min(limits)
+    return min([v] + limits)

@@ -15,7 +15,7 @@ piece turns at most that much, so the controller and the check agree on which wa
 and the tool follows the plan's orientation path at every piece's ends.
 
 Frames and units: base frame, metres, degrees (yaw about base z, tilt about base x, as in
-:mod:`nvp_hri.planning.language`).
+:mod:`nvp_hri.actions`).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..planning.language import Grasp, Home, Move, Plan, Pour, Release
+from ..actions import Grasp, Home, Move, Plan, Pour, Release
 
 #: The largest turn (deg) one controller motion makes; larger planned turns are split.
 MAX_TURN_PER_MOTION_DEG = 30.0

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from ...errors import ConfigError, PlanningError, ReplyRejected
 from ...safety.crosscheck import CrossCheckConfig, Verdict
 from ..base import Planner, PlannerConfig, PlanRequest
-from ..language import MAX_STEPS, Plan
+from ...actions import MAX_STEPS, Plan
 from .prompt import PromptBuilder, feedback_message
 from .reply import parse_reply, reply_schema
 

@@ -1,6 +1,6 @@
 """The planner's prompt, in the paper's three parts, built from code rather than kept as a string:
 
-* **action constraints** — the action language (:mod:`nvp_hri.planning.language`): each action and
+* **action constraints** — the action language (:mod:`nvp_hri.actions`): each action and
   its fields, read off the step dataclasses, and nothing else allowed;
 * **trajectory constraints** — units, axes, the workspace, how high to travel, how to grasp, place
   and pour, from the same :class:`PlannerConfig` and :class:`CrossCheckConfig` the rest of the
@@ -25,7 +25,7 @@ from ...intent import Intent, IntentStep, Metrics
 from ...safety.crosscheck import CrossCheckConfig, Verdict
 from ...scene import Scene, SceneObject
 from ..base import PlannerConfig, PlanRequest, RobotState
-from ..language import ACTIONS, Grasp, Home, Move, Pour, Release
+from ...actions import ACTIONS, Grasp, Home, Move, Pour, Release
 from .reply import expected_manipulated, reply_from_plan
 
 STEP_CLASSES = {"move": Move, "grasp": Grasp, "release": Release, "pour": Pour, "home": Home}

@@ -29,7 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from ...errors import PlanValidationError, ReplyRejected
 from ...safety.crosscheck import CrossCheckConfig
 from ..base import PlannerConfig, PlanRequest
-from ..language import MAX_STEPS, Grasp, Home, Move, Plan, Pour, Release
+from ...actions import MAX_STEPS, Grasp, Home, Move, Plan, Pour, Release
 
 MAX_REPLY_CHARS = 24_000  # longer than any plan of MAX_STEPS steps; more is refused unread
 MAX_OBSTACLES = 64

@@ -29,7 +29,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Union
 
-from ..errors import PlanValidationError
+from .errors import PlanValidationError
 
 MAX_STEPS = 40
 
@@ -180,3 +180,17 @@ class Plan:
             raise PlanValidationError("plan.scene_summary: expected an object")
         planner = data.get("planner", "external")
         return cls(tuple(steps), safe, carried, summary, str(planner))
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """Where the arm is when the plan starts, as the robot reports it: TCP (metres, base frame),
+    gripper yaw and tilt (deg, as in a ``move``), the held Γ index, the six
+    joint angles (rad, shoulder pan → wrist 3) and the exact orientation when the robot knows them."""
+
+    tcp: tuple[float, float, float]
+    yaw_deg: float = 0.0
+    held: int | None = None
+    tilt_deg: float = 0.0
+    joints: tuple[float, ...] | None = None
+    quat: tuple[float, float, float, float] | None = None  # exact orientation (x, y, z, w), if known
