@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from nvp_hri.errors import ExecutionError, PlanValidationError
 from nvp_hri.actions import Grasp, Home, Move, Plan, Pour, Release
+from nvp_hri.errors import ExecutionError, PlanValidationError
 from nvp_hri.safety.crosscheck import CrossCheckConfig, approve, cross_check, segment_hits_box
 from nvp_hri.scene import Scene, SceneObject
 

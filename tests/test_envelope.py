@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from nvp_hri.errors import ConfigError, EnvelopeViolation
 from nvp_hri.actions import Grasp, Home, Move, Plan, Pour, Release
+from nvp_hri.errors import ConfigError, EnvelopeViolation
 from nvp_hri.robots.base import build_robot
 from nvp_hri.safety.crosscheck import CrossCheckConfig, approve, cross_check
 from nvp_hri.safety.envelope import Box, Envelope, EnvelopeConfig, check_envelope, person_keep_out

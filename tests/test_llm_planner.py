@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
+from nvp_hri.actions import MAX_STEPS
 from nvp_hri.errors import PlanningError, PlanRejected, ReplyRejected
 from nvp_hri.intent import Intent, IntentFuser, IntentStep, Metrics
 from nvp_hri.language.grammar import Utterance
 from nvp_hri.planning import ACTIONS, PlanRequest, RobotState, build_planner, plan_and_check
-from nvp_hri.actions import MAX_STEPS
 from nvp_hri.planning.llm.planner import LLMConfig, LLMPlanner
 from nvp_hri.planning.llm.prompt import PromptBuilder, render_request
 from nvp_hri.planning.llm.reply import Reply, parse_reply, reply_from_plan, reply_schema
@@ -317,8 +317,8 @@ def test_llm_options_are_refused_for_the_grammar_planner(tmp_path, capsys):
 
 
 def test_bench_scenes_put_an_obstacle_in_the_way():
-    from nvp_hri.planning.bench import random_scene
     from nvp_hri.actions import Plan
+    from nvp_hri.planning.bench import random_scene
 
     for seed in range(20):
         scene, intent = random_scene(seed)

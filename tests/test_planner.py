@@ -5,7 +5,7 @@ from nvp_hri.errors import PlanningError, PlanRejected
 from nvp_hri.intent import Intent, IntentStep, Metrics
 from nvp_hri.planning import Grasp, Move, PlanRequest, Pour, RobotState, build_planner, plan_and_check
 from nvp_hri.planning.grammar import GrammarPlanner
-from nvp_hri.safety.crosscheck import Collision, CrossCheckConfig, Verdict, cross_check
+from nvp_hri.safety.crosscheck import CrossCheckConfig, cross_check
 from nvp_hri.scene import Scene, SceneObject
 
 
@@ -52,25 +52,36 @@ def test_incomplete_intent_is_refused():
         GrammarPlanner().plan(PlanRequest(bad, SCENE, HOME), [])
 
 
-def test_feedback_raises_the_travel_height():
+def test_feedback_raises_the_travel_height_until_the_plan_passes():
+    """A real verdict, not a made-up one: a post the planner did not know of stands in the travel
+    path; the check's collisions go back, and the repaired plan clears it."""
+    post = obj(4, [0.40, 0.075, 0.14], [0.04, 0.04, 0.28], graspable=False)
     planner = GrammarPlanner()
     req = PlanRequest(intent(("pick", 0), ("place", 3)), SCENE, HOME)
     first = planner.plan(req, [])
-    travel_step = next(i for i, s in enumerate(first.steps) if isinstance(s, Move) and i > 3)
-    verdict = Verdict(False, (Collision(travel_step, 2, (0.5, 0.0, first.safe_height)),))
-    second = planner.plan(req, [verdict])
-    assert second.safe_height == pytest.approx(first.safe_height + 0.05)
+    seen = Scene(SCENE.objects + (post,), 0.085)
+    v1 = cross_check(first, seen, HOME.tcp, CHECK)
+    assert not v1.ok and any(c.obstacle == 4 for c in v1.collisions)
+    second = planner.plan(req, [v1])
+    assert second.safe_height > first.safe_height
+    assert not any(c.obstacle == 4 for c in cross_check(second, seen, HOME.tcp, CHECK).collisions)
 
 
 def test_feedback_turns_the_gripper_on_a_descent_collision():
-    planner = GrammarPlanner()
+    """A neighbour close along base x: the descent with the fingers across x hits it (a real
+    verdict); turned 90°, the fingers close along y and the descent passes."""
     block = obj(0, [0.45, -0.10, 0.03], [0.05, 0.06, 0.06])  # fits the gripper either way
-    req = PlanRequest(intent(("pick", 0)), Scene((block,) + SCENE.objects[1:], 0.085), HOME)
+    neighbour = obj(4, [0.45 + 0.025 + 0.035, -0.10, 0.05], [0.03, 0.20, 0.10], graspable=False)
+    scene = Scene((block, neighbour) + SCENE.objects[1:], 0.085)
+    planner = GrammarPlanner()
+    req = PlanRequest(intent(("pick", 0)), scene, HOME)
     first = planner.plan(req, [])
-    descent = 1
-    verdict = Verdict(False, (Collision(descent, 2, (0.45, -0.1, 0.06)),))
-    second = planner.plan(req, [verdict])
+    v1 = cross_check(first, scene, HOME.tcp, CHECK)
+    descent = next(i for i, s in enumerate(first.steps) if isinstance(s, Grasp)) - 1
+    assert any(c.obstacle == 4 and c.step == descent for c in v1.collisions), v1.reasons()
+    second = planner.plan(req, [v1])
     assert first.steps[descent].yaw_deg != second.steps[descent].yaw_deg
+    assert not [c for c in cross_check(second, scene, HOME.tcp, CHECK).collisions if c.step == descent]
 
 
 def test_home_from_a_low_pose_rises_first():

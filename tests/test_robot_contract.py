@@ -7,8 +7,8 @@ from dataclasses import replace
 import pytest
 
 from fake_ur_rtde import FakeArm, install
-from nvp_hri.errors import EnvelopeViolation, ExecutionError
 from nvp_hri.actions import Move, Plan
+from nvp_hri.errors import EnvelopeViolation, ExecutionError
 from nvp_hri.robots.base import ROBOTS, build_robot
 from nvp_hri.robots.urscript import URConfig, to_controller_pose
 from nvp_hri.safety.crosscheck import Verdict, approve

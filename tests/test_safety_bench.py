@@ -80,8 +80,8 @@ def test_replay_is_independent_of_the_plans_before():
 def _pick_plan(scene, index: int, yaw_offset: float = 0.0, place_below: float | None = None):
     """Pick object ``index`` of the ground-truth Γ (vertical descent, grasp, lift) and, with
     ``place_below``, put it down on the table at (0.25, -0.06) with its box that far (m) below the top."""
-    from nvp_hri.planning.grammar import grasp_yaw
     from nvp_hri.actions import Grasp, Move, Plan, Release
+    from nvp_hri.planning.grammar import grasp_yaw
 
     o = scene.get(index)
     lo, hi, c = o.box_min, o.box_max, o.box_center

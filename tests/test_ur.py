@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from fake_ur_rtde import FakeArm, install
-from nvp_hri.errors import ConfigError, DependencyMissing, EnvelopeViolation, RobotFault
 from nvp_hri.actions import Grasp, Home, Move, Plan, Release
+from nvp_hri.errors import ConfigError, DependencyMissing, EnvelopeViolation, RobotFault
 from nvp_hri.robots.base import build_robot
 from nvp_hri.robots.urscript import GripperConfig, URConfig, from_controller_pose, to_controller_pose
 from nvp_hri.safety.crosscheck import approve, cross_check

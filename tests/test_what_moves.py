@@ -1,17 +1,16 @@
 """What is checked is what moves: one motion model for the cross-check and every robot, the whole
 arm, the true start state. Each test here is a hole that a plan once slipped through."""
 
-import io
 import json
 import math
 
 import numpy as np
 import pytest
 
+from nvp_hri.actions import Grasp, Move, Plan, Release
 from nvp_hri.cli import main
 from nvp_hri.config import parse_cell
 from nvp_hri.errors import ConfigError, ExecutionError, InputFileError
-from nvp_hri.actions import Grasp, Home, Move, Plan, Pour, Release
 from nvp_hri.robots.base import build_robot
 from nvp_hri.robots.urscript import URConfig, compile_plan, from_controller_pose
 from nvp_hri.safety.crosscheck import CrossCheckConfig, approve, cross_check, shared_arm
@@ -76,8 +75,8 @@ def test_motion_samples_follow_the_shortest_rotation():
 
 
 def test_the_simulated_arm_ends_each_motion_where_the_controller_would():
-    from nvp_hri.sim.cell import CellConfig, SimCell
     from nvp_hri.robots.sim import SimRobot
+    from nvp_hri.sim.cell import CellConfig, SimCell
 
     with SimCell(CellConfig(n_unknown=0), seed=3) as cell:
         robot = SimRobot(cell)
@@ -164,7 +163,7 @@ def test_the_released_object_is_exempt_only_on_a_vertical_retreat():
 # -- 5. the table height --------------------------------------------------------------------------------
 @pytest.mark.parametrize("table", ["NaN", "-Infinity", -1e9, "1" + "0" * 5000])
 def test_a_table_height_that_would_switch_off_table_collisions_is_refused(tmp_path, table):
-    text = '{"frame": "base", "gripper_max_opening": 0.085, "objects": [], "table_height": %s}' % table
+    text = '{"frame": "base", "gripper_max_opening": 0.085, "objects": [], "table_height": ' + str(table) + "}"
     path = tmp_path / "scene.json"
     path.write_text(text)
     with pytest.raises(InputFileError, match="table_height: expected|not readable JSON"):

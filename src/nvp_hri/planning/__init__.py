@@ -1,5 +1,6 @@
 """Stage 5: planning in the action language (the paper's action and trajectory constraints)."""
 
+from ..actions import ACTIONS, Grasp, Home, Move, Plan, Pour, Release
 from .base import (
                    PLANNERS,
                    Attempt,
@@ -11,7 +12,6 @@ from .base import (
                    build_planner,
                    plan_and_check,
 )
-from ..actions import ACTIONS, Grasp, Home, Move, Plan, Pour, Release
 
 __all__ = ["ACTIONS", "PLANNERS", "Attempt", "Grasp", "Home", "Move", "Plan", "PlanOutcome", "PlanRequest",
            "Planner", "PlannerConfig", "Pour", "Release", "RobotState", "build_planner", "plan_and_check"]

@@ -10,11 +10,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..actions import Plan, RobotState
 from ..errors import ConfigError, PlanningError, PlanRejected, ReplyRejected
 from ..intent import Intent
 from ..registry import build_backend
-
-from ..actions import Plan, RobotState
 from ..safety import crosscheck as _crosscheck
 from ..scene import Scene
 

@@ -13,12 +13,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..actions import Grasp, Home, Move, Plan, Pour, Release, Step
 from ..errors import PlanningError
 from ..intent import Intent
 from ..safety.crosscheck import CrossCheckConfig, MovingBody, Verdict, tool_rotation
 from ..scene import Scene, SceneObject
 from .base import Planner, PlannerConfig, PlanRequest
-from ..actions import Grasp, Home, Move, Plan, Pour, Release, Step
 
 
 @dataclass(frozen=True)

@@ -7,9 +7,8 @@ import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
+from ..actions import Grasp, Home, Move, Plan, Pour, Release, RobotState
 from ..errors import DeviceNotConnected, EnvelopeViolation, ExecutionError
-from ..actions import RobotState
-from ..actions import Grasp, Home, Move, Plan, Pour, Release
 from ..registry import build_backend
 from ..safety.crosscheck import CheckedPlan
 from ..safety.envelope import Envelope, EnvelopeVerdict

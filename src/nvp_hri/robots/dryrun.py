@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import ExecutionError
 from ..actions import RobotState
+from ..errors import ExecutionError
 from ..safety.crosscheck import CheckedPlan
 from ..safety.envelope import Envelope
 from ..safety.motion import ToolPose, motions, pose_from_rotation, trajectory

@@ -24,12 +24,11 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..actions import Grasp, RobotState
 from ..errors import ExecutionError, RobotFault
-from ..actions import RobotState
-from ..actions import Grasp
 from ..safety.crosscheck import CheckedPlan, shared_arm
 from ..safety.envelope import Envelope, EnvelopeConfig
-from ..safety.motion import GripperAction, Motion, ToolPose, tool_rotation, trajectory
+from ..safety.motion import Motion, ToolPose, tool_rotation, trajectory
 from ..sim.cell import REST_JOINTS, _quiet_c_stdout
 from .base import ExecutionResult, Robot, phase_of
 

@@ -32,8 +32,8 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import ConfigError, DependencyMissing, ExecutionError, RobotFault
 from ..actions import RobotState
+from ..errors import ConfigError, DependencyMissing, ExecutionError, RobotFault
 from ..safety.crosscheck import CheckedPlan
 from ..safety.envelope import Envelope
 from .base import ExecutionResult, Robot

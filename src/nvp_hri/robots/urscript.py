@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import ConfigError
 from ..actions import Plan
+from ..errors import ConfigError
 from ..safety.envelope import EnvelopeConfig, commanded_speed
 from ..safety.motion import Motion, ToolPose, tool_rotation, trajectory
 from .base import phase_of

@@ -23,7 +23,6 @@ Base frame, metres, radians for joints.
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

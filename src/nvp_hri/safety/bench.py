@@ -151,8 +151,8 @@ def start_plan(xyz, yaw, tilt):
 
 def random_plan(rng, scene, start_xyz, start_yaw: float, start_tilt: float, gripper_opening: float):
     """A random plan of 2..13 steps from the given start (see the module docstring)."""
-    from ..planning.grammar import grasp_yaw
     from ..actions import Grasp, Home, Move, Plan, Pour, Release
+    from ..planning.grammar import grasp_yaw
 
     n_steps = int(rng.integers(2, MAX_STEPS + 1))
     steps: list = []
@@ -497,10 +497,10 @@ def _p90(xs) -> float | None:
 def pick_place_plan(seed: int = 1, tries: int = 30):
     """A 13-step plan of the grammar planner (pick A, place it on a wide object, pick C, home) that
     passes in the ground-truth Γ of a cell, searching cells from ``seed``. Returns (plan, scene, cell seed)."""
+    from ..actions import RobotState
     from ..errors import NvpHriError
     from ..intent import Intent, IntentStep, Metrics
     from ..planning import PlanRequest, build_planner, plan_and_check
-    from ..actions import RobotState
     from ..safety.crosscheck import CrossCheckConfig
     from ..sim.cell import CellConfig, SimCell
 
@@ -648,7 +648,7 @@ def scaling(ctx, counts, repeat: int, rounds: int) -> dict:
         first = (time.perf_counter() - t0) * 1000
         row = {"obstacles": len(big.objects) - len(scene.objects), "first_call_ms": round(first, 1)}
         for name, c in (("whole_arm", cfg), ("boxes_only", dataclasses.replace(cfg, whole_arm=False))):
-            row[name] = _time_checks(plan, lambda i: big, c, arm, q_home, repeat, rounds)
+            row[name] = _time_checks(plan, lambda i, big=big: big, c, arm, q_home, repeat, rounds)
         out[str(n)] = row
     return out
 

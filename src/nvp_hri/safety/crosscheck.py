@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConfigError
 from ..actions import Plan
+from ..errors import ConfigError
 from ..scene import Scene
 from .motion import GripperAction, Motion, ToolPose, tool_rotation, trajectory
 

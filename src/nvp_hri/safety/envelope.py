@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConfigError
 from ..actions import Grasp, Home, Move, Plan, Pour
+from ..errors import ConfigError
 from .crosscheck import segment_hits_box
 
 #: ISO 10218-1 reduced speed for collaborative operation: 250 mm/s at the TCP.

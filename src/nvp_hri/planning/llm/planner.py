@@ -14,10 +14,10 @@ import time
 from abc import abstractmethod
 from dataclasses import dataclass, field
 
+from ...actions import MAX_STEPS, Plan
 from ...errors import ConfigError, PlanningError, ReplyRejected
 from ...safety.crosscheck import CrossCheckConfig, Verdict
 from ..base import Planner, PlannerConfig, PlanRequest
-from ...actions import MAX_STEPS, Plan
 from .prompt import PromptBuilder, feedback_message
 from .reply import parse_reply, reply_schema
 

@@ -21,11 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...actions import ACTIONS, Grasp, Home, Move, Pour, Release
 from ...intent import Intent, IntentStep, Metrics
 from ...safety.crosscheck import CrossCheckConfig, Verdict
 from ...scene import Scene, SceneObject
 from ..base import PlannerConfig, PlanRequest, RobotState
-from ...actions import ACTIONS, Grasp, Home, Move, Pour, Release
 from .reply import expected_manipulated, reply_from_plan
 
 STEP_CLASSES = {"move": Move, "grasp": Grasp, "release": Release, "pour": Pour, "home": Home}

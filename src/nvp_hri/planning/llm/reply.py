@@ -26,10 +26,10 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from ...actions import MAX_STEPS, Grasp, Home, Move, Plan, Pour, Release
 from ...errors import PlanValidationError, ReplyRejected
 from ...safety.crosscheck import CrossCheckConfig
 from ..base import PlannerConfig, PlanRequest
-from ...actions import MAX_STEPS, Grasp, Home, Move, Plan, Pour, Release
 
 MAX_REPLY_CHARS = 24_000  # longer than any plan of MAX_STEPS steps; more is refused unread
 MAX_OBSTACLES = 64
