@@ -379,7 +379,7 @@ class LiveLoop:
         source = self.robot if hasattr(self.robot, "self_filter_boxes") else getattr(self.world, "arm", None)
         boxes = source.self_filter_boxes() if source is not None else []
         if carried is not None:
-            boxes.append((carried.box_min - 0.02, carried.box_max + 0.02))
+            boxes.append(carried.exclude_box())
         return boxes
 
     def command(self, word: str) -> None:
@@ -423,7 +423,6 @@ class LiveLoop:
 
     def perceive(self, carried):
         from ..perception.scene_builder import build_scene
-        from ..scene import Scene, SceneObject
 
         frame = None
         for _ in range(10):
@@ -435,19 +434,21 @@ class LiveLoop:
         masks = self.segmenter.segment(frame, exclude_boxes=self._self_filter(carried))
         opening = self.cell_file.envelope.gripper_max_width
         scene = build_scene(frame, masks, opening, self.segmenter.table_height)
+        carried_index = None
         if carried is not None:
-            idx = max((o.index for o in scene.objects), default=-1) + 1
-            carried = SceneObject(idx, carried.centroid, carried.size, True, carried.box_center)
-            scene = Scene(scene.objects + (carried,), scene.gripper_max_opening, scene.table_height)
+            scene, carried_index = carried.into(scene)
         self.events.emit("scene", self.clock(), {"frame": frame, "scene": scene}, segment=len(self.report.commands),
                          gamma=[o.to_dict() for o in scene.objects])
-        return frame, scene, (carried.index if carried is not None else None)
+        return frame, scene, carried_index
 
     def run(self) -> LiveReport:
         """Run until the script ends (simulated cell), the recording or the timed text ends,
         ``live.max_commands`` or Ctrl-C."""
         cf = self.cell_file
-        carried, carried_tcp = None, None
+        from ..robots.base import pose_of
+        from .carried import after_plan
+
+        carried = None  # what the gripper holds (app.carried.Carried), where it is now
         self.robot.connect()
         if hasattr(self.camera, "open"):
             self.camera.open()
@@ -488,7 +489,8 @@ class LiveLoop:
                 result = self._execute(checked, rec)
                 if result is None:
                     continue
-                carried, carried_tcp = self._track_carried(checked, scene, state, carried, carried_tcp)
+                carried = after_plan(carried, checked.plan, scene, state, self.robot.home_tcp,
+                                     self.robot.state().held is not None, pose_of(self.robot.state()))
         except KeyboardInterrupt:
             self.robot.stop()
             self.report.stops.append((self.clock(), "Ctrl-C"))
@@ -669,26 +671,6 @@ class LiveLoop:
                                       body_reach=body_reach(checked.verdict))
         hits = [r for r in verdict.reasons if "operator" in r]
         return f"operator in the arm's path ({hits[0]})" if hits else None
-
-    def _track_carried(self, checked, scene, state, carried, carried_tcp):
-        from ..planning import Grasp
-        from ..scene import SceneObject
-        from .session import _tcp_before
-
-        plan = checked.plan
-        for k, step in enumerate(plan.steps):
-            if isinstance(step, Grasp):
-                carried = scene.get(step.target)
-                carried_tcp = np.asarray(_tcp_before(plan, k, state, self.robot.home_tcp))
-        if self.robot.state().held is None:
-            return None, None
-        if carried is not None:
-            tcp = np.asarray(self.robot.state().tcp)
-            shift = tcp - carried_tcp
-            carried = SceneObject(carried.index, carried.centroid + shift, carried.size, True, carried.box_center + shift)
-            carried_tcp = tcp
-        return carried, carried_tcp
-
 
 # -- command line -----------------------------------------------------------------------------------
 def register(subparsers) -> None:

@@ -24,13 +24,14 @@ from ..perception.frame import RGBDFrame
 from ..perception.scene_builder import build_scene
 from ..perception.scoring import centroid_errors, score_segmentation
 from ..perception.segmentation import build_segmenter
-from ..planning import Grasp, Home, Move, PlanRequest, build_planner, plan_and_check
+from ..planning import PlanRequest, build_planner, plan_and_check
 from ..posture.pointing import TargetTracker, TrackerConfig
 from ..robots.sim import SimRobot
 from ..safety.crosscheck import CrossCheckConfig
-from ..scene import Scene, SceneObject
+from ..scene import Scene
 from ..sim.cell import CellConfig, SimCell
 from ..sim.operator import OperatorConfig, SimulatedOperator
+from .carried import Carried, after_plan
 from .events import EventBus, sequence_state
 from .scenarios import Cue, Scenario
 
@@ -135,23 +136,21 @@ class DemoSession:
             chosen[role] = pool[int(rng.integers(len(pool)))]
         return chosen
 
-    def _perceive(self, cell: SimCell, robot: SimRobot, carried: SceneObject | None, rec: RunRecord,
+    def _perceive(self, cell: SimCell, robot: SimRobot, carried: Carried | None, rec: RunRecord,
                   t: float) -> tuple[Scene, RGBDFrame, list]:
         rgb, depth, gt = cell.render()
         frame = RGBDFrame(rgb, depth, cell.config.intrinsics, cell.config.T_base_cam, t)
         # Robot self-filter: the arm's own links, and whatever it holds, are not part of the scene.
         exclude = robot.self_filter_boxes()
         if carried is not None:
-            exclude.append((carried.box_min - 0.02, carried.box_max + 0.02))
+            exclude.append(carried.exclude_box())
         t0 = time.perf_counter()
         masks = self.segmenter.segment(frame, exclude_boxes=exclude)
         t1 = time.perf_counter()
         scene = build_scene(frame, masks, cell.config.gripper_max_opening, self.segmenter.table_height)
         t2 = time.perf_counter()
         if carried is not None:
-            idx = max((o.index for o in scene.objects), default=-1) + 1
-            carried = SceneObject(idx, carried.centroid, carried.size, True, carried.center)
-            scene = Scene(scene.objects + (carried,), scene.gripper_max_opening, scene.table_height)
+            scene, _ = carried.into(scene)
         self.events.emit("scene", t, {"frame": frame, "scene": scene}, gamma=[o.to_dict() for o in scene.objects])
         rec.latency_ms.setdefault("segmentation", []).append(_ms(t1 - t0))
         rec.latency_ms.setdefault("scene", []).append(_ms(t2 - t1))
@@ -205,8 +204,7 @@ class DemoSession:
         return rec
 
     def _run_segments(self, scenario, cell, robot, operator, roles, rec: RunRecord) -> None:
-        carried: SceneObject | None = None  # what the gripper holds, where it is now (base frame)
-        carried_tcp = None
+        carried: Carried | None = None  # what the gripper holds, where it is now (base frame)
         clock = self._clock = 0.0
         self._events: list = []
         for seg_i, cues in enumerate(scenario.segments):
@@ -255,18 +253,9 @@ class DemoSession:
             self._clock = clock
             if not result.ok:
                 raise NvpHriError(f"segment {seg_i}: execution failed: {result.failure}")
-            plan = outcome.checked.plan
-            for k, step in enumerate(plan.steps):
-                if isinstance(step, Grasp):
-                    carried, carried_tcp = scene.get(step.target), np.asarray(_tcp_before(plan, k, state, self.check.home_tcp))
-            if robot.held_body is None:
-                carried = None
-            elif carried is not None:
-                # The arm knows what it holds and where: the next perception excludes it and uses this.
-                shift = robot.tcp_position() - carried_tcp
-                carried = SceneObject(carried.index, carried.centroid + shift, carried.size, True,
-                                      carried.box_center + shift)
-                carried_tcp = robot.tcp_position()
+            # The arm knows what it holds and where: the next perception excludes it and uses this.
+            carried = after_plan(carried, outcome.checked.plan, scene, state, self.check.home_tcp,
+                                 robot.held_body is not None, robot.pose())
 
     def _listen_and_watch(self, cues, scene, cell, operator, robot, roles, rec, clock, carried_index, intended):
         """Play one command sequence at camera rate: the operator's skeleton every frame (target per
@@ -452,17 +441,6 @@ class DemoSession:
         path = self.out_dir / f"{rec.scenario}_seed{rec.seed}_seg{seg_i}.png"
         draw_interaction(frame, scene, skeleton, intent, verdict, ray_kind=self.config.tracker.ray).save(path)
         rec.images.append(str(path))
-
-
-def _tcp_before(plan, k: int, state, home_tcp) -> tuple:
-    """TCP position (base frame) when step ``k`` of ``plan`` starts."""
-    tcp = state.tcp
-    for step in plan.steps[:k]:
-        if isinstance(step, Move):
-            tcp = step.position
-        elif isinstance(step, Home):
-            tcp = home_tcp
-    return tcp
 
 
 def _attempt_summary(a) -> dict:
