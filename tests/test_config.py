@@ -87,3 +87,15 @@ def test_a_calibrated_cell_file_still_loads(tmp_path):
     cell = load_cell(path)
     assert np.allclose(cell.T_base_cam, T)
     assert cell.backends.robot == "dry-run"
+
+
+def test_the_pointing_table_sets_the_live_loops_tracker():
+    cell = parse_cell({"pointing": {"preset": "paper", "ambiguity_margin": 2.0}, "live": {"plan_attempts": 2}}, "cell.toml")
+    assert cell.pointing.ray == "forearm" and cell.pointing.ambiguity_margin == 2.0 and not cell.pointing.filtered
+    assert cell.live.plan_attempts == 2
+    assert parse_cell({"pointing": {"ambiguity_margin": False}}, "c.toml").pointing.ambiguity_margin is None
+    assert parse_cell({}, "c.toml").pointing.ray == "eye_index"
+    for bad, text in (({"ray": "nose"}, "pointing: ray: unknown ray 'nose'"), ({"preset": "x"}, "pointing.preset"),
+                      ({"filtered": 1}, "pointing.filtered"), ({"gaze": 1}, "pointing.gaze: unknown field")):
+        with pytest.raises(ConfigError, match=text):
+            parse_cell({"pointing": bad}, "cell.toml")

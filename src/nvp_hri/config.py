@@ -20,7 +20,9 @@ T_base_cam = [[...4 rows of 4...]]   # camera optical frame -> robot base frame,
 [robot.gripper]         # min_width, max_width (m), close_output, open_output, time_s
 [envelope]              # workspace_min/max, max_tcp_speed, ..., [[envelope.keep_out]] boxes
 [sim]                   # seed, scenario, realtime (simulated cell only)
-[live]                  # camera_timeout_s, person_timeout_s, max_commands
+[live]                  # camera_timeout_s, person_timeout_s, max_commands, tick_s, plan_attempts
+[pointing]              # preset = "default" | "paper", then any TrackerConfig field: ray, arm, eye,
+                        # metric, ambiguity_margin (degrees, or false: never ask), filtered, ...
 ```
 Units: metres, seconds, degrees (radians only inside ``robot.tcp_offset``'s rotation vector, as
 the UR controller takes it); frames as in the README (base: x forward, y left, z up).
@@ -100,6 +102,7 @@ class LiveSection:
     person_timeout_s: float = 1.0  # no operator skeleton for this long during motion: stop
     max_commands: int = 0  # 0: until the script ends (sim) or Ctrl-C
     tick_s: float = 1.0 / 30.0
+    plan_attempts: int = 4  # plans per command (cross-check feedback in between) before giving up
 
 
 @dataclass(frozen=True)
@@ -117,6 +120,7 @@ class CellFile:
     sim: SimSection = field(default_factory=SimSection)
     live: LiveSection = field(default_factory=LiveSection)
     options: dict = field(default_factory=dict)
+    pointing: Any = None  # nvp_hri.posture.pointing.TrackerConfig
 
 
 class _Reader:
@@ -290,15 +294,56 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
 
     lv = top.table("live")
     live = LiveSection(lv.number("camera_timeout_s", 1.0, 0.05, 60.0), lv.number("person_timeout_s", 1.0, 0.05, 60.0),
-                       int(lv.number("max_commands", 0, 0, 10000, integer=True)), lv.number("tick_s", 1 / 30, 0.005, 1.0))
+                       int(lv.number("max_commands", 0, 0, 10000, integer=True)), lv.number("tick_s", 1 / 30, 0.005, 1.0),
+                       int(lv.number("plan_attempts", 4, 1, 20, integer=True)))
     lv.done()
+    pointing = _pointing(top.table("pointing"))
     for stage in ("pose", "asr", "tts", "segmenter", "planner"):
         if stage in data:
             t = top.table(stage)
             options[stage] = dict(t.get("options", {}) or {})
             t.done()
     top.done()
-    return CellFile(source, backends, intrinsics, T, ur, home, record, envelope, sim, live, options)
+    return CellFile(source, backends, intrinsics, T, ur, home, record, envelope, sim, live, options, pointing)
+
+
+def _pointing(t: _Reader):
+    """The ``[pointing]`` table: a preset, then any TrackerConfig field over it."""
+    import dataclasses
+
+    from .posture.pointing import TrackerConfig
+
+    preset = t.text("preset", "default")
+    if preset not in ("default", "paper"):
+        raise t.error("preset", f"unknown preset {preset!r}; known: default, paper")
+    base = TrackerConfig.paper() if preset == "paper" else TrackerConfig()
+    changes = {}
+    for f in dataclasses.fields(TrackerConfig):
+        if f.name not in t.data:
+            continue
+        current = getattr(base, f.name)
+        if f.name == "ambiguity_margin":
+            v = t.get(f.name)
+            if v is False:
+                changes[f.name] = None
+                continue
+            changes[f.name] = t.number(f.name, 0.0, 0.0, 45.0)
+        elif isinstance(current, bool):
+            v = t.get(f.name)
+            if not isinstance(v, bool):
+                raise t.error(f.name, f"expected true or false, got {v!r}")
+            changes[f.name] = v
+        elif isinstance(current, str):
+            changes[f.name] = t.text(f.name, current)
+        elif isinstance(current, int):
+            changes[f.name] = int(t.number(f.name, current, 1, 1000, integer=True))
+        else:
+            changes[f.name] = t.number(f.name, float(current), 0.0, 1000.0)
+    t.done()
+    try:
+        return dataclasses.replace(base, **changes)
+    except ConfigError as exc:
+        raise t.error("", str(exc).replace("TrackerConfig.", "")) from None
 
 
 def load_cell(path: str | Path) -> CellFile:

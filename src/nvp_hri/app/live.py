@@ -507,7 +507,7 @@ class LiveLoop:
         from ..posture.pointing import TargetTracker
         from .events import sequence_state
 
-        tracker = TargetTracker(scene)
+        tracker = TargetTracker(scene, self.cell_file.pointing)
         fuser = IntentFuser(None, holding=carried_index is not None)
 
         def taken() -> frozenset:
@@ -583,7 +583,7 @@ class LiveLoop:
 
         try:
             keep_out = (*self.envelope.config.keep_out, *self.envelope.person_boxes)
-            outcome = plan_and_check(self.planner, PlanRequest(intent, scene, state), self.check, 4, refusals,
+            outcome = plan_and_check(self.planner, PlanRequest(intent, scene, state), self.check, self.cell_file.live.plan_attempts, refusals,
                                      keep_out=keep_out)
         except PlanRejected as exc:
             rec.refused, rec.attempts = str(exc), len(exc.attempts)
