@@ -294,7 +294,7 @@ class LiveLoop:
     def __init__(self, cell_file, log=None, events=None):
         from ..perception.segmentation import build_segmenter
         from ..planning import build_planner
-        from ..safety.crosscheck import CrossCheckConfig
+        from ..safety.crosscheck import CrossCheckConfig, shared_arm
         from ..safety.envelope import Envelope
         from .events import EventBus
 
@@ -324,6 +324,9 @@ class LiveLoop:
             self.segmenter = build_segmenter(b.segmenter, **cell_file.options.get("segmenter", {}))
             self.planner = build_planner(b.planner, check=self.check, **cell_file.options.get("planner", {}))
             self.robot = self._build_robot()
+            # The whole-arm model of the cross-check (~0.25 s to build) is made now, not on the
+            # operator's first command.
+            shared_arm(cell_file.envelope.gripper_max_width)
         except BaseException:
             self.close()
             raise

@@ -109,7 +109,6 @@ def run(args) -> dict:
             t0 = time.perf_counter()
             robot.envelope.check(checked.plan, here, here, robot.home_tcp)
             envelope_ms.append((time.perf_counter() - t0) * 1000)
-            robot._reach_cache = None  # the full IK pass, as for a new plan
             t0 = time.perf_counter()
             robot.envelope.check(checked.plan, here, here, robot.home_tcp, reach=robot.check_reachable)
             envelope_reach_ms.append((time.perf_counter() - t0) * 1000)

@@ -56,7 +56,6 @@ class SimRobot(Robot):
         self.stall_timeout_s = float(stall_timeout_s)
         self.phase: str | None = None  # what the arm is doing now (approach, grasp, ...); None when idle
         self.control_steps = 0  # sub-steps applied so far (IK + contact check each)
-        self._reach_cache: tuple | None = None  # (plan + joints, checked with a scene) of the last pass
         self.cell = cell
         self.p = cell.p
         self.max_speed = max_speed

@@ -119,7 +119,6 @@ class _Stage:
         # What the sim robot keeps between plans (what it holds, its orientation bookkeeping).
         robot.held_body = robot.held_index = None
         robot._T_tcp_obj = robot._mouth_local = robot._rotation = None
-        robot._reach_cache = None
         robot.yaw = robot.tilt = 0.0
         robot.resume()
         robot.connect()  # home joints, fingers open
