@@ -9,11 +9,11 @@ Event kinds and their ``data`` (JSON-able fields; times are seconds on the sessi
 
 ===============  ===============================================================================
 ``run_start``    ``scenario``, ``seed`` (simulation), ``participant`` (dict or None)
-``scene``        ``segment``, ``objects`` (list of Γ dicts); live objects: ``frame`` (RGBDFrame),
+``scene``        ``segment``, ``gamma`` (list of Γ dicts); live objects: ``frame`` (RGBDFrame),
                  ``scene`` (Scene)
 ``frame``        one camera frame: ``target`` (the highlighted Γ index or None), ``action``
                  (the action waiting for a target or None), ``state``; live objects: ``skeleton``
-                 (base frame), ``ray`` (PointingRay)
+                 (base frame), ``ray`` (the tracker's PointingRay of this frame, or None)
 ``target``       the highlighted target changed: ``target``, ``previous``, ``action``
 ``utterance``    ``text``, ``t_start``, ``t_end``, ``source`` ("speech", "button"), ``state``,
                  ``prompt``

@@ -122,7 +122,7 @@ class SimWorld:
 
 
 class SimCamera:
-    """The cell's RGB-D renderer (TinyRenderer, 170–230 ms a frame on this CPU)."""
+    """The cell's RGB-D renderer (TinyRenderer; about 0.2 s a frame on a 2-core CPU)."""
 
     def __init__(self, world: SimWorld, clock):
         self.world, self.clock = world, clock
@@ -541,7 +541,7 @@ class LiveLoop:
                             if estimate.target != shown:
                                 self.events.emit("target", now, target=estimate.target, previous=shown, action=None)
                                 shown = estimate.target
-                            self.events.emit("frame", now, {"skeleton": skeleton}, target=shown, action=None,
+                            self.events.emit("frame", now, {"skeleton": skeleton, "ray": tracker.last_ray}, target=shown, action=None,
                                              state=sequence_state(fuser.current(), shown))
                 said = [(u, "speech") for u in self.speech.poll(now)]
                 while not self._inbox.empty():
@@ -700,7 +700,7 @@ def _choose_speech_output(args, cell):
 
     with open(args.config, "rb") as fh:
         named = "tts" in (tomllib.load(fh).get("backends") or {})
-    tts = cell.backends.tts if named else "espeak"  # issue 7's default: speak, where espeak-ng is
+    tts = cell.backends.tts if named else "espeak"  # by default the loop speaks, where espeak-ng is
     tts = tts if args.speak else "none"
     if tts == "espeak" and not shutil.which("espeak-ng"):
         if named:

@@ -372,7 +372,7 @@ class DemoSession:
                 if shown != shown_before:
                     self.events.emit("target", clock + t, target=shown, previous=shown_before, action=action)
                     shown_before = shown
-                self.events.emit("frame", clock + t, {"skeleton": skel_base}, target=shown, action=action,
+                self.events.emit("frame", clock + t, {"skeleton": skel_base, "ray": tracker.last_ray}, target=shown, action=action,
                                  state=sequence_state(fuser.current(), shown))
             while not self._inbox.empty():  # a word from the operator view's buttons
                 word = self._inbox.get_nowait()
@@ -439,7 +439,16 @@ class DemoSession:
         from ..feedback.draw import draw_interaction
         self.out_dir.mkdir(parents=True, exist_ok=True)
         path = self.out_dir / f"{rec.scenario}_seed{rec.seed}_seg{seg_i}.png"
-        draw_interaction(frame, scene, skeleton, intent, verdict, ray_kind=self.config.tracker.ray).save(path)
+        from ..errors import PerceptionError
+
+        ray = None
+        if skeleton is not None:
+            try:  # the ray the tracker makes (its arm, its eye), not one drawn anew
+                ray = TargetTracker(scene, self.config.tracker).ray_of(skeleton.to_base(frame.T_base_cam)
+                                                                       if skeleton.frame == "camera" else skeleton)
+            except PerceptionError:
+                ray = None
+        draw_interaction(frame, scene, skeleton, intent, verdict, ray=ray, ray_kind=self.config.tracker.ray).save(path)
         rec.images.append(str(path))
 
 

@@ -291,6 +291,7 @@ class TargetTracker:
             raise ConfigError("TargetTracker: give a TrackerConfig or keyword overrides, not both")
         self._frames: deque = deque()  # (t, ray or None)
         self.highlight: int | None = None  # the steady per-frame target, for display
+        self.last_ray: PointingRay | None = None  # the ray of the latest frame (None: no pointing arm)
         self._challenger: tuple[int | None, int] = (None, 0)
         self.status = "no frame yet"
 
@@ -315,6 +316,7 @@ class TargetTracker:
         except PerceptionError as exc:
             ray, self.status = None, str(exc)
         self._frames.append((t, ray))
+        self.last_ray = ray
         while self._frames and self._frames[0][0] < t - self.config.history_s:
             self._frames.popleft()
         if ray is None:

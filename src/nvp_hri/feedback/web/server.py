@@ -62,7 +62,7 @@ class OperatorView:
                        "target_name": None, "action": None, "verdict": None, "plan_steps": [], "execution": None,
                        "prompt": None, "scenario": None, "locked": [], "image": 0, "commands": []}
         self._png = b""
-        self._frame = self._scene = self._skeleton = self._verdict = self._intent = None
+        self._frame = self._scene = self._skeleton = self._verdict = self._intent = self._ray = None
         self._last_render = 0.0
         self._dirty = False
         self._names: dict[int, str] = {}
@@ -134,13 +134,14 @@ class OperatorView:
                 if self._closing:
                     return
                 self._dirty = False
+                ray = self._ray
                 frame, scene, skeleton, verdict, intent = (self._frame, self._scene, self._skeleton, self._verdict,
                                                            self._intent)
                 s = self._state
                 highlight = s["target"] if s["state"] in ("target", "approval") else None
             if frame is None or scene is None:
                 continue
-            img = draw_interaction(frame, scene, skeleton, intent, verdict, highlight=highlight)
+            img = draw_interaction(frame, scene, skeleton, intent, verdict, highlight=highlight, ray=ray)
             buf = io.BytesIO()
             img.save(buf, format="PNG", compress_level=1)
             with self._cond:
@@ -169,6 +170,7 @@ class OperatorView:
                 render = True
             elif k == "frame":
                 self._skeleton = event.objects.get("skeleton")
+                self._ray = event.objects.get("ray")
                 new_state = d.get("state") or s["state"]
                 render = new_state != s["state"] or d.get("target") != s["target"]
                 s["state"], s["target"], s["action"] = new_state, d.get("target"), d.get("action")
