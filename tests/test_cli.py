@@ -117,3 +117,44 @@ def test_demo_with_an_unreachable_llm_moves_nothing_unless_the_grammar_planner_m
     assert main(base + ["--llm-fallback", "grammar", "--json", str(out)]) == 0
     (run,) = json.loads(out.read_text())
     assert run["success"] and run["executions"]
+
+
+@pytest.mark.parametrize("make, text", [
+    (lambda p: p.write_bytes(b'{"frame": "base", "gripper_max_opening": 0.085, "objects": [], "x": "\xff"}'), "not UTF-8"),
+    (lambda p: p.mkdir(), "is a folder"),
+    (lambda p: p.write_text("[" * 100_000 + "]" * 100_000), "not readable JSON"),
+    (lambda p: p.write_text('{"frame": "base", "gripper_max_opening": ' + "9" * 5000 + ', "objects": []}'), "not readable JSON"),
+])
+def test_unreadable_json_inputs_get_one_line(tmp_path, capsys, make, text):
+    scene = tmp_path / "scene.json"
+    make(scene)
+    plan = tmp_path / "plan.json"
+    plan.write_text('{"safe_height": 0.3, "steps": [{"action": "home"}]}')
+    code, _, err = run(capsys, "check", "--scene", str(scene), "--plan", str(plan))
+    assert code == 2 and text in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("flags", [["--margin", "-1"], ["--margin", "nan"], ["--action", "fly"]])
+def test_target_refuses_bad_flags(tmp_path, capsys, flags):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(SCENE))
+    skel = tmp_path / "skel.json"
+    skel.write_text(json.dumps({"frame": "base", "joints": {"right_elbow": [1.0, -0.1, 0.3], "right_wrist": [0.8, -0.1, 0.2]}}))
+    with pytest.raises(SystemExit) as exc:
+        main(["target", "--scene", str(scene), "--skeleton", str(skel), *flags])
+    assert exc.value.code == 2 and flags[0] in capsys.readouterr().err
+
+
+def test_what_parse_prints_plan_reads(tmp_path, capsys):
+    code, intent, _ = run(capsys, "parse", "go home", "done")
+    assert code == 0 and "prompts" in intent
+    (tmp_path / "intent.json").write_text(json.dumps(intent))
+    (tmp_path / "scene.json").write_text(json.dumps(SCENE))
+    code, plan, _ = run(capsys, "plan", "--scene", str(tmp_path / "scene.json"), "--intent", str(tmp_path / "intent.json"))
+    assert code == 0 and plan["steps"][-1]["action"] == "home"
+
+
+def test_demo_json_into_a_missing_folder_is_refused_before_the_runs(tmp_path, capsys):
+    code = main(["demo", "--scenario", "home", "--out", "", "--json", str(tmp_path / "nowhere" / "runs.json")])
+    err = capsys.readouterr().err
+    assert code == 2 and "does not exist" in err and "[  1/1]" not in err

@@ -194,13 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("target", help="scene + skeleton → the pointed object (JSON)")
     p.add_argument("--scene", required=True)
     p.add_argument("--skeleton", required=True)
-    p.add_argument("--action", default=None, help="restrict to graspable objects for pick/give")
+    p.add_argument("--action", default=None, choices=sorted(_action_words()),
+                   help="restrict to graspable objects for pick/give")
     p.add_argument("--ray", default="forearm", choices=["forearm", "eye_index", "shoulder_wrist"],
                    help="elbow→wrist (the paper's), eye→index fingertip, or shoulder→wrist")
     p.add_argument("--arm", default="right", choices=["right", "left", "auto"], help="auto: the extended arm")
     p.add_argument("--metric", default="line", choices=["line", "angle"],
                    help="point-to-line distance (m, the paper's) or angle at the proximal joint (degrees)")
-    p.add_argument("--margin", type=float, default=None,
+    p.add_argument("--margin", type=_margin, default=None,
                    help="flag 'ambiguous' when the runner-up is within this much (metric's unit)")
     p.add_argument("--T-base-cam", dest="T_base_cam", default=None,
                    help="4x4 JSON matrix for a camera-frame skeleton (default: the simulated cell's)")
@@ -232,16 +233,45 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _action_words() -> list[str]:
+    """The intent actions a target can be chosen for (the vocabulary's)."""
+    from .language.vocabulary import ACTIONS
+
+    return list(ACTIONS)
+
+
+def _margin(text: str) -> float:
+    """--margin: a finite angle or distance >= 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not (v >= 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return v
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        code = args.func(args)
+        sys.stdout.flush()  # inside the try: a reader that went away is seen here, not at exit
+        return code
     except NvpHriError as exc:
         print(f"nvp-hri {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2 if isinstance(exc, ValueError) else 1
     except KeyboardInterrupt:
         print("nvp-hri: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of our output went away (| head): end quietly, as command-line tools do.
+        import os
+
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 0
 
 
 if __name__ == "__main__":

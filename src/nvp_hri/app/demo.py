@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from collections import defaultdict
@@ -22,6 +23,16 @@ def run_demo(args) -> int:
     unknown = [n for n in names if n not in scenarios]
     if unknown:
         raise InputFileError(f"unknown scenario(s) {unknown}; known: {', '.join(scenarios)}")
+    if args.json:  # checked before the runs, so their results are never lost to a bad path
+        from pathlib import Path
+
+        target = Path(args.json)
+        if target.is_dir():
+            raise InputFileError(f"--json {args.json}: is a folder; give a file name")
+        if not target.parent.exists():
+            raise InputFileError(f"--json {args.json}: the folder {target.parent} does not exist")
+        if not os.access(target.parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+            raise InputFileError(f"--json {args.json}: not writable")
     config = DemoConfig()
     config = replace(config, operator=replace(config.operator, sigma_deg=args.sigma,
                                               uses_feedback=not args.no_feedback),

@@ -92,7 +92,8 @@ class Intent:
         Required: ``steps``, ``metrics``, ``complete`` and each step's ``action``; other keys may be
         left out (None / empty), unknown keys are refused so that typos do not pass silently.
         """
-        _keys(d, "intent", {"steps", "metrics", "complete"}, {"missing", "t_finish"})
+        # "prompts" is what `nvp-hri parse` adds beside the intent: read, not used, so its output composes.
+        _keys(d, "intent", {"steps", "metrics", "complete"}, {"missing", "t_finish", "prompts"})
         if not isinstance(d["steps"], list):
             raise InputFileError("intent.steps: expected a list of steps")
         steps = tuple(_step_from_dict(s, f"intent.steps[{k}]") for k, s in enumerate(d["steps"]))
