@@ -74,6 +74,21 @@ class Obstacle:
     name: str = ""
 
 
+@dataclass(frozen=True)
+class AttachedBox:
+    """A box rigid on the TCP (the gripper's box, a held object's): its centre (m) and orientation
+    (3x3, box -> tool) in the tool frame, and half extents (m)."""
+
+    centre: tuple[float, float, float]
+    half: tuple[float, float, float]
+    rotation: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+    @property
+    def reach(self) -> float:
+        """How far (m) the box reaches from the TCP."""
+        return float(np.linalg.norm(self.centre) + np.linalg.norm(self.half))
+
+
 @dataclass
 class ArmHit:
     """A link that comes within the clearance of an obstacle: at sample ``s`` of the motion."""
@@ -146,6 +161,7 @@ class ArmModel:
         self._scene_key: tuple | None = None
         self._scene_bodies: list[tuple[Obstacle, int]] = []
         self._box_bodies: dict[tuple, int] = {}  # (min, max) -> body
+        self._attached: dict[tuple, int] = {}  # half extents -> body of a box carried on the TCP
         self._obstacle_lo = self._obstacle_hi = None
 
     def _bounding_spheres(self) -> tuple[np.ndarray, np.ndarray]:
@@ -378,6 +394,74 @@ class ArmModel:
                 key = (link, o.index)
                 out[key] = min(out.get(key, np.inf), float(cp[8]))
         return out
+
+    # -- boxes carried on the TCP ------------------------------------------------------------------
+    def _attached_body(self, box: AttachedBox) -> int:
+        key = tuple(round(v, 6) for v in box.half)
+        body = self._attached.get(key)
+        if body is None:
+            pb = self.p
+            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=list(box.half))
+            body = self._attached[key] = pb.createMultiBody(0, shape, -1, [0, 0, -10])
+        return body
+
+    def sweep_attached(self, motion, box: AttachedBox, obstacle: Obstacle, clearance: float,
+                       step_m: float = 0.01, step_deg: float = 2.0) -> tuple[float, float] | None:
+        """Does ``box``, carried on the TCP along ``motion``, come within ``clearance`` (m; negative:
+        may press in that far) of ``obstacle``? Exact box-box distances (PyBullet) at samples, proven
+        between them as the arm's links are (a point of the box moves at most
+        1.2 · (|Δp| + reach · θ) between samples). Returns (s, distance) of the first contact, or None."""
+        from scipy.spatial.transform import Rotation
+
+        self._load_one(obstacle)
+        pb, body, other = self.p, self._attached_body(box), self._box_bodies[(obstacle.min, obstacle.max)]
+        R_box = np.asarray(box.rotation, dtype=float)
+        c_box = np.asarray(box.centre, dtype=float)
+        reset = functools.partial(pb.resetBasePositionAndOrientation, body)
+        closest = self._closest
+        s, positions, rotations = motion.samples(step_m, step_deg)
+        turn = np.radians(motion.turn_deg) / max(len(s) - 1, 1)
+        move = np.linalg.norm(positions[1] - positions[0]) if len(s) > 1 else 0.0
+        delta = REACH_FACTOR * (move + box.reach * turn) + 1e-4
+        query = max(clearance, 0.0) + 0.5 * delta + 1e-4
+
+        def distance(sk: float, pos=None, R=None) -> float:
+            if pos is None:
+                pos, R = motion.positions([sk])[0], motion.rotations([sk])[0]
+            quat = Rotation.from_matrix(R @ R_box).as_quat()
+            reset((pos + R @ c_box).tolist(), quat.tolist())
+            points = closest(body, other, query)
+            return min((float(cp[8]) for cp in points), default=query)
+
+        d = [distance(float(sk), positions[k], rotations[k]) for k, sk in enumerate(s)]
+        for k, dk in enumerate(d):
+            if dk < clearance:
+                return float(s[k]), dk
+
+        def first_contact(sa, da, sb, db, dl, depth=0):
+            if da + db > dl + 2 * clearance:
+                return None
+            if dl < 1e-3 or depth > 12:  # cannot be proven clear at a millimetre: count it
+                return sa, min(da, db)
+            sm = 0.5 * (sa + sb)
+            dm = distance(sm)
+            if dm < clearance:
+                return sm, dm
+            return first_contact(sa, da, sm, dm, dl / 2, depth + 1) or first_contact(sm, dm, sb, db, dl / 2, depth + 1)
+
+        for k in range(len(s) - 1):
+            hit = first_contact(float(s[k]), d[k], float(s[k + 1]), d[k + 1], delta)
+            if hit is not None:
+                return hit
+        return None
+
+    def _load_one(self, o: Obstacle) -> None:
+        geometry = (o.min, o.max)
+        if geometry not in self._box_bodies:
+            pb = self.p
+            lo, hi = np.asarray(o.min), np.asarray(o.max)
+            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=np.maximum((hi - lo) / 2, 1e-4).tolist())
+            self._box_bodies[geometry] = pb.createMultiBody(0, shape, -1, ((lo + hi) / 2).tolist())
 
     # -- the sweep ----------------------------------------------------------------------------------
     def sweep(self, motion, q_start, obstacles: tuple[Obstacle, ...], clearance: float,

@@ -210,11 +210,31 @@ class MovingBody:
         self.tool = _box_corners(np.array([-cfg.tool_half_x, -cfg.tool_half_y, cfg.tool_z_range[0]]),
                                  np.array([cfg.tool_half_x, cfg.tool_half_y, cfg.tool_z_range[1]]))
         self.held: np.ndarray | None = None  # corners of the held box in the tool frame
+        self._held_box = None  # the held box as an oriented box on the TCP (arm.AttachedBox)
 
-    def grasp(self, obj_min, obj_max, tcp, yaw_deg, tilt_deg) -> None:
-        R = tool_rotation(yaw_deg, tilt_deg)
-        corners = _box_corners(np.asarray(obj_min), np.asarray(obj_max)) - tcp
+    def grasp(self, obj_min, obj_max, tcp, yaw_deg, tilt_deg, rotation=None) -> None:
+        from .arm import AttachedBox
+
+        R = tool_rotation(yaw_deg, tilt_deg) if rotation is None else np.asarray(rotation, float)
+        lo, hi = np.asarray(obj_min, float), np.asarray(obj_max, float)
+        corners = _box_corners(lo, hi) - tcp
         self.held = corners @ R  # base -> tool: R^T applied to row vectors
+        # Its axes are the base axes at the grasp: R^T in the tool frame.
+        self._held_box = AttachedBox(tuple(R.T @ ((lo + hi) / 2 - np.asarray(tcp, float))), tuple((hi - lo) / 2),
+                                     tuple(map(tuple, R.T)))
+
+    def attached(self) -> list:
+        """The gripper's box and the held object's as oriented boxes on the TCP, with how far each
+        may go into the table (the held object may rest on it, the gripper keeps the clearance)."""
+        from .arm import AttachedBox
+
+        c = self.cfg
+        z0, z1 = c.tool_z_range
+        tool = AttachedBox((0.0, 0.0, (z0 + z1) / 2), (c.tool_half_x, c.tool_half_y, (z1 - z0) / 2))
+        out = [(tool, False)]
+        if self.held is not None and self._held_box is not None:
+            out.append((self._held_box, True))
+        return out
 
     @property
     def points(self) -> np.ndarray:
@@ -329,7 +349,7 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
         if held not in scene:
             return Verdict(False, problems=(f"the held object {held} is not in the scene",), start=start, held=held)
         o = scene.get(held)  # the scene holds the carried object where it hangs now, under the TCP
-        body.grasp(o.box_min, o.box_max, tcp, start.yaw_deg, start.tilt_deg)
+        body.grasp(o.box_min, o.box_max, tcp, start.yaw_deg, start.tilt_deg, start.rotation)
     ws_lo, ws_hi = np.asarray(cfg.workspace_min), np.asarray(cfg.workspace_max)
     collisions: list[Collision] = []
     segments: list[Segment] = []
@@ -368,19 +388,42 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
         p0, p1 = motion.start.xyz, motion.end.xyz
         held_reach = float(np.max(np.linalg.norm(body.held, axis=1))) if body.held is not None else 0.0
         segments.append(Segment(i, tuple(p0), tuple(p1), tuple(rel_lo), tuple(rel_hi), held_now, held_reach))
+        flagged: list[tuple[int, tuple]] = []
         for index, (lo, hi) in boxes.items():
             if index in exclude or index == held_now:
                 continue
             t = segment_hits_box(p0, p1, lo - pad - rel_hi, hi + pad - rel_lo)
             if t is not None:
-                collisions.append(Collision(i, index, tuple(float(v) for v in p0 + t * (p1 - p0))))
+                flagged.append((index, tuple(float(v) for v in p0 + t * (p1 - p0))))
         # The table: the gripper must stay ``clearance`` above it; a held object may touch it (it is
         # lifted off it and put down on it) but never go into it (TABLE_TOUCH, a measurement's play).
         held_low = min(p0[2], p1[2]) + held_lo_z if held_lo_z is not None else np.inf
         tool_low = min(p0[2], p1[2]) + tool_lo_z
         if tool_low < scene.table_height + pad or held_low < scene.table_height - TABLE_TOUCH:
             t_low = 0.0 if p0[2] <= p1[2] else 1.0
-            collisions.append(Collision(i, TABLE, tuple(float(v) for v in p0 + t_low * (p1 - p0))))
+            flagged.append((TABLE, tuple(float(v) for v in p0 + t_low * (p1 - p0))))
+        if not flagged:
+            return
+        if not cfg.whole_arm:  # the swept boxes alone: every overlap of the conservative box counts
+            collisions.extend(Collision(i, index, point) for index, point in flagged)
+            return
+        # The axis-aligned box over every orientation over-covers a turned gripper: each overlap it
+        # finds is confirmed (or dismissed) by the oriented boxes themselves, exactly and continuously.
+        t_conf = time.perf_counter()
+        model = arm if arm is not None else shared_arm(scene.gripper_max_opening)
+        for index, _first in flagged:
+            if index == TABLE:
+                obstacle = _table_obstacle(scene)
+            else:
+                lo, hi = boxes[index]
+                obstacle = _as_obstacle(index, lo, hi)
+            for box, is_held in body.attached():
+                clearance = -TABLE_TOUCH if (is_held and index == TABLE) else pad
+                hit = model.sweep_attached(motion, box, obstacle, clearance)
+                if hit is not None:
+                    collisions.append(Collision(i, index, tuple(float(v) for v in motion.positions([hit[0]])[0])))
+                    break
+        timings["confirm_s"] = timings.get("confirm_s", 0.0) + time.perf_counter() - t_conf
 
     held_now = held
     checked_steps: set[int] = set()
@@ -427,7 +470,7 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
             if np.linalg.norm(gap) > cfg.grasp_tolerance:
                 problems.append(f"step {i}: grasp of object {o.index} with the TCP {np.linalg.norm(gap):.3f} m "
                                 f"away from it")
-            body.grasp(o_min, o_max, p_now, pose.yaw_deg, pose.tilt_deg)
+            body.grasp(o_min, o_max, p_now, pose.yaw_deg, pose.tilt_deg, pose.rotation)
             held_now = step.target
         elif item.kind == "release":
             if held_now is None:
@@ -487,6 +530,20 @@ def _support_problem(i: int, index: int, lo, hi, boxes, table: float, cfg: Cross
             return (f"step {i}: object {index} would be released with its centre off object {under}: it would tip "
                     "over the edge", max(gap, 0.0))
     return None, max(gap, 0.0)
+
+
+def _as_obstacle(index: int, lo, hi):
+    from .arm import Obstacle
+
+    return Obstacle(index, tuple(map(float, lo)), tuple(map(float, hi)))
+
+
+def _table_obstacle(scene: Scene):
+    from .arm import TABLE as ARM_TABLE
+    from .arm import Obstacle
+
+    t = scene.table_height
+    return Obstacle(ARM_TABLE, (-3.0, -3.0, t - 0.1), (3.0, 3.0, t), "table")
 
 
 def _obstacle_boxes(boxes: dict, scene: Scene, cfg: CrossCheckConfig, keep_out) -> list:
