@@ -347,3 +347,25 @@ def test_bench_section_runs_the_grammar_planner(capsys):
     # grasp can always avoid (4 of these 5 scenes pass at once).
     assert g["scenes"] == 5 and g["first_try_ok"] >= 0.8 and g["after_feedback_ok"] >= 0.8
     assert "grammar" in capsys.readouterr().out
+
+
+class Leaky(Scripted):
+    """A backend with a secret that its server echoes back (in an action, a field, a refusal)."""
+
+    SECRET = "sk-test-0123456789abcdef"
+
+    def scrub(self, text):
+        return text.replace(self.SECRET, "***") if isinstance(text, str) else text
+
+
+def test_a_secret_the_server_echoes_never_reaches_a_message_a_record_or_the_next_prompt():
+    reply = good_reply()
+    reply["steps"][0]["action"] = Leaky.SECRET  # an action name that is the key
+    summary = dict(reply.get("scene_summary") or {}, note=Leaky.SECRET)
+    echoed = json.dumps(dict(reply, scene_summary=summary))
+    planner = Leaky([echoed, ReplyRejected(f"the model refused: {Leaky.SECRET}"), json.dumps(good_reply())])
+    outcome, err, _ = run_and_execute(planner, attempts=3)
+    assert err is None
+    seen = json.dumps([a.error for a in outcome.attempts]) + json.dumps([c.error for c in planner.calls])
+    seen += json.dumps(planner.sent) + json.dumps(outcome.checked.plan.to_dict())
+    assert Leaky.SECRET not in seen and "***" in seen

@@ -69,8 +69,12 @@ class OpenAIPlanner(LLMPlanner):
             return {"type": "json_object"}
         return None
 
-    def _scrub(self, text: str) -> str:
-        return text.replace(self._secret, "***") if self._secret and self._secret != _NO_KEY else text
+    def scrub(self, text):
+        if not isinstance(text, str) or not self._secret or self._secret == _NO_KEY:
+            return text
+        return text.replace(self._secret, "***")
+
+    _scrub = scrub
 
     def _complete(self, messages: list[dict], schema: dict) -> str | None:
         oa = self._openai
@@ -95,6 +99,8 @@ class OpenAIPlanner(LLMPlanner):
                                     f"{self.base_url or 'the OpenAI API'})") from None
             except oa.APIConnectionError:
                 raise PlanningError(f"cannot reach the LLM server at {self.base_url or 'the OpenAI API'}") from None
+            except (ValueError, oa.APIResponseValidationError) as exc:  # a 200 whose body is not the API's JSON
+                raise ReplyRejected(f"the server's reply is not a chat completion ({type(exc).__name__})") from None
             except oa.APIStatusError as exc:
                 text = str(getattr(exc, "message", "") or "").lower()
                 about_format = exc.status_code == 422 or any(w in text for w in ("response_format", "json_schema"))

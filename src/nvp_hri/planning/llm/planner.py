@@ -107,16 +107,22 @@ class LLMPlanner(Planner):
         t0 = time.perf_counter()
         text: str | None = None
         try:
-            text = self._complete(messages, schema)
+            # The reply is scrubbed before anything reads it: a server that echoes the API key (in a
+            # field, an action name, a refusal) cannot put it into a message, a record or a plan.
+            text = self.scrub(self._complete(messages, schema))
             plan = parse_reply(text, request, self.name, self.config, self.check, self.llm.max_steps)
         except ReplyRejected as exc:
-            self._record(t0, False, str(exc), text)
-            raise
+            self._record(t0, False, self.scrub(str(exc)), text)
+            raise ReplyRejected(self.scrub(str(exc))) from None
         except PlanningError as exc:
-            self._record(t0, False, str(exc), text)
-            raise
+            self._record(t0, False, self.scrub(str(exc)), text)
+            raise type(exc)(self.scrub(str(exc))) from None
         self._record(t0, True, None, text)
         return plan
+
+    def scrub(self, text):
+        """``text`` with this backend's secrets masked (the openai backend's API key); None stays None."""
+        return text
 
     def _record(self, t0: float, ok: bool, error: str | None, text: str | None) -> None:
         self.calls.append(Call(time.perf_counter() - t0, ok, error, len(text) if isinstance(text, str) else 0))
