@@ -99,3 +99,9 @@ def test_the_pointing_table_sets_the_live_loops_tracker():
                       ({"filtered": 1}, "pointing.filtered"), ({"gaze": 1}, "pointing.gaze: unknown field")):
         with pytest.raises(ConfigError, match=text):
             parse_cell({"pointing": bad}, "cell.toml")
+
+
+def test_an_error_names_the_file_once():
+    with pytest.raises(ConfigError) as err:
+        parse_cell({"robot": {"speed": 5.0}}, "case.toml")
+    assert str(err.value).count("case.toml") == 1 and "robot.speed" in str(err.value)

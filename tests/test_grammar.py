@@ -179,3 +179,19 @@ def test_vocabulary_is_consistent():
             for form in forms:
                 assert tokenize(form) == form.split(), form
     assert phrase_table()[("pick", "up")] == ("action", "pick")
+
+
+def test_go_back_home_is_going_home():
+    from nvp_hri.intent import IntentFuser
+    from nvp_hri.language.grammar import Utterance
+
+    def intent_of(*texts):
+        fuser, done = IntentFuser(None), None
+        for i, text in enumerate(texts):
+            for e in fuser.feed_utterance(Utterance(text, float(i), float(i) + 0.5)):
+                done = e.intent or done
+        return done
+
+    assert [s.action for s in intent_of("go back home", "done").steps] == ["home"]
+    (step,) = intent_of("move back ten centimeters", "done").steps
+    assert step.action == "move" and tuple(step.direction) == (1.0, 0.0, 0.0)

@@ -123,6 +123,12 @@ class CellFile:
     pointing: Any = None  # nvp_hri.posture.pointing.TrackerConfig
 
 
+def _named(source: str, exc: Exception) -> ConfigError:
+    """``exc`` as a ConfigError that names the file once (a reader's errors already do)."""
+    text = str(exc)
+    return ConfigError(text if text.startswith(f"{source}: ") else f"{source}: {text}")
+
+
 class _Reader:
     """Reads one table, naming ``source: path.key`` in every error and refusing unknown keys."""
 
@@ -228,7 +234,7 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
         gripper = GripperConfig(int(g.number("close_output", 0, 0, 1, integer=True)),
                                 int(g.number("open_output", 1, -1, 1, integer=True)), g.number("time_s", 0.5, 0, 5))
     except ConfigError as exc:
-        raise ConfigError(f"{source}: {exc}") from None
+        raise _named(source, exc) from None
     g.done()
     host = r.text("host", "") or ""
     if backends.robot == "ur" and not host:
@@ -240,7 +246,7 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
                       payload_kg=r.number("payload_kg", 1.0, 0.0, 20.0), payload_cog=r.vec("payload_cog", (0.0, 0.0, 0.05)),
                       base_yaw_deg=r.number("base_yaw_deg", 180.0, -360.0, 360.0), gripper=gripper)
     except ConfigError as exc:
-        raise ConfigError(f"{source}: {exc}") from None
+        raise _named(source, exc) from None
     home = r.vec("home_tcp", (0.22, 0.0, 0.48))
     if home[2] < 0.10:
         raise r.error("home_tcp", f"z = {home[2]} m: home must be at least 0.10 m above the table (z = 0)")
@@ -276,7 +282,7 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
     try:
         envelope = EnvelopeConfig(keep_out=tuple(boxes), gripper_min_width=min_w, gripper_max_width=max_w, **kw)
     except ConfigError as exc:
-        raise ConfigError(f"{source}: {exc}") from None
+        raise _named(source, exc) from None
     if ur.speed > envelope.max_tcp_speed:
         raise r.error("speed", f"{ur.speed} m/s exceeds envelope.max_tcp_speed ({envelope.max_tcp_speed} m/s)")
 

@@ -16,7 +16,8 @@ ACTIONS: dict[str, tuple[str, ...]] = {
     # "add water" means pour.
     "pour": ("pour", "tilt", "add"),
     "give": ("give", "pass", "hand"),
-    "home": ("home", "reset", "go home"),
+    # "go back home" is going home, not a move towards the operator first.
+    "home": ("home", "reset", "go home", "go back home", "back home"),
     "drop": ("throw", "drop"),
     # "go forward ten meters": a bare "go" moves; "go home" and "go ahead" are longer and win.
     "move": ("move", "shift", "go"),
