@@ -397,12 +397,8 @@ def arm_reachable(arm, plan, start: ToolPose, home_tcp, held, joints) -> list[tu
         if not isinstance(item, Motion):
             continue
         _, positions, rotations = item.samples(0.02, 4.0)
-        for pos, R in zip(positions, rotations):
-            q_next = arm.ik(pos, R, q)
-            if q_next is None:
-                return [(item.step, f"no IK solution at {np.round(pos, 3).tolist()} (yaw {item.end.yaw_deg:.0f}°, "
-                                    f"tilt {item.end.tilt_deg:.0f}°)")]
-            if np.max(np.abs(q_next - q)) > arm.max_joint_step:
-                return [(item.step, f"wrist flip near {np.round(pos, 3).tolist()} (tilt {item.end.tilt_deg:.0f}°)")]
-            q = q_next
+        path, why = arm.path_ik(positions, rotations, q)
+        if why is not None:
+            return [(item.step, f"{why} (yaw {item.end.yaw_deg:.0f}°, tilt {item.end.tilt_deg:.0f}°)")]
+        q = path[-1]
     return []

@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation
 from ..actions import Plan
 from ..errors import ConfigError
 from ..safety.envelope import EnvelopeConfig, commanded_speed
-from ..safety.motion import Motion, ToolPose, tool_rotation, trajectory
+from ..safety.motion import Motion, ToolPose, pose_from_rotation, tool_rotation, trajectory
 from .base import phase_of
 
 
@@ -162,15 +162,8 @@ def controller_rotation(pose, base_yaw_deg: float) -> np.ndarray:
 def from_controller_pose(pose, base_yaw_deg: float) -> tuple[np.ndarray, float, float]:
     """The controller's p[x, y, z, rx, ry, rz] → (TCP in the base frame, yaw deg, tilt deg)."""
     pose = np.asarray(pose, float)
-    Rz = _rz(-base_yaw_deg)
-    pos = Rz @ pose[:3]
-    R = Rz @ Rotation.from_rotvec(pose[3:6]).as_matrix()
-    # tool_rotation(yaw, tilt) = Rx(tilt) Rz(yaw) diag(1, -1, -1): tool x stays in the plane normal
-    # to base x only through the yaw, so yaw from tool x and tilt from tool z.
-    tilt = math.degrees(math.atan2(R[1, 2], -R[2, 2]))
-    yaw = math.degrees(math.atan2(R[1, 0] * math.cos(math.radians(tilt)) + R[2, 0] * math.sin(math.radians(tilt)),
-                                  R[0, 0]))
-    return pos, yaw, tilt
+    tool = pose_from_rotation(_rz(-base_yaw_deg) @ pose[:3], controller_rotation(pose, base_yaw_deg))
+    return tool.xyz, tool.yaw_deg, tool.tilt_deg
 
 
 def compile_plan(plan: Plan, start_tcp, start_yaw_deg: float, home_tcp, config: URConfig,

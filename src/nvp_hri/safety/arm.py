@@ -213,58 +213,55 @@ class ArmModel:
         """T_base_tcp (4x4) at joints ``q``."""
         return _T_BASE_DH @ self._ik.forward_kinematics(*[float(v) for v in q]) @ self.T_tool0_tcp
 
+    def _targets(self, positions, rotations) -> np.ndarray:
+        """T_dh_tool0 (n, 4, 4) for TCP poses (n, 3) / (n, 3, 3) in the base frame."""
+        T = np.zeros((len(positions), 4, 4))
+        T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = rotations, positions, 1.0
+        return _T_BASE_DH @ T @ self._T_tcp_tool0  # _T_BASE_DH is its own inverse
+
+    def _nearest(self, sols, seed: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """Of the closed form's solutions, the one nearest ``seed`` inside the joint limits (each joint
+        in the turn nearest the seed) and its largest joint change; None if none is inside."""
+        if not sols:
+            return None
+        two_pi = 2 * np.pi
+        c = np.array(sols, dtype=float)
+        c = c + two_pi * np.round((seed - c) / two_pi)
+        c = np.where(c < self.joint_lower, c + two_pi, np.where(c > self.joint_upper, c - two_pi, c))
+        ok = np.all((c >= self.joint_lower - 1e-9) & (c <= self.joint_upper + 1e-9) & np.isfinite(c), axis=1)
+        if not ok.any():
+            return None
+        jump = np.where(ok, np.max(np.abs(c - seed), axis=1), np.inf)
+        best = int(np.argmin(jump))
+        return c[best], float(jump[best])
+
     def ik(self, position, rotation, seed) -> np.ndarray | None:
         """Joints putting the TCP at ``position`` with ``rotation`` (base <- tool), the solution
         nearest ``seed`` (each joint taken in the turn nearest the seed), or None if there is none
         inside the joint limits."""
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = rotation, position
-        T_dh_tool0 = _T_BASE_DH @ T @ self._T_tcp_tool0  # _T_BASE_DH is its own inverse
-        seed = np.asarray(seed, dtype=float)
-        sols = self._ik.inverse_kinematics(np.ascontiguousarray(T_dh_tool0))
-        if not sols:
-            return None
-        q = np.array(sols, dtype=float)  # (solutions, 6)
-        q = q[np.all(np.isfinite(q), axis=1)]
-        q = q + 2 * np.pi * np.round((seed - q) / (2 * np.pi))  # each joint in the turn nearest the seed
-        q = np.where(q < self.joint_lower, q + 2 * np.pi, q)
-        q = np.where(q > self.joint_upper, q - 2 * np.pi, q)
-        q = q[np.all((q >= self.joint_lower - 1e-9) & (q <= self.joint_upper + 1e-9), axis=1)]
-        if not len(q):
-            return None
-        return q[int(np.argmax(-np.max(np.abs(q - seed), axis=1)))]
+        T = self._targets(np.asarray(position, float)[None], np.asarray(rotation, float)[None])[0]
+        found = self._nearest(self._ik.inverse_kinematics(np.ascontiguousarray(T)), np.asarray(seed, dtype=float))
+        return None if found is None else found[0]
 
     def path_ik(self, positions, rotations, seed) -> tuple[list[np.ndarray], str | None]:
         """Joints along samples of a motion, each the solution nearest the previous one (as the
         controller's own IK follows a linear move). Returns (joints so far, why it stops or None)."""
-        n = len(positions)
-        T = np.zeros((n, 4, 4))
-        T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = rotations, positions, 1.0
-        T = _T_BASE_DH @ T @ self._T_tcp_tool0
-        lower, upper, two_pi = self.joint_lower, self.joint_upper, 2 * np.pi
+        T = self._targets(positions, rotations)
         q = np.asarray(seed, dtype=float)
-        out: list[np.ndarray] = []
         solve = self._ik.inverse_kinematics
-        all_sols = [solve(np.ascontiguousarray(T[k])) for k in range(n)]
+        all_sols = [solve(np.ascontiguousarray(T_k)) for T_k in T]
         fast = self._follow_branch(all_sols, q)
         if fast is not None:
             return fast, None
-        for k in range(n):
-            sols = all_sols[k]
-            if not sols:
+        out: list[np.ndarray] = []
+        for k, sols in enumerate(all_sols):
+            found = self._nearest(sols, q)
+            if found is None:
                 return out, f"no IK solution inside the joint limits at {np.round(positions[k], 3).tolist()}"
-            c = np.array(sols)
-            c = c + two_pi * np.round((q - c) / two_pi)
-            c = np.where(c < lower, c + two_pi, np.where(c > upper, c - two_pi, c))
-            ok = np.all((c >= lower - 1e-9) & (c <= upper + 1e-9) & np.isfinite(c), axis=1)
-            if not ok.any():
-                return out, f"no IK solution inside the joint limits at {np.round(positions[k], 3).tolist()}"
-            jump = np.where(ok, np.max(np.abs(c - q), axis=1), np.inf)
-            best = int(np.argmin(jump))
-            if out and jump[best] > self.max_joint_step:
+            q, jump = found
+            if out and jump > self.max_joint_step:
                 return out, (f"the wrist would flip near {np.round(positions[k], 3).tolist()} "
-                             f"({jump[best]:.2f} rad between samples: a singularity)")
-            q = c[best]
+                             f"({jump:.2f} rad between samples: a singularity)")
             out.append(q)
         return out, None
 
@@ -320,16 +317,7 @@ class ArmModel:
             for body in self._box_bodies.values():
                 pb.removeBody(body)
             self._box_bodies.clear()
-        self._scene_bodies = []
-        for o in obstacles:
-            geometry = (o.min, o.max)
-            body = self._box_bodies.get(geometry)
-            if body is None:
-                lo, hi = np.asarray(o.min), np.asarray(o.max)
-                half = np.maximum((hi - lo) / 2, 1e-4)
-                shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half.tolist())
-                body = self._box_bodies[geometry] = pb.createMultiBody(0, shape, -1, ((lo + hi) / 2).tolist())
-            self._scene_bodies.append((o, body))
+        self._scene_bodies = [(o, self._box_body(o)) for o in obstacles]
         if obstacles:
             self._obstacle_lo = np.array([o.min for o in obstacles], dtype=float)
             self._obstacle_hi = np.array([o.max for o in obstacles], dtype=float)
@@ -413,8 +401,7 @@ class ArmModel:
         1.2 · (|Δp| + reach · θ) between samples). Returns (s, distance) of the first contact, or None."""
         from scipy.spatial.transform import Rotation
 
-        self._load_one(obstacle)
-        pb, body, other = self.p, self._attached_body(box), self._box_bodies[(obstacle.min, obstacle.max)]
+        pb, body, other = self.p, self._attached_body(box), self._box_body(obstacle)
         R_box = np.asarray(box.rotation, dtype=float)
         c_box = np.asarray(box.centre, dtype=float)
         reset = functools.partial(pb.resetBasePositionAndOrientation, body)
@@ -455,13 +442,16 @@ class ArmModel:
                 return hit
         return None
 
-    def _load_one(self, o: Obstacle) -> None:
+    def _box_body(self, o: Obstacle) -> int:
+        """The box body of an obstacle's geometry, made once and kept."""
         geometry = (o.min, o.max)
-        if geometry not in self._box_bodies:
+        body = self._box_bodies.get(geometry)
+        if body is None:
             pb = self.p
             lo, hi = np.asarray(o.min), np.asarray(o.max)
             shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=np.maximum((hi - lo) / 2, 1e-4).tolist())
-            self._box_bodies[geometry] = pb.createMultiBody(0, shape, -1, ((lo + hi) / 2).tolist())
+            body = self._box_bodies[geometry] = pb.createMultiBody(0, shape, -1, ((lo + hi) / 2).tolist())
+        return body
 
     # -- the sweep ----------------------------------------------------------------------------------
     def sweep(self, motion, q_start, obstacles: tuple[Obstacle, ...], clearance: float,

@@ -245,20 +245,25 @@ class MovingBody:
         """How far (m) the body reaches from the TCP."""
         return float(np.max(np.linalg.norm(self.points, axis=1)))
 
-    def _extent(self, rotations: np.ndarray, step_rad: float, pts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        pts = self.points if pts is None else pts
-        world = np.einsum("nij,kj->nki", rotations, pts)  # (orientations, corners, 3)
-        lo, hi = world.min(axis=(0, 1)), world.max(axis=(0, 1))
-        # Between two sampled orientations a corner leaves their chord by at most r (1 - cos(Δθ/2)).
-        sag = self.reach * (1.0 - math.cos(step_rad / 2.0)) if len(rotations) > 1 else 0.0
-        return lo - sag, hi + sag
-
-    def extent_of(self, motion: Motion, tool_only: bool = False, held_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """The body's AABB relative to the TCP (base axes) over every orientation of ``motion``
-        (``tool_only`` / ``held_only``: of the gripper's box or the held object's alone)."""
+    def extents_of(self, motion: Motion) -> tuple[np.ndarray, np.ndarray, float, float | None]:
+        """Over every orientation of ``motion``, relative to the TCP (base axes): the whole body's
+        AABB (lo, hi), and the lowest point of the gripper's box and of the held object's (None
+        when nothing is held), each padded for the chord between sampled orientations."""
         n = max(1, math.ceil(motion.turn_deg / self.cfg.angle_step_deg))
-        pts = self.tool if tool_only else (self.held if held_only else None)
-        return self._extent(motion.rotations(np.linspace(0.0, 1.0, n + 1)), math.radians(motion.turn_deg / n), pts)
+        rotations = motion.rotations(np.linspace(0.0, 1.0, n + 1))
+        world = np.einsum("nij,kj->nki", rotations, self.points)  # (orientations, corners, 3)
+        # Between two sampled orientations a corner leaves their chord by at most r (1 - cos(Δθ/2)).
+        sag = self.reach * (1.0 - math.cos(math.radians(motion.turn_deg / n) / 2.0))
+        lo, hi = world.min(axis=(0, 1)) - sag, world.max(axis=(0, 1)) + sag
+        k = len(self.tool)
+        tool_low = float(world[:, :k, 2].min()) - sag
+        held_low = float(world[:, k:, 2].min()) - sag if self.held is not None else None
+        return lo, hi, tool_low, held_low
+
+    def extent_of(self, motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+        """The body's AABB relative to the TCP (base axes) over every orientation of ``motion``."""
+        lo, hi, _, _ = self.extents_of(motion)
+        return lo, hi
 
     def extent(self, yaw0, tilt0, yaw1, tilt1) -> tuple[np.ndarray, np.ndarray]:
         """Union over the orientations the controller passes through from (yaw0, tilt0) to
@@ -382,9 +387,7 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
         return frozenset(ex)
 
     def sweep(i: int, motion: Motion, exclude: frozenset[int], held_now: int | None) -> None:
-        rel_lo, rel_hi = body.extent_of(motion)
-        tool_lo_z = float(body.extent_of(motion, tool_only=True)[0][2])
-        held_lo_z = float(body.extent_of(motion, held_only=True)[0][2]) if body.held is not None else None
+        rel_lo, rel_hi, tool_lo_z, held_lo_z = body.extents_of(motion)
         p0, p1 = motion.start.xyz, motion.end.xyz
         held_reach = float(np.max(np.linalg.norm(body.held, axis=1))) if body.held is not None else 0.0
         segments.append(Segment(i, tuple(p0), tuple(p1), tuple(rel_lo), tuple(rel_hi), held_now, held_reach))
@@ -548,12 +551,10 @@ def _table_obstacle(scene: Scene):
 
 def _obstacle_boxes(boxes: dict, scene: Scene, cfg: CrossCheckConfig, keep_out) -> list:
     from .arm import OPERATOR as ARM_OPERATOR
-    from .arm import TABLE as ARM_TABLE
     from .arm import Obstacle
 
-    obstacles = [Obstacle(j, tuple(map(float, lo)), tuple(map(float, hi))) for j, (lo, hi) in sorted(boxes.items())]
-    t = scene.table_height
-    obstacles.append(Obstacle(ARM_TABLE, (-3.0, -3.0, t - 0.1), (3.0, 3.0, t), "table"))
+    obstacles = [_as_obstacle(j, lo, hi) for j, (lo, hi) in sorted(boxes.items())]
+    obstacles.append(_table_obstacle(scene))
     for b in keep_out:
         lo, hi = (b.min, b.max) if hasattr(b, "min") else b
         obstacles.append(Obstacle(ARM_OPERATOR, tuple(map(float, lo)), tuple(map(float, hi)), getattr(b, "name", "keep-out")))
