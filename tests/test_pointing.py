@@ -84,7 +84,8 @@ def test_simulated_operator_points_within_its_error():
 
 def full_body(point, side="right", t=0.0, straight=True):
     """A base-frame upper body at the operator's seat with one arm towards ``point``."""
-    s = 1.0 if side == "right" else -1.0
+    if side not in ("right", "left"):
+        raise ValueError(f"side must be 'right' or 'left', got {side!r}")
     j = {"right_shoulder": np.array([1.08, 0.37, 0.32]), "left_shoulder": np.array([1.08, -0.01, 0.32]),
          "right_eye": np.array([1.0, 0.21, 0.58]), "left_eye": np.array([1.0, 0.15, 0.58]),
          "nose": np.array([0.98, 0.18, 0.54])}
@@ -99,8 +100,23 @@ def full_body(point, side="right", t=0.0, straight=True):
     u = (tip - sh) / np.linalg.norm(tip - sh)
     elbow = sh + 0.29 * u + (0 if straight else np.array([0, 0, -0.12]))
     j[f"{side}_elbow"], j[f"{side}_wrist"], j[f"{side}_index"] = elbow, tip - 0.17 * u, tip
-    assert s
     return Skeleton(j, "base", t)
+
+
+def test_the_test_body_points_where_it_is_told():
+    """The helper the tests below stand on: the fingertip on the line of sight from the eye to the
+    point, 0.70 m from the shoulder, the other arm resting; an unknown side is refused."""
+    point = np.array([0.45, -0.20, 0.045])
+    for side, other in (("right", "left"), ("left", "right")):
+        skel = full_body(point, side)
+        sh, eye, tip = (skel.joints[n] for n in (f"{side}_shoulder", "right_eye", f"{side}_index"))
+        assert np.linalg.norm(tip - sh) == pytest.approx(0.70)
+        to_point, to_tip = point - eye, tip - eye
+        assert np.linalg.norm(np.cross(to_point, to_tip)) < 1e-9 and to_point @ to_tip > 0  # on the ray, ahead
+        assert np.allclose(skel.joints[f"{other}_wrist"][2], skel.joints[f"{other}_shoulder"][2] - 0.27)
+        assert f"{other}_index" not in skel.joints
+    with pytest.raises(ValueError, match="side"):
+        full_body(point, "both")
 
 
 def test_auto_arm_takes_the_extended_one_and_rays_start_at_the_hand():
