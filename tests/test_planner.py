@@ -3,7 +3,7 @@ import pytest
 
 from nvp_hri.errors import PlanningError, PlanRejected
 from nvp_hri.intent import Intent, IntentStep, Metrics
-from nvp_hri.planning import Grasp, Move, PlanRequest, Pour, RobotState, build_planner, plan_and_check
+from nvp_hri.planning import Grasp, Move, PlannerConfig, PlanRequest, Pour, RobotState, build_planner, plan_and_check
 from nvp_hri.planning.grammar import GrammarPlanner
 from nvp_hri.safety.crosscheck import CrossCheckConfig, cross_check
 from nvp_hri.scene import Scene, SceneObject
@@ -28,14 +28,27 @@ def intent(*steps, angle=None):
                   Metrics(angle_deg=angle), True)
 
 
+def _hang(plan, held):
+    """How far the held object reaches below the TCP: its bottom at the grasp, under the TCP there."""
+    k = next(i for i, s in enumerate(plan.steps) if isinstance(s, Grasp) and s.target == held.index)
+    return plan.steps[k - 1].position[2] - held.box_min[2]
+
+
 def test_pick_and_pour_crosses_the_tall_box_from_above():
-    out = plan_and_check(build_planner("grammar"), PlanRequest(intent(("pick", 0), ("pour", 1), angle=90), SCENE, HOME), CHECK)
+    planner = build_planner("grammar")
+    req = PlanRequest(intent(("pick", 0), ("pour", 1), angle=90), SCENE, HOME)
+    out = plan_and_check(planner, req, CHECK)
     plan = out.checked.plan
-    assert plan.safe_height > BOX.top + 0.05  # travel clears the tallest obstacle with what hangs below the TCP
-    grasp = next(s for s in plan.steps if isinstance(s, Grasp))
-    assert grasp.width >= CUP.size[0] and grasp.width <= 0.085
-    moves = [s for s in plan.steps if isinstance(s, Move)]
-    assert moves[1].yaw_deg == 90.0  # fingers close across the cup's narrower (x) extent
+    # Travel clears the tallest obstacle by the planner's margin with what hangs below the TCP (the cup).
+    assert plan.safe_height - _hang(plan, CUP) >= BOX.top + planner.config.travel_margin - 1e-4
+    wider = GrammarPlanner(PlannerConfig(travel_margin=planner.config.travel_margin + 0.07))
+    assert wider.plan(req, []).safe_height == pytest.approx(plan.safe_height + 0.07, abs=1e-4)
+    k = next(i for i, s in enumerate(plan.steps) if isinstance(s, Grasp))
+    grasp, descent = plan.steps[k], plan.steps[k - 1]
+    assert grasp.target == 0
+    assert grasp.width == pytest.approx(min(CUP.size[0] + planner.config.grasp_clearance, SCENE.gripper_max_opening))
+    assert descent.yaw_deg == 90.0  # fingers close across the cup's narrower (x) extent
+    assert descent.position[:2] == pytest.approx(CUP.box_center[:2])
     assert isinstance(plan.steps[-1], Pour) and abs(plan.steps[-1].angle_deg) == 90
     assert plan.scene_summary["carried"][0]["index"] == 0
     assert cross_check(plan, SCENE, HOME.tcp, CHECK).ok
@@ -62,9 +75,12 @@ def test_feedback_raises_the_travel_height_until_the_plan_passes():
     seen = Scene(SCENE.objects + (post,), 0.085)
     v1 = cross_check(first, seen, HOME.tcp, CHECK)
     assert not v1.ok and any(c.obstacle == 4 for c in v1.collisions)
+    hit = {c.step for c in v1.collisions if c.obstacle == 4}
+    assert all(isinstance(first.steps[i], Move) and first.steps[i].position[2] == first.safe_height for i in hit)
     second = planner.plan(req, [v1])
-    assert second.safe_height > first.safe_height
-    assert not any(c.obstacle == 4 for c in cross_check(second, seen, HOME.tcp, CHECK).collisions)
+    # The held cup's bottom now crosses above the post, and the whole plan passes where it failed.
+    assert second.safe_height - _hang(second, CUP) > post.top >= first.safe_height - _hang(first, CUP)
+    assert cross_check(second, seen, HOME.tcp, CHECK).ok
 
 
 def test_feedback_turns_the_gripper_on_a_descent_collision():
