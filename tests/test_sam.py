@@ -30,21 +30,72 @@ def _sam_importable() -> str | None:
     return None
 
 
-@pytest.mark.skipif(_sam_importable() is not None, reason=str(_sam_importable()))
-def test_randomly_initialised_vit_b_runs_the_everything_mode_through_the_shared_path():
-    from nvp_hri.perception.segmentation.sam import SamSegmenter
+def _segment_through_the_shared_path(seg):
+    """Segment a frame with one red box; check what the model proposed against what came out.
+
+    An untrained model proposes anything (possibly nothing), so the checks are the shared path's
+    contract, whatever the proposals: every proposal accounted for in the stats, masks boolean,
+    of the frame's shape, disjoint, and only on pixels above the table inside the workspace."""
+    from nvp_hri.perception.segmentation import frame_points_base, workspace_mask
     from test_perception_masks import BOX_A, coloured_frame
 
     frame = coloured_frame([(BOX_A, (200, 40, 40))])
-    seg = SamSegmenter(model_type="vit_b", random_init=True, points_per_side=4, max_side=256)
-    masks = seg.segment(frame)  # untrained: any masks at all, but they must obey the contract
-    assert seg.last_stats is not None and seg.last_stats.proposals >= 0
-    for m in masks:
-        assert m.shape == frame.shape and m.dtype == bool
+    proposed = []
+    model_propose = seg.propose
+
+    def spy(rgb):
+        out = model_propose(rgb)
+        proposed.extend(out)
+        return out
+
+    seg.propose = spy
+    masks = seg.segment(frame)
+    st = seg.last_stats
+    assert st is not None and st.proposals == len(proposed) and st.kept == len(masks)
+    assert all(p.shape == frame.shape and p.dtype == bool for p in proposed)
+    empty = sum(not p.any() for p in proposed)
+    assert st.kept + st.background + st.specks + st.parts + st.merged + empty == st.proposals
+    points, valid = frame_points_base(frame, seg.config.max_depth)
+    workspace = workspace_mask(points, valid, seg.config)
+    with np.errstate(invalid="ignore"):
+        above = points[2] - seg.last_plane.height_at(points[0], points[1]) > seg.config.min_height_above_table
     union = np.zeros(frame.shape, int)
     for m in masks:
+        assert m.shape == frame.shape and m.dtype == bool
+        assert np.count_nonzero(m) >= seg.config.min_pixels
+        assert not (m & ~(workspace & above)).any()  # nothing off the table or outside the workspace
         union += m
-    assert union.max() <= 1  # disjoint
+    assert union.max(initial=0) <= 1  # disjoint
+    return masks
+
+
+def test_the_shared_path_check_on_scripted_proposals():
+    """The check above on proposals whose fate is known (it runs without torch): the whole image
+    (background), the box twice (one merged), an empty mask, a speck."""
+    from nvp_hri.perception.segmentation.masks2d import MaskProposalSegmenter
+    from test_perception_masks import BOX_A, box_pixels
+
+    box = box_pixels(BOX_A)
+
+    class Scripted(MaskProposalSegmenter):
+        def propose(self, rgb):
+            speck = np.zeros(rgb.shape[:2], bool)
+            speck[np.argwhere(box)[0][0], np.argwhere(box)[0][1]] = True
+            return [np.ones(rgb.shape[:2], bool), box, box.copy(), np.zeros(rgb.shape[:2], bool), speck]
+
+    seg = Scripted()
+    (mask,) = _segment_through_the_shared_path(seg)
+    st = seg.last_stats
+    assert (st.proposals, st.background, st.merged, st.specks, st.kept) == (5, 1, 1, 1, 1)
+    assert np.count_nonzero(mask & box) > 0.9 * np.count_nonzero(box)
+
+
+@pytest.mark.skipif(_sam_importable() is not None, reason=str(_sam_importable()))
+def test_randomly_initialised_vit_b_runs_the_everything_mode_through_the_shared_path():
+    from nvp_hri.perception.segmentation.sam import SamSegmenter
+
+    _segment_through_the_shared_path(SamSegmenter(model_type="vit_b", random_init=True, points_per_side=4,
+                                                  max_side=256))
 
 
 def _mobilesam_importable() -> str | None:
@@ -61,10 +112,5 @@ def _mobilesam_importable() -> str | None:
 @pytest.mark.skipif(_mobilesam_importable() is not None, reason=str(_mobilesam_importable()))
 def test_randomly_initialised_mobilesam_runs_through_the_shared_path():
     from nvp_hri.perception.segmentation.sam import MobileSamSegmenter
-    from test_perception_masks import BOX_A, coloured_frame
 
-    frame = coloured_frame([(BOX_A, (200, 40, 40))])
-    seg = MobileSamSegmenter(random_init=True, points_per_side=4)
-    masks = seg.segment(frame)
-    assert seg.last_stats is not None
-    assert sum(m.astype(int) for m in masks).max(initial=0) <= 1 if masks else True
+    _segment_through_the_shared_path(MobileSamSegmenter(random_init=True, points_per_side=4))
