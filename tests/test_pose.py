@@ -182,9 +182,47 @@ def test_pointing_bench_runs_on_a_tiny_study():
 
     out = accuracy_study(1, seed0=1000, verbose=False)
     assert out["layouts"] == 1
-    cell = out["tables"]["eye_index"]["eye_index"]["filtered+ask"]["5/S1"]
-    assert cell["trials"] == 1 and 0.0 <= cell["answered_pct"] <= 100.0
-    assert set(out["margin_sweep"]) == {"0.5", "1.0", "1.5", "2.0", "3.0", "4.0"}
+    for aim_line, rays in out["tables"].items():
+        for ray, conditions in rays.items():
+            for key, cell in conditions["filtered+ask"].items():
+                where = (aim_line, ray, key)
+                # One gesture per layout and scenario: each figure is all or nothing, and asking
+                # only ever withholds an answer the filtered lock gave.
+                assert cell["trials"] == 1, where
+                for cond in ("single", "filtered", "filtered+ask"):
+                    c = conditions[cond][key]
+                    assert c["answered_pct"] in (0.0, 100.0) and c["correct_pct"] in (0.0, 100.0), (where, cond)
+                    assert c["correct_pct"] <= c["answered_pct"], (where, cond)
+                assert cell["answered_pct"] <= conditions["filtered"][key]["answered_pct"], where
+                assert cell["correct_pct"] <= conditions["filtered"][key]["correct_pct"], where
+    # The ray along the line the operator aims with recovers the aim at a small error, in every scenario.
+    matched = out["tables"]["eye_index"]["eye_index"]["filtered"]
+    assert [matched[f"3/{sc}"]["correct_pct"] for sc in ("S1", "S2", "S3")] == [100.0] * 3
+    sweep = out["margin_sweep"]
+    assert list(sweep) == ["0.5", "1.0", "1.5", "2.0", "3.0", "4.0"]
+    answered = [sweep[m]["answered_pct"] for m in sweep]
+    assert all(r["trials"] == 3 for r in sweep.values())  # S1 + S2 + S3
+    assert answered == sorted(answered, reverse=True)  # a wider margin asks more, never answers more
+
+
+def test_accuracy_rates_count_answers_asks_and_catchable_mistakes():
+    from nvp_hri.posture.bench import _rates
+
+    # (intended, single-frame target, filtered target, runner-up, margin °) per gesture.
+    trials = [(0, 0, 0, 1, 5.0),  # right, clearly
+              (0, 1, 1, 0, 0.5),  # wrong, and the intended one was the close runner-up: asked
+              (0, 1, 0, 1, 0.8),  # right but close: asked
+              (0, None, None, None, None)]  # no ray
+    r = _rates(trials, "filtered+ask", 1.0)
+    assert (r["answered_pct"], r["correct_pct"], r["correct_of_answered_pct"]) == (25.0, 25.0, 100.0)
+    assert (r["catchable_wrong"], r["catchable_flagged"]) == (1, 1)
+    r = _rates(trials, "filtered", 1.0)
+    assert (r["answered_pct"], r["correct_pct"], r["correct_of_answered_pct"]) == (75.0, 50.0, 200 / 3)
+    assert (r["catchable_wrong"], r["catchable_flagged"]) == (1, 0)
+    r = _rates(trials, "single", 1.0)
+    assert (r["answered_pct"], r["correct_pct"], r["catchable_wrong"]) == (75.0, 25.0, 0)
+    assert _rates(trials, "filtered+ask", None)["answered_pct"] == 75.0  # no margin: never asks
+    assert _rates([], "filtered", 1.0)["answered_pct"] is None
 
 
 def test_arm_out_of_the_frame_gives_no_wrist_and_no_ray(mp_pose):
