@@ -234,3 +234,132 @@ def test_prune_also_deletes_the_media_of_the_sessions_it_drops(tmp_path):
     assert not image.exists() and read_lines(path) == []
     with pytest.raises(ConfigError):
         prune_records(path, -1)
+
+
+def _anonymous_records(path, durations=((2.0, 3.0), (4.0, 6.0))):
+    """Records as `nvp-hri demo --record` writes them without --participant: no participant at all."""
+    rec = InteractionRecorder(path)
+    for scenario, values in zip(("S1", "S2"), durations):
+        for k, duration in enumerate(values):
+            _write_session(rec, scenario, duration, k == 0)
+
+
+def _one_line_error(err: str, *needles: str) -> None:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+
+
+def test_analyze_records_without_participants_gives_the_whole_report(tmp_path, capsys):
+    from nvp_hri.study.analysis import REPORT_FILES
+
+    path = tmp_path / "demo.jsonl"
+    _anonymous_records(path)
+    out = tmp_path / "report"
+    assert main(["study", "analyze", str(path), "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(REPORT_FILES)  # nothing else, nothing missing
+    desc = pd.read_csv(out / "duration.csv")
+    # Each anonymous trial is its own participant: mean ± sd over the two trials of each scenario.
+    assert desc["(no age group) S1"].tolist() == ["2.50 ± 0.71"] and desc["(no age group) S2"].tolist() == ["5.00 ± 1.41"]
+    acc = pd.read_csv(out / "accuracy.csv")
+    assert acc["(no age group) S1"].tolist() == ["50.0 ± 70.7"]
+    trials = pd.read_csv(out / "trials.csv")
+    assert len(trials) == 4 and trials["participant"].isna().all()
+    assert "4 trials have no participant id" in (out / "report.md").read_text()
+    capsys.readouterr()
+
+
+def test_analyze_checks_out_and_every_record_before_writing_anything(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "r.jsonl"
+    _anonymous_records(path)
+    taken = tmp_path / "taken"
+    taken.write_text("mine")
+    assert main(["study", "analyze", str(path), "--out", str(taken)]) == 2
+    _one_line_error(capsys.readouterr().err, "taken", "not a folder")
+    assert taken.read_text() == "mine"
+
+    lines = path.read_text().splitlines()
+    n_end = next(i for i, raw in enumerate(lines, 1) if '"run_end"' in raw)
+    for field, value in (("interaction_s", "fast"), ("interaction_s", -1.0), ("target_correct", 3),
+                         ("success", [])):
+        bad = tmp_path / "bad.jsonl"
+        bad.write_text("\n".join(json.dumps({**json.loads(raw), field: value}) if i == n_end else raw
+                                 for i, raw in enumerate(lines, 1)) + "\n")
+        out = tmp_path / "never"
+        assert main(["study", "analyze", str(bad), "--out", str(out)]) == 2
+        _one_line_error(capsys.readouterr().err, f"bad.jsonl:{n_end}: run_end.{field}")
+        assert not out.exists()
+
+    # A failure while the plots are drawn leaves no half-written report (no CSVs without plots).
+    import nvp_hri.study.analysis as analysis
+
+    def broken(result, out_dir):
+        raise RuntimeError("plotting failed")
+
+    monkeypatch.setattr(analysis, "plot", broken)
+    out = tmp_path / "half"
+    with pytest.raises(RuntimeError, match="plotting failed"):
+        main(["study", "analyze", str(path), "--out", str(out)])
+    assert not out.exists() and [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_a_line_cut_short_by_a_crash_is_skipped_other_bad_lines_are_errors(tmp_path, capsys):
+    path = tmp_path / "r.jsonl"
+    _anonymous_records(path)
+    whole = path.read_text()
+    n = whole.count("\n")
+    path.write_text(whole + '{"format":"nvp-hri-record/1","session":"ab')  # the recorder died mid-line
+    out = tmp_path / "rep"
+    assert main(["study", "analyze", str(path), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert f"r.jsonl:{n + 1}: the last line is cut short" in err and "Traceback" not in err
+    assert len(pd.read_csv(out / "trials.csv")) == 4
+
+    assert main(["study", "prune", str(path), "--older-than-days", "0"]) == 0
+    captured = capsys.readouterr()
+    assert f"r.jsonl:{n + 1}: the last line is cut short" in captured.err
+    assert json.loads(captured.out) == {"dropped_sessions": {str(path): 4}} and read_lines(path) == []
+
+    lines = whole.splitlines()
+    lines[2] = lines[2][:-5]  # a bad line that is not the last one: an error naming file:line
+    path.write_text("\n".join(lines) + "\n")
+    for argv in (["study", "analyze", str(path), "--out", str(tmp_path / "x")],
+                 ["study", "prune", str(path), "--older-than-days", "0"]):
+        assert main(argv) == 2
+        _one_line_error(capsys.readouterr().err, "r.jsonl:3: not a JSON line")
+    assert path.read_text() == "\n".join(lines) + "\n"  # prune left it alone
+    # A whole last line without its newline is kept.
+    path.write_text(whole.rstrip("\n"))
+    assert len(read_lines(path)) == n
+
+
+@pytest.mark.parametrize("days", ["1e308", "inf", "1e9"])
+def test_prune_with_a_retention_beyond_the_calendar_drops_nothing(tmp_path, capsys, days):
+    path = tmp_path / "r.jsonl"
+    _anonymous_records(path)
+    before = path.read_text()
+    assert main(["study", "prune", str(path), "--older-than-days", days]) == 0
+    assert json.loads(capsys.readouterr().out) == {"dropped_sessions": {str(path): 0}}
+    assert path.read_text() == before
+
+
+@pytest.mark.parametrize("days", ["nan", "-1", "-inf"])
+def test_prune_refuses_a_retention_that_is_not_a_number_of_days(tmp_path, capsys, days):
+    path = tmp_path / "r.jsonl"
+    _anonymous_records(path)
+    before = path.read_text()
+    assert main(["study", "prune", str(path), f"--older-than-days={days}"]) == 2
+    _one_line_error(capsys.readouterr().err, "older_than_days")
+    assert path.read_text() == before
+
+
+def test_prune_deletes_media_only_inside_the_media_folder_and_reads_bare_times_as_utc(tmp_path):
+    path = tmp_path / "r.jsonl"
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    old = (datetime.now(UTC) - timedelta(days=3)).replace(tzinfo=None).isoformat(timespec="seconds")
+    path.write_text(json.dumps({"format": "nvp-hri-record/1", "session": "s1", "kind": "run_start", "t": 0,
+                                "wall": old, "image": "../victim.txt"}) + "\n")
+    assert prune_records(path, 1) == 1
+    assert victim.read_text() == "keep me" and read_lines(path) == []

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import DependencyMissing, InputFileError
+from ..errors import ConfigError, DependencyMissing, InputFileError
 from .records import AGE_GROUPS, SessionSummary
 
 ALPHA = 0.05
@@ -39,23 +39,31 @@ def _require():
 
 
 def trials_table(sessions: list[SessionSummary]):
-    """One row per trial: participant, age_group, method, method_order, scenario, duration_s, correct."""
+    """One row per trial: session, participant, age_group, method, method_order, scenario, duration_s, correct."""
     _require()
     import pandas as pd
 
-    rows = [{"participant": s.participant, "age_group": s.age_group, "method": s.method,
+    columns = ["session", "participant", "age_group", "method", "method_order", "scenario", "duration_s", "correct"]
+    rows = [{"session": s.session, "participant": s.participant, "age_group": s.age_group, "method": s.method,
              "method_order": s.method_order, "scenario": s.scenario or "(none)", "duration_s": s.duration_s,
              "correct": s.correct} for s in sessions]
-    return pd.DataFrame(rows, columns=["participant", "age_group", "method", "method_order", "scenario",
-                                       "duration_s", "correct"])
+    return pd.DataFrame(rows, columns=columns)
 
 
 def participant_means(trials):
-    """Per participant × method × scenario: mean duration (s), accuracy (% correct), trials."""
+    """Per participant × method × scenario: mean duration (s), accuracy (% correct), trials.
+
+    A trial recorded without a participant id (``--record`` without ``--participant``, the usual
+    case outside a study) counts as a participant of its own, named after its session: nobody
+    knows whose other trials it could be averaged with."""
     import pandas as pd
 
-    t = trials[trials["participant"].notna()].copy()
+    t = trials.copy()
+    anonymous = t["participant"].isna()
+    t["participant"] = t["participant"].astype(object)
+    t.loc[anonymous, "participant"] = "session " + t.loc[anonymous, "session"].astype(str)
     t["correct"] = t["correct"].map(lambda v: float("nan") if v is None or v != v else float(bool(v))).astype(float)
+    t["duration_s"] = t["duration_s"].astype(float)
     keys = ["participant", "age_group", "method", "method_order", "scenario"]
     g = t.groupby(keys, dropna=False)
     out = pd.DataFrame({"duration_s": g["duration_s"].mean(), "accuracy_pct": g["correct"].mean() * 100.0,
@@ -166,18 +174,31 @@ def _p(v) -> str:
     return "0.000*" if v < 0.001 else f"{v:.3f}"
 
 
+NO_GROUP = "(no age group)"
+
+
+def _groups(means) -> list[str | None]:
+    """The paper's age groups, then None when some participants have no age group recorded."""
+    return list(GROUP_ORDER) + ([None] if means["age_group"].isna().any() else [])
+
+
+def _in_group(d, g):
+    return d["age_group"].isna() if g is None else d["age_group"] == g
+
+
 def descriptive_rows(means, measure: str) -> tuple[list[str], list[list[str]]]:
     """The paper's Table of duration/accuracy: a row per method, columns age group × scenario,
-    'mean ± sd' over participants."""
+    'mean ± sd' over participants (and a column per scenario for those without an age group)."""
     scenarios = sorted(means["scenario"].unique())
-    header = ["Method"] + [f"{g} {s}" for g in GROUP_ORDER for s in scenarios]
+    groups = _groups(means)
+    header = ["Method"] + [f"{NO_GROUP if g is None else g} {s}" for g in groups for s in scenarios]
     rows = []
     digits = 2 if measure == "duration_s" else 1
     for method, d in means.groupby("method"):
         row = [method]
-        for g in GROUP_ORDER:
+        for g in groups:
             for s in scenarios:
-                v = d[(d["age_group"] == g) & (d["scenario"] == s)][measure].dropna()
+                v = d[_in_group(d, g) & (d["scenario"] == s)][measure].dropna()
                 row.append("–" if v.empty else f"{v.mean():.{digits}f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:.{digits}f}")
         rows.append(row)
     return header, rows
@@ -226,34 +247,77 @@ TABLES = {
 }
 
 
-def write_report(result: dict, out_dir: str | Path) -> list[Path]:
-    """Markdown report + one CSV per table + PNG plots in ``out_dir``; returns the files written."""
-    import csv
+#: Every file a report writes, in the order :func:`write_report` returns them.
+REPORT_FILES = ("report.md", *(f"{name}.csv" for name in TABLES), "trials.csv", "duration.png", "accuracy.png")
 
+
+def check_report_dir(out_dir: str | Path) -> Path:
+    """The report folder, refused (ConfigError) before anything is read or written when it is a file,
+    or one of the report's files in it is a folder."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
-    md = ["# Interaction study", "",
-          f"{result['trials']['participant'].nunique()} participants, {len(result['trials'])} trials. "
-          "Y: 18–35, M: 36–50, O: 51–65 years. P < 0.05: the factor has a significant effect; "
-          "0.000* means P < 0.001; reject = true: the two groups differ (Tukey HSD, α = 0.05).", ""]
-    for name, (title, build) in TABLES.items():
-        header, rows = build(result)
-        md += [f"## {title}", "", markdown(header, rows), ""]
-        p = out / f"{name}.csv"
-        with open(p, "w", newline="", encoding="utf-8") as fh:
-            w = csv.writer(fh)
-            w.writerow(header)
-            w.writerows(rows)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+    for name in REPORT_FILES:
+        if (out / name).is_dir():
+            raise ConfigError(f"--out {out}: {name} there is a folder; the report would replace it")
+    return out
+
+
+def write_report(result: dict, out_dir: str | Path) -> list[Path]:
+    """Markdown report + one CSV per table + PNG plots in ``out_dir``; returns the files written.
+
+    Everything is rendered into a temporary folder first and moved into ``out_dir`` only when all of
+    it is there: a failure leaves no half-written report."""
+    import csv
+    import os
+    import shutil
+    import tempfile
+
+    out = check_report_dir(out_dir)
+    base = out
+    while not base.exists():  # the nearest existing folder: the same file system as the report
+        base = base.parent
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=".nvp-hri-report-", dir=base))
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    try:
+        written = []
+        md = ["# Interaction study", "",
+              f"{result['trials']['participant'].nunique()} participants, {len(result['trials'])} trials."
+              + _anonymous_note(result["trials"]) + " "
+              "Y: 18–35, M: 36–50, O: 51–65 years. P < 0.05: the factor has a significant effect; "
+              "0.000* means P < 0.001; reject = true: the two groups differ (Tukey HSD, α = 0.05).", ""]
+        for name, (title, build) in TABLES.items():
+            header, rows = build(result)
+            md += [f"## {title}", "", markdown(header, rows), ""]
+            p = tmp / f"{name}.csv"
+            with open(p, "w", newline="", encoding="utf-8") as fh:
+                w = csv.writer(fh)
+                w.writerow(header)
+                w.writerows(rows)
+            written.append(p)
+        p = tmp / "report.md"
+        p.write_text("\n".join(md), encoding="utf-8")
+        written.insert(0, p)
+        p = tmp / "trials.csv"
+        result["trials"].to_csv(p, index=False)
         written.append(p)
-    p = out / "report.md"
-    p.write_text("\n".join(md), encoding="utf-8")
-    written.insert(0, p)
-    p = out / "trials.csv"
-    result["trials"].to_csv(p, index=False)
-    written.append(p)
-    written += plot(result, out)
-    return written
+        written += plot(result, tmp)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            for f in written:
+                os.replace(f, out / f.name)
+        except OSError as exc:
+            raise ConfigError(f"--out {out}: cannot write the report there ({exc.strerror or exc})") from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return [out / f.name for f in written]
+
+
+def _anonymous_note(trials) -> str:
+    n = int(trials["participant"].isna().sum())
+    return f" {n} trials have no participant id: each counts as a participant of its own." if n else ""
 
 
 def plot(result: dict, out_dir: Path) -> list[Path]:
@@ -266,6 +330,7 @@ def plot(result: dict, out_dir: Path) -> list[Path]:
 
     means = result["means"]
     scenarios = sorted(means["scenario"].unique())
+    groups = [g for g in _groups(means) if _in_group(means, g).any()]  # the bars of groups with data
     files = []
     for measure, label, name in (("duration_s", "interaction duration (s)", "duration.png"),
                                  ("accuracy_pct", "interaction accuracy (%)", "accuracy.png")):
@@ -274,13 +339,14 @@ def plot(result: dict, out_dir: Path) -> list[Path]:
                                  squeeze=False)
         for ax, method in zip(axes[0], methods):
             d = means[means["method"] == method]
-            width = 0.8 / len(GROUP_ORDER)
+            width = 0.8 / len(groups)
             x = np.arange(len(scenarios))
-            for k, g in enumerate(GROUP_ORDER):
-                vals = [d[(d["age_group"] == g) & (d["scenario"] == s)][measure].dropna() for s in scenarios]
+            for k, g in enumerate(groups):
+                vals = [d[_in_group(d, g) & (d["scenario"] == s)][measure].dropna() for s in scenarios]
                 m = [v.mean() if len(v) else np.nan for v in vals]
                 sd = [v.std(ddof=1) if len(v) > 1 else 0.0 for v in vals]
-                ax.bar(x + (k - 1) * width, m, width, yerr=sd, capsize=3, label=f"{g} {AGE_GROUPS[g][0]}–{AGE_GROUPS[g][1]}")
+                ax.bar(x + (k - (len(groups) - 1) / 2) * width, m, width, yerr=sd, capsize=3,
+                       label=NO_GROUP if g is None else f"{g} {AGE_GROUPS[g][0]}–{AGE_GROUPS[g][1]}")
             ax.set_xticks(x, scenarios)
             ax.set_ylabel(label)
             ax.set_title(method)

@@ -15,9 +15,10 @@ import sys
 
 
 def cmd_analyze(args) -> int:
-    from .analysis import analyze, write_report
+    from .analysis import analyze, check_report_dir, write_report
     from .records import read_sessions
 
+    check_report_dir(args.out)  # before anything is read: a wrong --out is one line, not a lost analysis
     sessions, notes = read_sessions(args.records)
     for n in notes:
         print(f"nvp-hri study: {n}", file=sys.stderr)
@@ -41,9 +42,15 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_prune(args) -> int:
-    from .records import prune_records
+    from .records import check_retention_days, prune_records, read_lines
 
-    dropped = {path: prune_records(path, args.older_than_days) for path in args.records}
+    days = check_retention_days(args.older_than_days)
+    for path in args.records:  # every file checked before any is rewritten
+        read_lines(path, [])
+    notes: list[str] = []
+    dropped = {path: prune_records(path, days, notes=notes) for path in args.records}
+    for n in notes:
+        print(f"nvp-hri study: {n}", file=sys.stderr)
     print(json.dumps({"dropped_sessions": dropped}))
     return 0
 

@@ -17,6 +17,7 @@ deleted unless asked: :func:`prune_records` (``nvp-hri study prune --older-than-
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import tempfile
@@ -27,6 +28,8 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 from ..errors import ConfigError, InputFileError
+
+log = logging.getLogger(__name__)
 
 FORMAT = "nvp-hri-record/1"
 #: The paper's age groups (years).
@@ -174,35 +177,80 @@ class SessionSummary:
     wall: str | None
 
 
-def read_lines(path: str | Path) -> list[dict]:
-    """Every line of one record file; InputFileError naming file and line on bad input."""
+def read_lines(path: str | Path, notes: list[str] | None = None) -> list[dict]:
+    """Every line of one record file; InputFileError naming file and line on bad input.
+
+    A last line that is cut short (no newline at its end and not JSON: the recorder crashed while
+    writing it) is skipped, with a note appended to ``notes`` (or logged when ``notes`` is None)."""
+    return [d for _, d in _numbered_lines(path, notes)]
+
+
+def _numbered_lines(path: str | Path, notes: list[str] | None = None) -> list[tuple[int, dict]]:
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputFileError(f"{path}: file not found") from None
+    except IsADirectoryError:
+        raise InputFileError(f"{path}: is a folder, not a record file") from None
     except UnicodeDecodeError:
         raise InputFileError(f"{path}: not a UTF-8 text file (expected JSON lines)") from None
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    raws = text.split("\n")  # only "\n" ends a line: the recorder writes nothing else
     lines = []
-    for n, raw in enumerate(text.splitlines(), 1):
+    for n, raw in enumerate(raws, 1):
         if not raw.strip():
             continue
         try:
             d = json.loads(raw)
-        except json.JSONDecodeError as exc:
-            raise InputFileError(f"{path}:{n}: not a JSON line ({exc.msg})") from None
+        except (ValueError, RecursionError) as exc:  # JSONDecodeError, a number too long, nesting too deep
+            if n == len(raws):  # the last line, without its newline: cut short by a crash
+                note = f"{path}:{n}: the last line is cut short (a crash while it was written?); skipped"
+                if notes is None:
+                    log.warning(note)
+                else:
+                    notes.append(note)
+                continue
+            raise InputFileError(f"{path}:{n}: not a JSON line ({getattr(exc, 'msg', type(exc).__name__)})") from None
         if not isinstance(d, dict) or d.get("format") != FORMAT or not isinstance(d.get("session"), str) \
                 or not isinstance(d.get("kind"), str):
             raise InputFileError(f"{path}:{n}: not an interaction record line "
                                  f"(expected an object with format {FORMAT!r}, session and kind)")
-        lines.append(d)
+        lines.append((n, d))
     return lines
 
 
-def _duration_from_utterances(lines: list[dict]) -> float | None:
+def _number(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+
+
+def _check_types(path, n: int, d: dict, fields: dict) -> None:
+    """InputFileError naming ``path:n`` and the field when a present, non-null field has the wrong type."""
+    for key, (ok, expected) in fields.items():
+        v = d.get(key)
+        if v is not None and not ok(v):
+            raise InputFileError(f"{path}:{n}: {d['kind']}.{key}: expected {expected}, got {json.dumps(v)[:60]}")
+
+
+_START_FIELDS = {"scenario": (lambda v: isinstance(v, str), "a scenario name"),
+                 "wall": (lambda v: isinstance(v, str), "an ISO 8601 time"),
+                 "participant": (lambda v: isinstance(v, dict), "an object (id, age_group, method, method_order)")}
+_PARTICIPANT_FIELDS = {
+    "id": (lambda v: isinstance(v, str), "a string"),
+    "age_group": (lambda v: v in AGE_GROUPS, "one of " + ", ".join(AGE_GROUPS)),
+    "method": (lambda v: isinstance(v, str), "a string"),
+    "method_order": (lambda v: not isinstance(v, bool) and isinstance(v, int) and v >= 1, "an integer >= 1")}
+_END_FIELDS = {"interaction_s": (lambda v: _number(v) and v >= 0, "seconds >= 0"),
+               "target_correct": (lambda v: isinstance(v, bool), "true or false"),
+               "success": (lambda v: isinstance(v, bool), "true or false")}
+_TIME_FIELDS = {"t": (_number, "seconds"), "t_start": (_number, "seconds")}
+
+
+def _duration_from_utterances(lines: list[tuple[int, dict]]) -> float | None:
     """Sum over command sequences of (finish word's end − the sequence's first utterance start)."""
     total, start, any_seq = 0.0, None, False
-    for d in lines:
+    for _, d in lines:
         if d["kind"] == "utterance" and start is None:
             start = d.get("t_start")
         elif d["kind"] == "intent" and start is not None:
@@ -212,20 +260,28 @@ def _duration_from_utterances(lines: list[dict]) -> float | None:
 
 
 def read_sessions(paths) -> tuple[list[SessionSummary], list[str]]:
-    """Summaries of every complete session in ``paths``, and a note for each one left out."""
+    """Summaries of every complete session in ``paths``, and a note for each one left out (or each
+    cut-short last line skipped). InputFileError naming file:line when a field has the wrong type."""
     sessions, notes = [], []
     for path in paths:
-        by: dict[str, list[dict]] = {}
-        for d in read_lines(path):
-            by.setdefault(d["session"], []).append(d)
+        by: dict[str, list[tuple[int, dict]]] = {}
+        for n, d in _numbered_lines(path, notes):
+            by.setdefault(d["session"], []).append((n, d))
         for sid, lines in by.items():
-            start = next((d for d in lines if d["kind"] == "run_start"), None)
-            end = next((d for d in lines if d["kind"] == "run_end"), None)
+            start = next(((n, d) for n, d in lines if d["kind"] == "run_start"), None)
+            end = next(((n, d) for n, d in lines if d["kind"] == "run_end"), None)
             if start is None or end is None:
                 notes.append(f"{path}: session {sid} has no {'run_start' if start is None else 'run_end'} "
                              "(interrupted?); left out")
                 continue
+            (n_start, start), (n_end, end) = start, end
+            _check_types(path, n_start, start, _START_FIELDS)
             p = start.get("participant") or {}
+            _check_types(path, n_start, {"kind": "run_start.participant", **p}, _PARTICIPANT_FIELDS)
+            _check_types(path, n_end, end, _END_FIELDS)
+            for n, d in lines:
+                if d["kind"] in ("utterance", "intent"):
+                    _check_types(path, n, d, _TIME_FIELDS)
             duration = end.get("interaction_s")
             if duration is None:
                 duration = _duration_from_utterances(lines)
@@ -237,14 +293,27 @@ def read_sessions(paths) -> tuple[list[SessionSummary], list[str]]:
     return sessions, notes
 
 
-def prune_records(path: str | Path, older_than_days: float, now: datetime | None = None) -> int:
+def check_retention_days(days) -> float:
+    """``older_than_days`` as a float: a number of days >= 0 (inf: nothing is that old), else ConfigError."""
+    if isinstance(days, bool) or not isinstance(days, (int, float)) or not days >= 0:
+        raise ConfigError(f"older_than_days: expected a number of days >= 0, got {days!r}")
+    return float(days)
+
+
+def prune_records(path: str | Path, older_than_days: float, now: datetime | None = None,
+                  notes: list[str] | None = None) -> int:
     """Drop every session of ``path`` whose ``run_start`` is older than ``older_than_days`` (and its
-    media files); the file is replaced atomically. Returns how many sessions were dropped."""
-    if not older_than_days >= 0:
-        raise ConfigError("older_than_days: expected a number of days >= 0")
+    media files); the file is replaced atomically. Returns how many sessions were dropped.
+
+    A cut-short last line (see :func:`read_lines`) is noted in ``notes`` and not written back."""
+    days = check_retention_days(older_than_days)
     path = Path(path)
-    lines = read_lines(path)
-    cutoff = (now or datetime.now(UTC)) - timedelta(days=older_than_days)
+    lines = read_lines(path, notes)
+    now = now or datetime.now(UTC)
+    try:
+        cutoff = now - timedelta(days=days)
+    except OverflowError:  # further back than a datetime goes: no session is that old
+        cutoff = None
     old = set()
     for d in lines:
         if d["kind"] == "run_start":
@@ -252,7 +321,9 @@ def prune_records(path: str | Path, older_than_days: float, now: datetime | None
                 wall = datetime.fromisoformat(d["wall"])
             except (KeyError, TypeError, ValueError):
                 raise InputFileError(f"{path}: session {d['session']}: run_start has no valid 'wall' time") from None
-            if wall < cutoff:
+            if wall.tzinfo is None:  # the recorder writes UTC with its offset; a bare time is taken as UTC
+                wall = wall.replace(tzinfo=UTC)
+            if cutoff is not None and wall < cutoff:
                 old.add(d["session"])
     if not old:
         return 0
@@ -270,8 +341,13 @@ def prune_records(path: str | Path, older_than_days: float, now: datetime | None
     for d in lines:
         if d["session"] in old:
             for key in MEDIA_KEYS:
-                if d.get(key):
-                    (media / d[key]).unlink(missing_ok=True)
+                name = d.get(key)
+                if not isinstance(name, str) or not name or Path(name).name != name:
+                    continue  # only a file inside the media folder is ever deleted
+                try:
+                    (media / name).unlink(missing_ok=True)
+                except OSError as exc:
+                    log.warning("%s: cannot delete %s: %s", path, media / name, exc.strerror or exc)
     return len(old)
 
 
