@@ -1,4 +1,5 @@
 import json
+import warnings
 
 import pytest
 
@@ -158,3 +159,35 @@ def test_demo_json_into_a_missing_folder_is_refused_before_the_runs(tmp_path, ca
     code = main(["demo", "--scenario", "home", "--out", "", "--json", str(tmp_path / "nowhere" / "runs.json")])
     err = capsys.readouterr().err
     assert code == 2 and "does not exist" in err and "[  1/1]" not in err
+
+
+@pytest.mark.parametrize("frame", ["base", "camera"])
+@pytest.mark.parametrize("joint, value, field", [
+    ("right_elbow", [1e300, 0.0, 0.3], "joints.right_elbow"),
+    ("right_wrist", [0.8, -1e300, 1e300], "joints.right_wrist"),
+    ("right_wrist", [0.8, 0.0, 10 ** 400], "joints.right_wrist"),  # an integer beyond a float
+    ("right_elbow", [150.0, 0.0, 0.3], "joints.right_elbow"),
+])
+def test_skeleton_coordinates_beyond_the_cell_are_one_line_naming_the_joint(tmp_path, capsys, frame, joint, value,
+                                                                             field):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(SCENE))
+    joints = {"right_elbow": [1.0, -0.1, 0.3], "right_wrist": [0.8, -0.1, 0.2], joint: value}
+    skel = tmp_path / "skel.json"
+    skel.write_text(json.dumps({"frame": frame, "joints": joints}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a numpy overflow warning would fail the test here
+        code, out, err = run(capsys, "target", "--scene", str(scene), "--skeleton", str(skel))
+    assert code == 2 and out is None and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1 and f"skel.json: {field}: expected metres within ±100" in err
+
+
+def test_scene_coordinates_beyond_the_cell_are_one_line_naming_the_field(tmp_path, capsys):
+    bad = json.loads(json.dumps(SCENE))
+    bad["objects"][1]["centroid"] = [1e300, 0.0, 0.03]
+    (tmp_path / "scene.json").write_text(json.dumps(bad))
+    skel = tmp_path / "skel.json"
+    skel.write_text(json.dumps({"frame": "base", "joints": {"right_elbow": [1, 0, 0.3], "right_wrist": [0.8, 0, 0.2]}}))
+    code, _, err = run(capsys, "target", "--scene", str(tmp_path / "scene.json"), "--skeleton", str(skel))
+    assert code == 2 and "objects[1].centroid: expected metres within ±100" in err
+

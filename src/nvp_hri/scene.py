@@ -21,6 +21,10 @@ from .errors import InputFileError
 #: How far (m) the measured table plane may lie from the base frame's z = 0 (the base stands on the
 #: table); a scene whose table is farther off is a perception or calibration fault, not a table.
 MAX_TABLE_OFFSET = 0.10
+#: The farthest a point of an input file may lie from its frame's origin (m) on any axis: nothing a
+#: camera of the cell sees is this far, and any larger value is a unit or encoding error (1e300
+#: would overflow the geometry's squares into inf and NaN).
+MAX_COORD = 100.0
 #: An object is graspable when its narrower horizontal extent is at most the opening minus this (m).
 GRASP_MARGIN = 0.005
 
@@ -153,14 +157,23 @@ class Scene:
         return cls.from_dict(read_json(path), str(path))
 
 
-def parse_vec3(value: Any, where: str) -> np.ndarray:
-    """[x, y, z] of finite numbers (metres) from JSON, or InputFileError naming ``where``."""
+def parse_vec3(value: Any, where: str, limit: float = MAX_COORD) -> np.ndarray:
+    """[x, y, z] of finite numbers (metres) within ±``limit`` from JSON, or InputFileError naming ``where``."""
+    if not isinstance(value, (list, tuple)) or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                                                   for v in value):
+        raise InputFileError(f"{where}: expected [x, y, z] numbers")
     try:
         arr = np.asarray(value, dtype=float)
+    except OverflowError:  # an integer beyond a float's range
+        raise InputFileError(f"{where}: expected metres within ±{limit:g} of the frame's origin, "
+                             "got a number beyond a float's range") from None
     except (TypeError, ValueError):
-        raise InputFileError(f"{where}: expected [x, y, z] numbers") from None
+        raise InputFileError(f"{where}: expected 3 finite numbers (metres)") from None
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise InputFileError(f"{where}: expected 3 finite numbers (metres)")
+    if np.any(np.abs(arr) > limit):
+        raise InputFileError(f"{where}: expected metres within ±{limit:g} of the frame's origin, got "
+                             f"[{', '.join(f'{v:g}' for v in arr)}]")
     return arr
 
 
