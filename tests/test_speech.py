@@ -250,6 +250,142 @@ def test_listen_bad_inputs(tmp_path, capsys):
     assert lines[1]["command"][0]["stop"] is True
 
 
+# -- WAV files that lie, and long ones --------------------------------------------------------------
+def _wav_bytes(rate=16000, channels=1, width=2, data=b"\0\0" * 100, declared=None) -> bytes:
+    """A PCM WAV file whose header says what it is told to (``declared``: the data chunk's length)."""
+    import struct
+
+    fmt = struct.pack("<HHIIHH", 1, channels, rate, rate * channels * width, channels * width, 8 * width)
+    size = len(data) if declared is None else declared
+    body = b"WAVE" + b"fmt " + struct.pack("<I", len(fmt)) + fmt + b"data" + struct.pack("<I", size) + data
+    return b"RIFF" + struct.pack("<I", min(len(body), 2**32 - 1)) + body
+
+
+@pytest.mark.parametrize("header, message", [
+    (dict(rate=0), "0 Hz"),
+    (dict(rate=1, data=b"\0" * 400_000), "1 Hz"),  # would resample into 24 GiB
+    (dict(rate=10**9), "1000000000 Hz"),
+    (dict(channels=0), "not a readable WAV"),
+    (dict(width=1), "8-bit"),
+])
+def test_a_wav_header_that_lies_is_one_line(tmp_path, capsys, header, message):
+    from nvp_hri.cli import main
+
+    path = tmp_path / "bad.wav"
+    path.write_bytes(_wav_bytes(**header))
+    assert main(["listen", "--wav", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert err.startswith("nvp-hri listen: InputFileError: ") and "bad.wav" in err and message in err
+    with pytest.raises(InputFileError, match=message):
+        read_wav(path)
+
+
+def test_a_wav_that_declares_more_than_it_holds_is_read_in_memory_bounded_by_the_file(tmp_path, caplog):
+    import tracemalloc
+
+    path = tmp_path / "long_header.wav"
+    path.write_bytes(_wav_bytes(data=b"\1\0" * 200_000, declared=2**32 - 2))  # says 37 hours, holds 12.5 s
+    tracemalloc.start()
+    try:
+        with caplog.at_level(logging.WARNING, logger="nvp_hri.speech.audio"):
+            samples = read_wav(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert len(samples) == 200_000 and np.all(samples == 1)
+    assert peak < 4 * 400_000  # the 400 kB it holds (a few times over), not the 4 GB it declares
+    assert "declares 2147483647 frames, the file holds 200000" in caplog.text
+
+
+@pytest.mark.parametrize("rate, channels", [(44100, 2), (48000, 1), (8000, 1), (22050, 3), (16000, 2), (44101, 1)])
+def test_streamed_wav_gives_the_samples_of_the_whole_file_resampled_at_once(tmp_path, rate, channels):
+    from fractions import Fraction
+
+    from scipy.signal import resample_poly
+
+    from nvp_hri.speech.audio import wav_chunks
+
+    x = np.random.default_rng(rate).normal(0, 3000, (3 * rate + 17, channels)).astype(np.int16)
+    path = tmp_path / "x.wav"
+    import wave
+
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(channels)
+        w.setsampwidth(2)
+        w.setframerate(rate)
+        w.writeframes(x.tobytes())
+    mono = x.astype(np.float64).mean(axis=1)
+    ratio = Fraction(16000, rate).limit_denominator(1000)  # 44101 Hz: the nearest ratio with terms <= 1000
+    whole = mono if rate == 16000 else resample_poly(mono, ratio.numerator, ratio.denominator)
+    whole = np.clip(np.round(whole), -32768, 32767).astype(np.int16)
+    assert np.array_equal(read_wav(path), whole)
+    streamed = list(wav_chunks(path, t0=7.0))
+    expected = list(chunks(whole, t0=7.0))
+    assert len(streamed) == len(expected)
+    assert all(a.t_start == b.t_start and np.array_equal(a.samples, b.samples) for a, b in zip(streamed, expected))
+
+
+def _silence(path, seconds, rate=16000):
+    import wave
+
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(rate)
+        block = b"\0\0" * rate
+        for _ in range(seconds):
+            w.writeframes(block)
+
+
+def test_listen_streams_a_long_wav_in_memory_bounded_by_a_block(tmp_path, capsys):
+    import tracemalloc
+
+    from nvp_hri.cli import main
+
+    path = tmp_path / "ten_minutes.wav"
+    _silence(path, 600, rate=48000)  # 55 MB of 48 kHz; 19 MB once at 16 kHz
+    _silence(tmp_path / "short.wav", 1)
+    main(["listen", "--wav", str(tmp_path / "short.wav")])  # imports and models loaded before measuring
+    capsys.readouterr()
+    tracemalloc.start()
+    try:
+        assert main(["listen", "--wav", str(path)]) == 0
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert capsys.readouterr().out == ""  # silence: nothing heard
+    # Reading the whole file took 4 bytes per 48 kHz sample and 8 per float: > 300 MB. A stream holds a block.
+    assert peak < 8_000_000, peak
+
+
+def test_the_listener_plays_a_wav_as_it_streams_it(tmp_path):
+    import tracemalloc
+
+    from nvp_hri.speech.listener import SpeechListener
+    from nvp_hri.speech.pocketsphinx_asr import PocketSphinxRecognizer
+
+    path = tmp_path / "five_minutes.wav"
+    _silence(path, 300)
+    rec = PocketSphinxRecognizer()
+    seen = []
+    rec.accept = lambda chunk: seen.append((chunk.t_start, len(chunk.samples))) or []
+    rec.flush = lambda: []
+    tracemalloc.start()
+    try:
+        with SpeechListener(rec, wav=path, t0=50.0) as listener:
+            listener.poll(50.0)
+            listener.poll(50.0 + 301.0)  # the loop's clock is past the file's end: all of it is due
+            assert listener.wait_idle(timeout=60.0) and listener.finished
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    n = 480  # 30 ms at 16 kHz
+    assert len(seen) == 300 * 16000 // n and all(m == n for _, m in seen)
+    assert seen[0][0] == 50.0 and seen[-1][0] == pytest.approx(50.0 + 300 - 0.03)
+    assert peak < 4_000_000, peak  # the file is 9.6 MB
+
+
 # -- microphone -------------------------------------------------------------------------------------
 class _FakeSD:
     """The two sounddevice queries the microphone makes before opening, for a machine's device list."""

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import logging
 import queue
+import struct
 import time
 import wave
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,30 +26,153 @@ log = logging.getLogger(__name__)
 CHUNK_S = 0.03
 
 
-def read_wav(path: str | Path, sample_rate: int = SAMPLE_RATE) -> np.ndarray:
-    """A WAV file as (N,) int16 mono at ``sample_rate``: channels are averaged, other rates resampled."""
+#: The sample rates (Hz) a WAV file may declare: below 4 kHz there is no speech band left to
+#: recognise (and a 400 kB file at 1 Hz would resample into 24 GiB); above 192 kHz no recorder writes.
+WAV_RATES = (4000, 192000)
+#: Resampling ratios are exact up to this many in numerator and denominator (44.1 kHz → 16 kHz is
+#: 160/441); a rate with no common factor (44101 Hz) is taken as the nearest such ratio (< 2 ppm
+#: off), which keeps the filter a few hundred kB instead of tens of MB.
+MAX_RATIO_TERMS = 1000
+#: Bytes read from a WAV file at a time: memory is bounded by this and the resampler's block, not
+#: by the file (a one-hour file streams through a few MB).
+READ_BYTES = 1 << 16
+
+
+@dataclass(frozen=True)
+class WavInfo:
+    """A WAV file's header, checked: 16-bit PCM, ``channels`` ≥ 1, ``rate`` within :data:`WAV_RATES`.
+    ``frames``: what the header declares (a file may hold fewer: see :func:`wav_blocks`)."""
+
+    path: Path
+    rate: int
+    channels: int
+    frames: int
+
+
+def open_wav(path: str | Path) -> WavInfo:
+    """Check a WAV file's header (InputFileError naming the file) without reading its samples."""
     path = Path(path)
     try:
         with wave.open(str(path), "rb") as w:
-            rate, width, channels = w.getframerate(), w.getsampwidth(), w.getnchannels()
-            data = w.readframes(w.getnframes())
-    except (OSError, EOFError, wave.Error) as exc:
-        raise InputFileError(f"{path}: not a readable WAV file ({exc})") from None
+            rate, width, channels, frames = w.getframerate(), w.getsampwidth(), w.getnchannels(), w.getnframes()
+    except (OSError, EOFError, wave.Error, struct.error, ValueError, OverflowError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        raise InputFileError(f"{path}: not a readable WAV file ({why or type(exc).__name__})") from None
     if width != 2:
         raise InputFileError(f"{path}: {8 * width}-bit samples; expected 16-bit PCM "
                              f"(convert: sox {path.name} -b 16 out.wav)")
-    x = np.frombuffer(data, "<i2").astype(np.float64)
-    if channels > 1:
-        x = x[: len(x) // channels * channels].reshape(-1, channels).mean(axis=1)
-    if rate != sample_rate:
-        from math import gcd
+    if not WAV_RATES[0] <= rate <= WAV_RATES[1]:
+        raise InputFileError(f"{path}: the header says {rate} Hz; expected a sample rate of "
+                             f"{WAV_RATES[0]}-{WAV_RATES[1]} Hz (is the header damaged?)")
+    return WavInfo(path, rate, channels, frames)
 
-        from scipy.signal import resample_poly
 
-        log.info("%s: resampling %d Hz to %d Hz", path, rate, sample_rate)
-        g = gcd(rate, sample_rate)
-        x = resample_poly(x, sample_rate // g, rate // g)
-    return np.clip(np.round(x), -32768, 32767).astype(np.int16)
+def wav_blocks(path: str | Path, sample_rate: int = SAMPLE_RATE, block_s: float = 1.0) -> Iterator[np.ndarray]:
+    """A WAV file as consecutive (N,) int16 mono blocks at ``sample_rate`` (about ``block_s`` long):
+    channels averaged, other rates resampled (``scipy.signal.resample_poly``'s filter, the same
+    samples as resampling the whole file at once). The header is checked now; the samples are read as
+    the blocks are taken, so memory does not grow with the file. A file that holds fewer frames than
+    its header declares (cut short, or a stream's placeholder length) gives the frames it holds."""
+    info = open_wav(path)
+    return _wav_blocks(info, sample_rate, block_s)
+
+
+def _mono_pieces(info: WavInfo) -> Iterator[np.ndarray]:
+    """The file's frames as float64 mono pieces of at most READ_BYTES."""
+    frame_bytes = 2 * info.channels
+    per_read = max(1, READ_BYTES // frame_bytes)
+    got = 0
+    try:
+        with wave.open(str(info.path), "rb") as w:
+            while True:
+                data = w.readframes(per_read)
+                usable = len(data) // frame_bytes * frame_bytes  # a frame cut at the end of the file: dropped
+                if not usable:
+                    break
+                x = np.frombuffer(data[:usable], "<i2").astype(np.float64)
+                if info.channels > 1:
+                    x = x.reshape(-1, info.channels).mean(axis=1)
+                got += len(x)
+                yield x
+    except (OSError, EOFError, wave.Error, struct.error) as exc:
+        raise InputFileError(f"{info.path}: not a readable WAV file ({exc})") from None
+    if got < info.frames:
+        log.warning("%s: the header declares %d frames, the file holds %d (cut short?); read those",
+                    info.path, info.frames, got)
+
+
+def _wav_blocks(info: WavInfo, sample_rate: int, block_s: float) -> Iterator[np.ndarray]:
+    pieces = _mono_pieces(info)
+    if info.rate == sample_rate:
+        for x in pieces:
+            yield np.round(x).astype(np.int16)  # the channels' mean, rounded half to even
+        return
+    from fractions import Fraction
+
+    from scipy.signal import firwin, resample_poly
+
+    ratio = Fraction(sample_rate, info.rate)
+    if max(ratio.numerator, ratio.denominator) > MAX_RATIO_TERMS:
+        ratio = ratio.limit_denominator(MAX_RATIO_TERMS)
+    up, down = ratio.numerator, ratio.denominator
+    log.info("%s: resampling %d Hz to %d Hz (x %d/%d)", info.path, info.rate, sample_rate, up, down)
+    max_rate = max(up, down)
+    taps = firwin(2 * 10 * max_rate + 1, 1.0 / max_rate, window=("kaiser", 5.0))  # resample_poly's own
+    # Blocks of L input samples, each resampled with C samples of context on either side (more than
+    # the filter's half-length), both multiples of `down` so each block starts on an output sample.
+    context = -(-(10 * max_rate // up + 2) // down) * down
+    block = max(down, int(block_s * info.rate) // down * down)
+    buf = np.zeros(0)
+    buf_start = start = 0  # input index of buf[0], of the next block
+    done = False
+    while True:
+        while not done and buf_start + len(buf) < start + block + context:
+            x = next(pieces, None)
+            if x is None:
+                done = True
+            else:
+                buf = np.concatenate([buf, x])
+        end = buf_start + len(buf)
+        if start >= end:
+            return
+        lo, hi = max(0, start - context), min(end, start + block + context)
+        y = resample_poly(buf[lo - buf_start : hi - buf_start], up, down, window=taps)
+        first = (start - lo) * up // down
+        last = None if done and start + block >= end else first + block * up // down
+        yield np.clip(np.round(y[first:last]), -32768, 32767).astype(np.int16)
+        start += block
+        keep = max(0, start - context - buf_start)
+        buf, buf_start = buf[keep:], buf_start + keep
+
+
+def read_wav(path: str | Path, sample_rate: int = SAMPLE_RATE) -> np.ndarray:
+    """A WAV file as (N,) int16 mono at ``sample_rate``: channels are averaged, other rates resampled.
+    The whole file in memory (as 16 kHz int16); a long one is better taken by :func:`wav_chunks`."""
+    parts = list(wav_blocks(path, sample_rate))
+    return np.concatenate(parts) if parts else np.zeros(0, np.int16)
+
+
+def wav_chunks(path: str | Path, t0: float = 0.0, sample_rate: int = SAMPLE_RATE,
+               chunk_s: float = CHUNK_S) -> Iterator[AudioChunk]:
+    """A WAV file cut into the blocks a live stream would deliver, read as they are taken (the same
+    chunks as ``chunks(read_wav(path), ...)``, in memory bounded by a block, not by the file). The
+    header is checked now: a bad file fails here, not at the first chunk."""
+    blocks = wav_blocks(path, sample_rate)
+    return _rechunk(blocks, t0, sample_rate, chunk_s)
+
+
+def _rechunk(blocks: Iterator[np.ndarray], t0: float, sample_rate: int, chunk_s: float) -> Iterator[AudioChunk]:
+    n = max(1, int(round(chunk_s * sample_rate)))
+    pending, k = np.zeros(0, np.int16), 0
+    for b in blocks:
+        pending = np.concatenate([pending, b]) if len(pending) else b
+        whole = len(pending) // n * n
+        for i in range(0, whole, n):
+            yield AudioChunk(np.ascontiguousarray(pending[i : i + n]), sample_rate, t0 + (k + i) / sample_rate)
+        k += whole
+        pending = pending[whole:]
+    if len(pending):
+        yield AudioChunk(np.ascontiguousarray(pending), sample_rate, t0 + k / sample_rate)
 
 
 def read_raw(path: str | Path) -> np.ndarray:

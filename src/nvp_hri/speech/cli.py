@@ -92,10 +92,10 @@ def cmd_listen(args) -> int:
         print(f"listening on the microphone ({recognizer.name}); Ctrl-C ends", file=sys.stderr)
         items = iter(mic)
     else:
-        from .audio import chunks, read_raw, read_wav
+        from .audio import chunks, read_raw, wav_chunks
 
-        samples = read_wav(args.wav) if args.wav else read_raw(args.raw)
-        items = chunks(samples, args.t0)
+        # A WAV streams (memory bounded by a block, not by the file); its header is checked here.
+        items = wav_chunks(args.wav, args.t0) if args.wav else chunks(read_raw(args.raw), args.t0)
     try:
         for rec in recognizer.recognize(items):
             out = rec.to_dict()

@@ -24,7 +24,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..errors import ConfigError
-from .audio import CHUNK_S, Microphone, chunks, read_wav
+from .audio import CHUNK_S, Microphone, open_wav, wav_chunks
 from .base import AudioRecognizer, Recognition
 
 log = logging.getLogger(__name__)
@@ -50,7 +50,9 @@ class SpeechListener:
         self.recognizer = recognizer
         self.chunk_s = float(chunk_s)
         self._n = max(1, int(round(self.chunk_s * recognizer.sample_rate)))  # samples per file chunk
-        self._samples = read_wav(wav) if wav is not None else None  # a bad file fails here, not later
+        # A bad file fails here, not later; its samples are read as they are played (a long file
+        # streams: memory bounded by a block, not by the file).
+        self._wav = open_wav(wav) if wav is not None else None
         self._mic = None if wav is not None else Microphone(device, chunk_s=self.chunk_s).open()
         self._t0 = t0
         self._offset: float | None = None  # loop clock - time.monotonic (microphone)
@@ -75,6 +77,20 @@ class SpeechListener:
         return cls(recognizer, **mine)
 
     # -- the loop's side ------------------------------------------------------------------------
+    #: Why nothing more will be heard (a microphone always may hear more).
+    ended = "the listener stopped"
+
+    def more(self) -> bool:
+        """Whether anything more may be said: always, for a microphone or a file played out on the loop's clock."""
+        return True
+
+    def listen(self, now: float) -> None:
+        """The loop listens for a command sequence from ``now`` (the listener runs all along)."""
+
+    def exhausted(self, now: float) -> bool:
+        """Whether the current command sequence is over without a finish word: never by itself."""
+        return False
+
     def poll(self, now: float) -> list:
         """Utterances heard since the last call (``Utterance``, loop-clock times); never blocks long."""
         with self._cond:
@@ -87,7 +103,7 @@ class SpeechListener:
             self._cond.notify_all()
             heard, self._heard = self._heard, []
         out = []
-        shift = 0.0 if self._samples is not None else self._offset
+        shift = 0.0 if self._wav is not None else self._offset
         for rec in heard:
             if rec.utterance is None:
                 continue  # dropped (logged by the recogniser)
@@ -128,7 +144,7 @@ class SpeechListener:
         if self._t0 is None:
             self._t0 = now
         self._next = 0  # index of the next chunk of a file
-        target = self._play_file if self._samples is not None else self._listen_mic
+        target = self._play_file if self._wav is not None else self._listen_mic
         self._thread = threading.Thread(target=self._guard, args=(target,), name="speech-listener", daemon=True)
         self._thread.start()
 
@@ -151,25 +167,26 @@ class SpeechListener:
 
     def _can_play(self) -> bool:
         """A file chunk is due: the loop's clock has passed its last sample."""
-        return (self._samples is not None and self._thread is not None and not self.finished
+        return (self._wav is not None and self._thread is not None and not self.finished
                 and self._played_to() + self._n / self.recognizer.sample_rate <= self._horizon)
 
     def _play_file(self) -> None:
-        parts = list(chunks(self._samples, self._t0, self.recognizer.sample_rate, self.chunk_s))
+        parts = wav_chunks(self._wav.path, self._t0, self.recognizer.sample_rate, self.chunk_s)
+        part = next(parts, None)
         while True:
             with self._cond:
-                while not self._stopping and self._next < len(parts) and not self._can_play():
+                while not self._stopping and part is not None and not self._can_play():
                     self._busy = False
                     self._cond.notify_all()
                     self._cond.wait(0.5)
-                if self._stopping or self._next >= len(parts):
+                if self._stopping or part is None:
                     break
                 self._busy = True
-                part = parts[self._next]
             recs = self.recognizer.accept(part)
             with self._cond:
                 self._next += 1
             self._deliver(recs)
+            part = next(parts, None)
         self._deliver(self.recognizer.flush())
         with self._cond:
             self.finished, self._busy = True, False
