@@ -26,6 +26,11 @@ from urllib.parse import parse_qs, urlparse
 
 from ...errors import ConfigError
 
+#: The largest request body the view reads (a command is ``{"word": "confirm"}``).
+MAX_BODY = 1024
+#: Connections served at once, each by its own thread (an idle one holds its thread at most the
+#: request timeout); beyond them a client gets 503 at once instead of a thread.
+MAX_CONNECTIONS = 256
 WORDS = ("confirm", "cancel", "stop")
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 STATE_TEXT = {
@@ -47,7 +52,8 @@ class OperatorView:
     """
 
     def __init__(self, on_command=None, host: str = "127.0.0.1", port: int = 0, token: str | None = None,
-                 min_image_interval_s: float = 0.2):
+                 min_image_interval_s: float = 0.2, request_timeout_s: float = 10.0,
+                 max_connections: int = MAX_CONNECTIONS):
         if not isinstance(port, int) or not 0 <= port <= 65535:
             raise ConfigError("OperatorView.port: an integer in [0, 65535] (0 = any free port)")
         self.on_command = on_command
@@ -55,6 +61,10 @@ class OperatorView:
         self.port = port
         self.token = token or secrets.token_urlsafe(18)
         self.min_image_interval_s = min_image_interval_s
+        if not request_timeout_s > 0 or not (isinstance(max_connections, int) and max_connections >= 1):
+            raise ConfigError("OperatorView: request_timeout_s > 0 and max_connections >= 1")
+        self.request_timeout_s = float(request_timeout_s)
+        self.max_connections = max_connections
         self._cond = threading.Condition()
         self._version = 0
         self._closing = False
@@ -77,14 +87,15 @@ class OperatorView:
         view = self
 
         class Handler(_Handler):
-            pass
+            # Every read and write on a connection: a client that sends nothing (or half a request)
+            # for this long is dropped, and its thread is free again.
+            timeout = self.request_timeout_s
 
         Handler.view = view
         try:
-            self._server = ThreadingHTTPServer((self.host, self.port), Handler)
+            self._server = _Server((self.host, self.port), Handler, self.max_connections)
         except OSError as exc:
             raise ConfigError(f"operator view: cannot listen on {self.host}:{self.port}: {exc.strerror}") from None
-        self._server.daemon_threads = True
         self.port = self._server.server_address[1]
         self._thread = threading.Thread(target=self._server.serve_forever, name="operator-view", daemon=True)
         self._thread.start()
@@ -227,6 +238,49 @@ class OperatorView:
             self.on_command(word)
 
 
+class _Server(ThreadingHTTPServer):
+    """A thread per connection, at most ``max_connections`` at once (the rest are answered 503 and
+    closed at once, never queued behind idle ones); a listen backlog for a burst of clients."""
+
+    daemon_threads = True
+    block_on_close = False  # close() does not wait for clients (an event stream ends on its own)
+    request_queue_size = 256
+
+    def __init__(self, address, handler, max_connections: int):
+        self._slots = threading.BoundedSemaphore(max_connections)
+        super().__init__(address, handler)
+
+    def process_request(self, request, client_address) -> None:
+        if not self._slots.acquire(blocking=False):
+            try:
+                request.settimeout(1.0)
+                request.sendall(BUSY)
+            except OSError:
+                pass
+            self.shutdown_request(request)
+            return
+        try:
+            super().process_request(request, client_address)
+        except BaseException:  # the thread did not start: its slot is free again
+            self._slots.release()
+            raise
+
+    def process_request_thread(self, request, client_address) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._slots.release()
+
+    def handle_error(self, request, client_address) -> None:
+        if isinstance(sys.exc_info()[1], OSError):
+            return  # a client that went away or stalled: nothing for the operator's terminal
+        super().handle_error(request, client_address)
+
+
+BUSY = (b"HTTP/1.0 503 Service Unavailable\r\nContent-Type: text/plain\r\nContent-Length: 27\r\n"
+        b"Retry-After: 1\r\nConnection: close\r\n\r\nbusy: too many connections\n")
+
+
 class _Handler(BaseHTTPRequestHandler):
     view: OperatorView
     server_version = "nvp-hri-view"
@@ -288,7 +342,7 @@ class _Handler(BaseHTTPRequestHandler):
                     self.wfile.write(f"id: {version}\ndata: {state}\n\n".encode())
                     seen = version
                 self.wfile.flush()
-        except (BrokenPipeError, ConnectionResetError):
+        except (BrokenPipeError, ConnectionResetError, TimeoutError):  # gone, or not reading for the timeout
             return
 
     def do_POST(self) -> None:
@@ -297,10 +351,15 @@ class _Handler(BaseHTTPRequestHandler):
             return self._send(HTTPStatus.FORBIDDEN, b"forbidden\n", "text/plain")
         if url.path != "/command":
             return self._send(HTTPStatus.NOT_FOUND, b"not found\n", "text/plain")
+        length = self.headers.get("Content-Length", "0").strip()
+        if not (length.isascii() and length.isdigit()) or int(length) > MAX_BODY:
+            # The body is not read (there may be none, or too much): the connection ends with the answer.
+            self.close_connection = True
+            body = json.dumps({"error": f"Content-Length: expected 0 to {MAX_BODY} bytes, got {length[:40]!r}"})
+            return self._send(HTTPStatus.BAD_REQUEST, body.encode(), "application/json")
         try:
-            n = int(self.headers.get("Content-Length", "0"))
-            word = json.loads(self.rfile.read(min(n, 1024)) or b"{}").get("word")
-        except (ValueError, AttributeError):
+            word = json.loads(self.rfile.read(int(length)) or b"{}").get("word")
+        except (ValueError, AttributeError, RecursionError):
             return self._send(HTTPStatus.BAD_REQUEST, b'{"error": "expected {\\"word\\": ...}"}', "application/json")
         if word not in WORDS:
             body = json.dumps({"error": f"unknown command {word!r}", "known": list(WORDS)}).encode()
