@@ -345,8 +345,8 @@ def test_listen_streams_a_long_wav_in_memory_bounded_by_a_block(tmp_path, capsys
 
     path = tmp_path / "ten_minutes.wav"
     _silence(path, 600, rate=48000)  # 55 MB of 48 kHz; 19 MB once at 16 kHz
-    _silence(tmp_path / "short.wav", 1)
-    main(["listen", "--wav", str(tmp_path / "short.wav")])  # imports and models loaded before measuring
+    _silence(tmp_path / "short.wav", 1, rate=48000)
+    main(["listen", "--wav", str(tmp_path / "short.wav")])  # imports (scipy's resampler) and models loaded first
     capsys.readouterr()
     tracemalloc.start()
     try:
@@ -435,3 +435,36 @@ def test_word_error_count():
     assert word_errors("pick this up".split(), "pick this up".split()) == 0
     assert word_errors("pick this up".split(), "pick the cup up".split()) == 2
     assert word_errors([], ["stop"]) == 1
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--endpoint-window", "inf"], "--endpoint-window"),
+    (["--endpoint-window", "1e9"], "window=1000000000.0"),
+    (["--final-silence", "nan"], "--final-silence"),
+    (["--vad-mode", "7"], "vad_mode"),
+    (["--t0", "1e309"], "--t0"),
+])
+def test_listen_numbers_out_of_range_are_one_line(tmp_path, capsys, flags, message):
+    from nvp_hri.cli import main
+
+    path = tmp_path / "short.wav"
+    _silence(path, 1)
+    assert main(["listen", "--wav", str(path), *flags]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err and message in err
+
+
+@pytest.mark.parametrize("text, message", [
+    (b"0.5 1.0 pick this\n1.8 2\xae.1 confirm\n", "not UTF-8"),
+    (b"nan 1.0 pick this\n", "t.txt:1: times must be finite"),
+    (b"0 1e309 pick this\n", "t.txt:1: times must be finite"),
+    (b"{" * 100_000 + b"\n", "t.txt:1: expected"),
+])
+def test_a_bad_timed_text_file_is_one_line_naming_the_line(tmp_path, capsys, text, message):
+    from nvp_hri.cli import main
+
+    path = tmp_path / "t.txt"
+    path.write_bytes(text)
+    assert main(["listen", "--text", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err and message in err

@@ -134,6 +134,10 @@ class Recognizer(ABC):
         yield from self.flush()
 
 
+#: The longest endpointer window, final silence or pre-roll (s): more is no endpointing at all.
+MAX_WINDOW_S = 60.0
+
+
 class AudioRecognizer(Recognizer):
     """A recogniser of 16 kHz audio that endpoints by voice activity (WebRTC VAD via pocketsphinx).
 
@@ -164,12 +168,16 @@ class AudioRecognizer(Recognizer):
                  final_silence_s: float | None = 0.06, frame_s: float = 0.01, preroll_s: float = 0.2):
         from pocketsphinx import Vad
 
-        if not 0 <= int(vad_mode) <= 3:
+        if vad_mode not in (0, 1, 2, 3):
             raise ConfigError(f"vad_mode must be 0..3, got {vad_mode}")
-        if not (0 < ratio <= 1 and window > 0):
-            raise ConfigError(f"endpointer: window={window} s must be > 0 and ratio={ratio} in (0, 1]")
-        if final_silence_s is not None and final_silence_s < 0:
-            raise ConfigError(f"final_silence_s must be >= 0 seconds or None, got {final_silence_s}")
+        if not (0 < ratio <= 1 and 0 < window <= MAX_WINDOW_S):
+            raise ConfigError(f"endpointer: window={window} s must be in (0, {MAX_WINDOW_S:g}] and ratio={ratio} "
+                              "in (0, 1]")
+        if final_silence_s is not None and not 0 <= final_silence_s <= MAX_WINDOW_S:
+            raise ConfigError(f"final_silence_s must be 0..{MAX_WINDOW_S:g} seconds or None, got {final_silence_s}")
+        if not (0 < max_utterance_s < float("inf") and 0 <= preroll_s <= MAX_WINDOW_S):
+            raise ConfigError(f"endpointer: max_utterance_s={max_utterance_s} must be finite seconds > 0 and "
+                              f"preroll_s={preroll_s} 0..{MAX_WINDOW_S:g} s")
         try:
             self._vad = Vad(int(vad_mode), self.sample_rate, frame_s)
         except ValueError as exc:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 
@@ -75,6 +76,10 @@ def cmd_listen(args) -> int:
         for d in input_devices():
             print(json.dumps(d))
         return 0
+    for flag, value in (("--t0", args.t0), ("--endpoint-window", args.endpoint_window),
+                        ("--final-silence", args.final_silence)):
+        if not math.isfinite(value):
+            raise ConfigError(f"{flag}: expected finite seconds, got {value}")
     recognizer = recognizer_from_args(args)
     if (recognizer.name == "text") != bool(args.text):
         raise ConfigError("--text goes with --asr text, and --asr text with --text")

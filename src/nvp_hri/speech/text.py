@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -26,9 +27,11 @@ def read_text_stream(path: str | Path) -> Iterator[TimedText]:
     object ``{"text": ..., "t_start": s, "t_end": s}``. Blank lines and ``#`` comments are skipped."""
     path = Path(path)
     try:
-        lines = path.read_text().splitlines()
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise InputFileError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     except OSError as exc:
-        raise InputFileError(f"{path}: {exc.strerror}") from None
+        raise InputFileError(f"{path}: {exc.strerror or exc}") from None
     for n, line in enumerate(lines, 1):
         line = line.strip()
         if not line or line.startswith("#"):
@@ -40,8 +43,10 @@ def read_text_stream(path: str | Path) -> Iterator[TimedText]:
             else:
                 t0, t1, text = line.split(maxsplit=2)
                 item = TimedText(text, float(t0), float(t1))
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, OverflowError, RecursionError):
             raise InputFileError(f"{path}:{n}: expected 'T_START T_END words' or JSON with text, t_start, t_end") from None
+        if not (math.isfinite(item.t_start) and math.isfinite(item.t_end)):
+            raise InputFileError(f"{path}:{n}: times must be finite seconds, got {item.t_start} and {item.t_end}")
         if item.t_end < item.t_start:
             raise InputFileError(f"{path}:{n}: t_end {item.t_end} is before t_start {item.t_start}")
         yield item
