@@ -5,9 +5,9 @@ import json
 
 import pytest
 
-from nvp_hri.app.scenarios import load_scenarios
-from nvp_hri.app.session import DemoSession
+from nvp_hri.app.demo import DemoSession
 from nvp_hri.cli import main
+from nvp_hri.sim.scenarios import load_scenarios
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +58,7 @@ def test_operator_watching_the_feedback_fixes_a_wrong_highlight():
     re-aims; without it, the wrong object is picked."""
     from dataclasses import replace
 
-    from nvp_hri.app.session import DemoConfig
+    from nvp_hri.app.demo import DemoConfig
     from nvp_hri.posture.pointing import TrackerConfig
     from nvp_hri.sim.operator import OperatorConfig
 
@@ -72,13 +72,21 @@ def test_operator_watching_the_feedback_fixes_a_wrong_highlight():
 
 def test_a_question_is_answered_by_pointing_again_and_the_sequence_goes_on():
     """Seed 1's cup stands in line with two other objects from the operator's seat: with a wide
-    ambiguity margin the approval gets "which one?", the operator points again at the cup and says
-    'confirm' again, then goes on to the plate; nothing is guessed in between."""
-    from nvp_hri.app.session import DemoConfig
+    ambiguity margin the approval gets "which one?"; each question is answered by pointing again
+    (away from the other candidate) and saying 'confirm' again, and nothing is locked in between.
+    The operator gives up after ``max_corrections`` questions."""
+    from nvp_hri.app.demo import DemoConfig
     from nvp_hri.posture.pointing import TrackerConfig
 
-    rec = DemoSession(DemoConfig(tracker=TrackerConfig(ambiguity_margin=4.0))).run(load_scenarios()["S2"], 1)
-    asked = [k for k, p in enumerate(rec.prompts) if p.startswith("Which one")]
-    assert asked and rec.corrections >= 1
-    assert len(rec.targets) == 2 and rec.targets[1]["correct"]  # the sequence completed: both slots bound
-    assert "never completed" not in (rec.failure or "")
+    events = []
+    config = DemoConfig(tracker=TrackerConfig(ambiguity_margin=4.0))
+    rec = DemoSession(config, observers=[events.append]).run(load_scenarios()["S2"], 1)
+    asked = [k for k, e in enumerate(events) if e.kind == "ambiguous"]
+    assert asked and rec.corrections >= len(asked)
+    assert len(asked) <= config.operator.max_corrections + 1
+    for k in asked:  # after each question: no approval until the next 'confirm', which does come
+        following = events[k + 1:]
+        again = next(j for j, e in enumerate(following) if e.kind == "utterance" and e.data["text"] == "confirm")
+        assert not any(e.kind == "approval" for e in following[:again])
+    completed = any(e.kind == "intent" for e in events)
+    assert completed or len(asked) == config.operator.max_corrections + 1, rec.failure

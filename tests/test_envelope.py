@@ -71,6 +71,31 @@ def test_the_operator_torso_and_head_are_kept_out():
     assert verdict(handover, keep=boxes).ok
 
 
+def test_the_head_box_is_the_head_behind_the_face_padded_by_person_pad():
+    """The pad is the margin in front of the face (the nose), and the back of the head is covered."""
+    import numpy as np
+
+    pad = 0.15
+    facing = {**OPERATOR, "nose": [1.01, 0.18, 0.45]}  # the nose 3 cm ahead of the eyes, towards the robot
+    head = person_keep_out(facing, pad=pad)[1]
+    nose, eyes = np.array(facing["nose"]), (np.array(facing["left_eye"]) + facing["right_eye"]) / 2
+    forward = (nose - eyes) * [1, 1, 0]
+    forward /= np.linalg.norm(forward)  # the operator faces -x, towards the robot
+    assert forward[0] < -0.9
+    front = head.min[0]
+    assert nose[0] - pad - 0.005 <= front <= nose[0] - pad + 0.03  # pad ahead of the face, not pad + half a head
+    assert head.max[0] >= eyes[0] + 0.08 + 0.10 + pad - 1e-9  # the back of the head, padded
+    assert head.min[2] <= nose[2] - 0.10 - pad + 0.05 and head.max[2] >= eyes[2] + 0.10 + pad - 0.08
+    # without a nose, or with one 1 cm behind the eyes (noise), the direction is unknown: grown on every side
+    for unsure in ({k: v for k, v in facing.items() if k != "nose"}, OPERATOR):
+        blind = person_keep_out(unsure, pad=pad)[1]
+        assert blind.min[0] <= min(unsure["left_eye"][0], unsure.get("nose", [9])[0]) - 0.10 - pad + 1e-9
+    # a face turned sideways (nose ahead of the eyes along the shoulder line): grown on every side
+    turned = {**OPERATOR, "nose": [1.04, 0.24, 0.45]}
+    side = person_keep_out(turned, pad=pad)[1]
+    assert side.min[0] <= 1.04 - 0.10 - pad + 1e-9
+
+
 def test_reachability_runs_last_and_its_refusal_is_a_reason():
     calls = []
 
@@ -125,5 +150,28 @@ def test_envelope_person_update_is_used_by_the_robot():
     assert len(env.person_boxes) == 2
     v = env.check(Plan((Move((0.95, 0.18, 0.35)),), 0.2), HOME, HOME, HOME)
     assert not v.ok and "operator" in v.reasons[0]
+    env.set_person(None)
+    assert env.person_boxes == ()
+
+
+def test_the_face_direction_is_averaged_over_frames_the_boxes_follow_the_newest_joints():
+    """Per-joint noise of 1 cm is the size of the nose's lead over the eyes: one frame may not tell
+    the face's direction, ten do; the head box still moves with the newest skeleton."""
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    facing = {**OPERATOR, "nose": [1.01, 0.18, 0.45]}
+    env = Envelope(EnvelopeConfig())
+    fronts, single = [], []
+    for _ in range(40):
+        noisy = {k: list(np.asarray(v) + rng.normal(0, 0.01, 3)) for k, v in facing.items()}
+        env.set_person(noisy)
+        fronts.append(env.person_boxes[1].min[0])
+        single.append(person_keep_out(noisy, pad=0.15)[1].min[0])
+    assert np.all(np.array(fronts[10:]) > 1.01 - 0.15 - 0.04)  # pad ahead of the face, every frame
+    assert min(single) < 1.01 - 0.15 - 0.08  # one frame alone falls back to the box grown on every side
+    leaned = {k: list(np.asarray(v) + [-0.3, 0, 0]) for k, v in facing.items()}
+    env.set_person(leaned)
+    assert env.person_boxes[1].min[0] < 1.01 - 0.3 - 0.15 + 0.04  # the newest joints, at once
     env.set_person(None)
     assert env.person_boxes == ()

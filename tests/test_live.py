@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from nvp_hri.app.live import LiveLoop
+from nvp_hri.app.run import build_loop
 from nvp_hri.cli import main
 from nvp_hri.config import parse_cell
 from nvp_hri.errors import PerceptionError
@@ -36,7 +36,7 @@ def cell(tmp_path, robot="sim", realtime=1.0, **live):
 
 
 def test_stop_word_during_motion_halts_the_sim_arm_then_home_runs(tmp_path):
-    report = LiveLoop(cell(tmp_path)).run()
+    report = build_loop(cell(tmp_path)).run()
     first, second = report.commands
     assert first.stop_reason == "stop word" and first.result["stopped"] and not first.result["ok"]
     assert first.result["steps_done"] < len(first.plan["steps"])
@@ -46,23 +46,22 @@ def test_stop_word_during_motion_halts_the_sim_arm_then_home_runs(tmp_path):
 
 @pytest.mark.parametrize("lost", ["person", "camera", "leans in"])
 def test_losing_the_operator_or_camera_stops_the_arm(tmp_path, lost):
-    loop = LiveLoop(cell(tmp_path, robot="dry-run", max_commands=1))
-    robot, pose, camera = loop.robot, loop.pose, loop.camera
+    loop = build_loop(cell(tmp_path, robot="dry-run", max_commands=1))
+    robot, pose, camera = loop.stages.robot, loop.stages.pose, loop.stages.camera
 
     class Flaky:
         def __getattr__(self, name):
             return getattr(pose if lost == "person" else camera, name)
 
-        def estimate(self, frame):
+        def operator(self, frame):
+            choice = pose.operator(frame)
             if not robot.commands_sent:
-                return pose.estimate(frame)
+                return choice
             if lost == "person":
-                return []
-            skel = pose.estimate(frame)[0]  # the operator leans over the table, head first
-            base = skel.to_base(frame.T_base_cam)
+                return replace(choice, skeleton=None, people=0, status="nobody in view")
+            base = choice.skeleton  # the operator leans over the table, head first
             shift = np.array([-0.45, 0.0, 0.0])
-            moved = {k: v + shift for k, v in base.joints.items()}
-            return [replace(base, joints=moved)]
+            return replace(choice, skeleton=replace(base, joints={k: v + shift for k, v in base.joints.items()}))
 
         def read(self):
             if robot.commands_sent:
@@ -72,9 +71,9 @@ def test_losing_the_operator_or_camera_stops_the_arm(tmp_path, lost):
         read_watch = read
 
     if lost != "camera":
-        loop.pose = Flaky()
+        loop.stages.pose = Flaky()
     else:
-        loop.camera = Flaky()
+        loop.stages.camera = Flaky()
     t0 = time.perf_counter()
     report = loop.run()
     (rec,) = report.commands

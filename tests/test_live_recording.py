@@ -9,7 +9,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from nvp_hri.app.live import LiveLoop, cmd_run, register
+from nvp_hri.app.run import build_loop, cmd_run, register
 from nvp_hri.config import load_cell
 from nvp_hri.errors import ConfigError
 
@@ -55,13 +55,11 @@ class _Events(list):
 
 
 def test_live_loop_on_a_recorded_real_photo(tmp_path, recording, capsys):
-    from nvp_hri.app.events import EventBus
-
     cell = load_cell(_cell(tmp_path, recording, "0.0 0.01 pick this\n0.01 0.02 confirm\n0.02 0.03 done\n"))
     events = _Events()
     log = tmp_path / "log.txt"
     with open(log, "w") as fh:
-        report = LiveLoop(cell, log=fh, events=EventBus([events])).run()
+        report = build_loop(cell, log=fh, observers=[events]).run()
     text = log.read_text()
     # The scene: the two boxes, in the base frame (the recording's K and T_base_cam), people and wall ignored.
     (scene,) = [e for e in events if e.kind == "scene"]
@@ -112,14 +110,14 @@ def test_recording_cell_needs_no_calibration_but_timed_text_needs_its_file(tmp_p
     no_file = tmp_path / "nofile.toml"
     no_file.write_text(open(path).read().replace('file = "speech.txt"', ""))
     with pytest.raises(ConfigError, match="asr.options.file"):
-        LiveLoop(load_cell(no_file))
+        build_loop(load_cell(no_file))
 
 
 def _run(tmp_path, recording, speech):
     cell = load_cell(_cell(tmp_path, recording, speech))
     log = tmp_path / "log.txt"
     with open(log, "w") as fh:
-        report = LiveLoop(cell, log=fh).run()
+        report = build_loop(cell, log=fh).run()
     return report, log.read_text()
 
 
@@ -130,7 +128,8 @@ def test_a_command_without_a_target_reaches_the_dry_run_robot(tmp_path, recordin
     # 5 cm up from home (0.22, 0, 0.48), in the controller's frame (base yaw 180°), at the capped speed.
     moves = [line for line in text.splitlines() if "movel(p[" in line]
     assert len(moves) == 1 and "movel(p[-0.22000, 0.00000, 0.53000," in moves[0] and "v=0.250" in moves[0], moves
-    assert report.ended and "camera" in report.ended and report.ok  # the recording is over: the loop ends
+    # the timed text (or the recording) is over: the loop ends on its own
+    assert report.ended and ("camera" in report.ended or "timed text" in report.ended) and report.ok
 
 
 def test_an_unsafe_command_is_refused_and_nothing_is_sent(tmp_path, recording):
@@ -145,7 +144,7 @@ def test_spoken_feedback_is_on_by_default_in_run_and_quiet_turns_it_off(tmp_path
     import argparse
     import shutil
 
-    from nvp_hri.app import live
+    from nvp_hri.app import run as live
 
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers())

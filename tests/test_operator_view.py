@@ -63,8 +63,8 @@ def test_a_wider_host_is_warned_about(capsys):
 @pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium (apt-get install chromium)")
 def test_the_page_follows_a_run_and_its_stop_button_halts_the_arm(tmp_path):
     sync_api = pytest.importorskip("playwright.sync_api")
-    from nvp_hri.app.scenarios import load_scenarios
-    from nvp_hri.app.session import DemoConfig, DemoSession
+    from nvp_hri.app.demo import DemoConfig, DemoSession
+    from nvp_hri.sim.scenarios import load_scenarios
 
     view = OperatorView().start()
     session = DemoSession(replace(DemoConfig(), realtime=1.0), observers=[view])
@@ -117,19 +117,19 @@ def test_the_page_follows_a_run_and_its_stop_button_halts_the_arm(tmp_path):
 
 @pytest.mark.parametrize("word", ["confirm", "cancel"])
 def test_the_confirm_and_cancel_buttons_are_heard_like_the_words(word):
-    from nvp_hri.app.scenarios import load_scenarios
-    from nvp_hri.app.session import DemoSession
+    from nvp_hri.app.demo import DemoSession
+    from nvp_hri.sim.scenarios import load_scenarios
 
     events = []
     session = DemoSession()
 
     def press_on_first_target(ev):
         events.append(ev)
-        if ev.kind == "target" and ev.data["target"] is not None and not any(
+        if ev.kind == "target" and ev.data["target"] is not None and ev.data["action"] and not any(
                 e.kind == "utterance" and e.data["source"] == "button" for e in events):
             session.command(word)
 
-    session.events.add(press_on_first_target)
+    session.observers.append(press_on_first_target)
     rec = session.run(load_scenarios()["S1"], 2)
     heard = [(e.data["text"], e.data["source"]) for e in events if e.kind == "utterance"]
     assert heard[:2] == [("pick this up", "speech"), (word, "button")]

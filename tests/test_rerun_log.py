@@ -14,9 +14,9 @@ def _entities(path):
 
 
 def test_a_saved_run_holds_every_entity_per_frame(tmp_path):
-    from nvp_hri.app.scenarios import load_scenarios
-    from nvp_hri.app.session import DemoSession
+    from nvp_hri.app.demo import DemoSession
     from nvp_hri.feedback.rerun_log import RerunLog
+    from nvp_hri.sim.scenarios import load_scenarios
 
     path = tmp_path / "run.rrd"
     log = RerunLog(save=str(path))

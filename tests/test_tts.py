@@ -12,7 +12,7 @@ from nvp_hri.feedback.tts import SPEAKERS, SpokenFeedback, build_speaker, colour
 
 
 def test_registry_and_a_missing_engine_fail_clearly():
-    assert set(SPEAKERS) == {"espeak", "none"}
+    assert set(SPEAKERS) == {"espeak", "print", "none"}
     with pytest.raises(ConfigError, match="known: espeak, none"):
         build_speaker("festival")
     with pytest.raises(DependencyMissing, match="apt-get install espeak-ng"):
@@ -55,8 +55,8 @@ def test_colours_and_names_of_objects_no_detector_knows():
 
 
 def test_a_run_is_confirmed_aloud_in_order():
-    from nvp_hri.app.scenarios import load_scenarios
-    from nvp_hri.app.session import DemoSession
+    from nvp_hri.app.demo import DemoSession
+    from nvp_hri.sim.scenarios import load_scenarios
 
     speaker = build_speaker("none")
     feedback = SpokenFeedback(speaker)

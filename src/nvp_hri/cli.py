@@ -31,7 +31,7 @@ from .errors import NvpHriError
 # Commands that live beside their stage. Each module defines ``register(subparsers)`` and imports
 # nothing heavy at module level (the parser is built on every call).
 COMMAND_MODULES: tuple[str, ...] = (
-    "nvp_hri.app.live",
+    "nvp_hri.app.run",
     "nvp_hri.study.cli",
     "nvp_hri.perception.commands",
     "nvp_hri.speech.cli",

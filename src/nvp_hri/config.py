@@ -4,13 +4,13 @@ error naming the file and the field (``cell.toml: robot.gripper.max_width: ...``
 
 ```toml
 [backends]              # one name per stage, checked against the stage registries
-camera = "sim"          # nvp_hri.perception.cameras.CAMERAS (+ "sim": the simulated cell)
-pose = "skeleton"       # nvp_hri.posture.pose.POSE_ESTIMATORS (+ "skeleton": the simulated operator)
-asr = "text"            # nvp_hri.speech.RECOGNIZERS (+ "text": the scenario's timed utterances)
+camera = "sim"          # nvp_hri.perception.cameras.CAMERAS ("sim": the simulated cell)
+pose = "skeleton"       # nvp_hri.posture.pose.POSE_ESTIMATORS ("skeleton": the simulated operator)
+asr = "text"            # nvp_hri.speech.RECOGNIZERS ("text": the scenario's timed utterances)
 segmenter = "geometric" # nvp_hri.perception.segmentation.SEGMENTERS
 planner = "grammar"     # nvp_hri.planning.PLANNERS
 robot = "sim"           # nvp_hri.robots.base.ROBOTS: sim, ur, dry-run
-tts = "print"           # nvp_hri.feedback.tts.SPEAKERS (+ "print", "none")
+tts = "print"           # nvp_hri.feedback.tts.SPEAKERS: espeak, print, none
 
 [camera]                # for a real camera: its calibration (the simulated one and a recording know their own)
 intrinsics = { width = 640, height = 480, fx = 615.0, fy = 615.0, cx = 320.0, cy = 240.0 }
@@ -43,7 +43,7 @@ from .errors import ConfigError, InputFileError
 from .geometry import CameraIntrinsics
 
 #: Where each stage's registry lives (module, attribute). A module not present in this install
-#: contributes no names; the live loop's own simulated-cell backends are added to each.
+#: contributes no names.
 STAGE_REGISTRIES: dict[str, tuple[str, str]] = {
     "camera": ("nvp_hri.perception.cameras", "CAMERAS"),
     "pose": ("nvp_hri.posture.pose", "POSE_ESTIMATORS"),
@@ -53,9 +53,6 @@ STAGE_REGISTRIES: dict[str, tuple[str, str]] = {
     "robot": ("nvp_hri.robots.base", "ROBOTS"),
     "tts": ("nvp_hri.feedback.tts", "SPEAKERS"),
 }
-#: Backends the live loop itself provides for the simulated cell (and the console speaker).
-BUILTIN_BACKENDS: dict[str, tuple[str, ...]] = {"camera": ("sim",), "pose": ("skeleton",), "asr": ("text",),
-                                                "tts": ("print", "none")}
 STAGES = tuple(STAGE_REGISTRIES)
 
 
@@ -73,7 +70,34 @@ def stage_registry(stage: str) -> dict[str, str]:
 
 
 def known_backends(stage: str) -> list[str]:
-    return sorted(set(stage_registry(stage)) | set(BUILTIN_BACKENDS.get(stage, ())))
+    return sorted(stage_registry(stage))
+
+
+@dataclass(frozen=True)
+class StageContext:
+    """What the interaction loop hands a backend's ``from_cell(cell_file, context)`` besides the
+    cell file: the loop's clock, the safety envelope a robot runs in, the simulated world when
+    ``camera = "sim"`` (:class:`nvp_hri.sim.world.SimWorld`; None otherwise) and the stream for
+    printed output (the print speaker, the dry-run robot)."""
+
+    clock: Any = None  # () -> seconds on the loop's clock
+    envelope: Any = None  # nvp_hri.safety.envelope.Envelope
+    world: Any = None
+    log: Any = None
+
+    def require_world(self, what: str):
+        if self.world is None:
+            raise ConfigError(f"{what} lives in the simulated cell: it needs camera = \"sim\"")
+        return self.world
+
+
+def build_stage(stage: str, cell_file: CellFile, context: StageContext):
+    """The backend the cell file names for ``stage`` (camera, pose, asr, tts, robot), built by its
+    class's ``from_cell(cell_file, context)``: the stage as the interaction loop uses it."""
+    from .registry import resolve_backend
+
+    cls = resolve_backend(stage_registry(stage), stage, getattr(cell_file.backends, stage))
+    return cls.from_cell(cell_file, context)
 
 
 @dataclass(frozen=True)
@@ -293,10 +317,6 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
     s.done()
     if "sim" in (backends.robot,) and backends.camera != "sim":
         raise b.error("robot", "the 'sim' robot lives in the simulated cell: it needs camera = \"sim\"")
-    for stage in ("pose", "asr"):
-        if getattr(backends, stage) in BUILTIN_BACKENDS[stage] and backends.camera != "sim" \
-                and getattr(backends, stage) not in stage_registry(stage):
-            raise b.error(stage, f"{getattr(backends, stage)!r} is the simulated cell's; it needs camera = \"sim\"")
 
     lv = top.table("live")
     live = LiveSection(lv.number("camera_timeout_s", 1.0, 0.05, 60.0), lv.number("person_timeout_s", 1.0, 0.05, 60.0),

@@ -1,2 +1,4 @@
-"""The interaction loops on top of the stages: the demo session (simulated cell), the live loop
-(``nvp-hri run``), what they share (events, the held object), the benchmark and the scenarios."""
+"""The top of the house: one interaction loop (:mod:`.loop`) over the stage backends (:mod:`.stages`),
+run as ``nvp-hri demo`` in the simulated cell with a scoring observer (:mod:`.demo`) and as
+``nvp-hri run`` on the backends a cell file names (:mod:`.run`); what they share: the events
+observers get (:mod:`.events`) and the held object kept in Γ (:mod:`.carried`)."""

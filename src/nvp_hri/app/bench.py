@@ -8,7 +8,6 @@ first robot command (plan, cross-check, kinematic check, first motion command).
 
 from __future__ import annotations
 
-import functools
 import importlib
 import json
 import statistics
@@ -153,7 +152,7 @@ def bench_core(args) -> dict:
             t_finish = time.perf_counter()
             try:
                 outcome = plan_and_check(planner, request, check,
-                                         reachability=functools.partial(robot.check_reachable, scene=scene))
+                                         reachability=lambda p, _v, robot=robot, scene=scene: robot.check_reachable(p, scene))
             except NvpHriError:
                 continue
             result = robot.execute(outcome.checked)

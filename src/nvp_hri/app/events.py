@@ -1,6 +1,6 @@
 """What an interaction loop tells its observers (records, operator view, 3D log, spoken feedback).
 
-A loop (the simulated :class:`~nvp_hri.app.session.DemoSession`, or the live loop) calls every
+The interaction loop (:class:`~nvp_hri.app.loop.InteractionLoop`, in the demo and the live cell) calls every
 observer with an :class:`Event` as things happen. Observers must be quick and must not raise; an
 observer that fails is reported once on stderr and dropped, so feedback can never stop the robot's
 loop.
@@ -9,22 +9,28 @@ Event kinds and their ``data`` (JSON-able fields; times are seconds on the sessi
 
 ===============  ===============================================================================
 ``run_start``    ``scenario``, ``seed`` (simulation), ``participant`` (dict or None)
-``scene``        ``segment``, ``gamma`` (list of Γ dicts); live objects: ``frame`` (RGBDFrame),
-                 ``scene`` (Scene)
-``frame``        one camera frame: ``target`` (the highlighted Γ index or None), ``action``
-                 (the action waiting for a target or None), ``state``; live objects: ``skeleton``
-                 (base frame), ``ray`` (the tracker's PointingRay of this frame, or None)
+``scene``        ``segment`` (commands so far), ``gamma`` (list of Γ dicts), ``carried`` (the held
+                 object's Γ index or None), ``segmentation_ms``, ``scene_ms``; live objects:
+                 ``frame`` (RGBDFrame), ``scene`` (Scene), ``masks``
+``frame``        one camera frame with the operator in view: ``target`` (the highlighted Γ index or
+                 None), ``action`` (the action waiting for a target or None), ``state``,
+                 ``target_ms`` (the tracker's update); live objects: ``skeleton`` (base frame),
+                 ``ray`` (the tracker's PointingRay of this frame, or None)
 ``target``       the highlighted target changed: ``target``, ``previous``, ``action``
 ``utterance``    ``text``, ``t_start``, ``t_end``, ``source`` ("speech", "button"), ``state``,
-                 ``prompt``
+                 ``prompt``, ``parse_fuse_ms``
 ``approval``     ``action``, ``target`` (the slot the approval word locked)
-``stop``         a stop word or button
-``intent``       ``intent`` (Intent.to_dict()); live objects: ``intent_obj``
-``plan``         ``attempts`` (verdict per attempt), ``ok``, ``plan`` (Plan.to_dict() or None);
-                 live objects: ``verdict`` (Verdict of the plan that will run)
+``ambiguous``    ``candidates``: the approval found two objects too close to call ("which one?")
+``stop``         a stop word or button while listening; during motion with ``reason``
+``intent``       ``intent`` (Intent.to_dict()), ``listened_s``; live objects: ``intent_obj``,
+                 ``skeleton`` and ``ray`` of the last frame with a pointing ray
+``plan``         ``attempts`` (verdict per attempt), ``ok``, ``plan`` (Plan.to_dict() or None),
+                 ``plan_ms``, ``note`` or ``refused``; live objects: ``verdict`` (of the plan that
+                 will run), ``scene``
 ``execution_start`` ``steps``
-``execution``    ``result`` (ExecutionResult.to_dict())
-``run_end``      ``success``, ``failure``, ``interaction_s``, ``target_correct``, ``latency_ms``
+``execution``    ``result`` (ExecutionResult.to_dict()), ``finish_to_first_command_ms``
+``run_end``      ``success``, ``failure``, ``commands``, ``incomplete``, ``interaction_s``; a scored
+                 run (the demo) adds ``target_correct``, ``targets``, ``corrections``, ``latency_ms``
 ===============  ===============================================================================
 
 ``state`` is the command sequence's: ``action`` (waiting for an action word), ``target`` (an

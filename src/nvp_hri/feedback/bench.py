@@ -34,8 +34,8 @@ def _observers(tmp: Path) -> dict:
 
 
 def run(args) -> dict:
-    from ..app.scenarios import load_scenarios
-    from ..app.session import DemoSession
+    from ..app.demo import DemoSession
+    from ..sim.scenarios import load_scenarios
     from .draw import draw_interaction
 
     events = []

@@ -1,6 +1,7 @@
 """Spoken feedback: short confirmations the operator can follow without reading the screen.
 
-``SPEAKERS``: ``espeak`` (Debian's ``espeak-ng``, offline) and ``none`` (silent). Build one with
+``SPEAKERS``: ``espeak`` (Debian's ``espeak-ng``, offline), ``print`` (a line on the console) and
+``none`` (silent). Build one with
 :func:`build_speaker` and attach :class:`SpokenFeedback` to an interaction loop as an event observer
 (see :mod:`nvp_hri.app.events`): it says "the red object — say confirm" when a new target is
 highlighted, "got it" on an approval, the fuser's prompts ("point at what to pick..."), the
@@ -27,6 +28,7 @@ from ..registry import build_backend
 
 SPEAKERS = {
     "espeak": "nvp_hri.feedback.tts:EspeakSpeaker",
+    "print": "nvp_hri.feedback.tts:PrintSpeaker",
     "none": "nvp_hri.feedback.tts:SilentSpeaker",
 }
 
@@ -39,6 +41,30 @@ class Speaker(ABC):
 
     def close(self) -> None:
         pass
+
+    @classmethod
+    def from_cell(cls, cell_file, context=None) -> Speaker:
+        """The speaker a cell file names, from its ``[tts.options]``."""
+        try:
+            return cls(**cell_file.options.get("tts", {}))
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{cell_file.source}: tts.options: {exc}") from None
+
+
+class PrintSpeaker(Speaker):
+    """Writes each phrase as a line ``robot says: ...`` (stderr unless ``stream`` is given)."""
+
+    def __init__(self, stream=None):
+        self.stream = stream
+
+    @classmethod
+    def from_cell(cls, cell_file, context=None) -> PrintSpeaker:
+        return cls(getattr(context, "log", None))
+
+    def say(self, text: str) -> None:
+        import sys
+
+        print(f"robot says: {text}", file=self.stream or sys.stderr, flush=True)
 
 
 class SilentSpeaker(Speaker):

@@ -95,12 +95,13 @@ class PlanOutcome:
 
 def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConfig,
                    max_attempts: int = 4,
-                   reachability: Callable[[Plan], list[tuple[int, str]]] | None = None,
+                   reachability: Callable[[Plan, Verdict], list[tuple[int, str]]] | None = None,
                    fallback: Planner | None = None, keep_out=()) -> PlanOutcome:
     """Plan, cross-check, and feed failures back until a plan passes or the budget is spent.
 
-    ``reachability``: the robot's own check of a plan that passed the cross-check (IK of every
-    waypoint, joint limits); its refusals go back to the planner like collisions do.
+    ``reachability``: the robot's own checks of a plan that passed the cross-check, given the plan
+    and its verdict (IK of every waypoint, joint limits, the safety envelope with what the held
+    object sweeps); its refusals go back to the planner like collisions do.
     A reply the planner rejected itself (:class:`ReplyRejected`: malformed, outside the language)
     uses up an attempt and goes back to the planner as a verdict with that reason.
     ``fallback``: a planner that gets its own ``max_attempts`` once ``planner``'s are spent; the
@@ -124,7 +125,7 @@ def plan_and_check(planner: Planner, request: PlanRequest, check: CrossCheckConf
 
 
 def _plan_loop(planner: Planner, request: PlanRequest, check: CrossCheckConfig, max_attempts: int,
-               reachability: Callable[[Plan], list[tuple[int, str]]] | None, keep_out=()) -> PlanOutcome:
+               reachability: Callable[[Plan, Verdict], list[tuple[int, str]]] | None, keep_out=()) -> PlanOutcome:
     if max_attempts < 1:
         raise ConfigError("plan_and_check: max_attempts must be >= 1")
     attempts: list[Attempt] = []
@@ -145,7 +146,7 @@ def _plan_loop(planner: Planner, request: PlanRequest, check: CrossCheckConfig, 
                                           start_tilt_deg=state.tilt_deg, start_quat=state.quat, held=state.held,
                                           start_joints=state.joints, keep_out=keep_out)
         if verdict.ok and reachability is not None:
-            refused = reachability(plan)
+            refused = reachability(plan, verdict)
             if refused:
                 verdict = _crosscheck.Verdict(False, (), tuple(f"step {i}: {why}" for i, why in refused), verdict.segments,
                                               tuple(i for i, _ in refused), verdict.start, verdict.held, verdict.motions)

@@ -123,11 +123,11 @@ def _synthetic_scene():
 
 def _layouts(n: int, seed0: int):
     """(seed, scene, {scenario: (intended index, exclude)}) per layout; one render + segmentation each."""
-    from ..app.session import DemoSession
     from ..perception.frame import RGBDFrame
     from ..perception.scene_builder import build_scene
     from ..perception.segmentation import build_segmenter
     from ..sim.cell import CellConfig, SimCell
+    from ..sim.script import intended_index
 
     cfg = CellConfig()
     seg = build_segmenter("geometric")
@@ -138,7 +138,7 @@ def _layouts(n: int, seed0: int):
                 frame = RGBDFrame(rgb, depth, cfg.intrinsics, cfg.T_base_cam)
                 scene = build_scene(frame, seg.segment(frame), cfg.gripper_max_opening, seg.table_height)
                 rng = np.random.default_rng(seed)
-                cups = [DemoSession._intended_index(scene, cell, o) for o in cell.objects if o.kind == "cup"]
+                cups = [intended_index(scene, cell, o) for o in cell.objects if o.kind == "cup"]
                 cup = next((c for c in cups if c is not None), None)
                 targets = {}
                 for name, (kind, action) in SCENARIOS.items():
@@ -149,7 +149,7 @@ def _layouts(n: int, seed0: int):
                     if not pool:
                         continue
                     o = pool[int(rng.integers(len(pool)))]
-                    idx = DemoSession._intended_index(scene, cell, o)
+                    idx = intended_index(scene, cell, o)
                     if idx is None:
                         continue
                     lo, hi = cell.aabb(o.body)

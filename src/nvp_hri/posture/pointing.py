@@ -250,7 +250,7 @@ class TrackerConfig:
     metric: str = "angle"
     max_distance: float = 0.25
     max_angle_deg: float = 25.0
-    ambiguity_margin: float | None = 1.5  # degrees; a wider margin asks more often and errs less (README)
+    ambiguity_margin: float | None = 1.5  # degrees; a wider margin asks more often and errs less (docs/notes/ambiguity-margin.md)
     filtered: bool = True
     window_before: float = 0.40
     window_after: float = 0.15

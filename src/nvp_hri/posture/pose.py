@@ -54,6 +54,14 @@ class PoseEstimator(ABC):
     def close(self) -> None:  # noqa: B027 - most backends hold nothing
         pass
 
+    @classmethod
+    def from_cell(cls, cell_file, context=None) -> PoseEstimator:
+        """The pose backend a cell file names, from its ``[pose.options]``."""
+        try:
+            return cls(**cell_file.options.get("pose", {}))
+        except TypeError as exc:
+            raise ConfigError(f"{cell_file.source}: pose.options: {exc}") from None
+
     def __enter__(self) -> PoseEstimator:
         return self
 
@@ -92,6 +100,14 @@ class SkeletonSource(PoseEstimator):
             self._fixed, self._fn = list(source), None
             if not all(isinstance(s, Skeleton) for s in self._fixed):
                 raise ConfigError("SkeletonSource: expected Skeleton objects")
+
+    @classmethod
+    def from_cell(cls, cell_file, context=None) -> SkeletonSource:
+        """In the simulated cell: the simulated operator's skeleton at each frame's time; otherwise
+        the skeletons of ``[pose.options] source`` (a JSON file)."""
+        if context is not None and context.world is not None:
+            return cls(context.world.script.skeleton)
+        return super().from_cell(cell_file, context)
 
     def estimate(self, frame: RGBDFrame | None) -> list[Skeleton]:
         got = self._fn(frame) if self._fn is not None else self._fixed

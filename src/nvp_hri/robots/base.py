@@ -114,11 +114,27 @@ class Robot(ABC):
     def is_connected(self) -> bool:
         return self._connected
 
+    @classmethod
+    def from_cell(cls, cell_file, context=None) -> Robot:
+        """The robot a cell file names, in the loop's envelope (``context.envelope``), from its
+        ``[robot.options]``."""
+        try:
+            return cls(envelope=getattr(context, "envelope", None), **cell_file.options.get("robot", {}))
+        except TypeError as exc:
+            from ..errors import ConfigError
+
+            raise ConfigError(f"{cell_file.source}: robot.options: {exc}") from None
+
     def connect(self) -> None:
         self._connected = True
 
     def disconnect(self) -> None:
         self._connected = False
+
+    def self_filter_boxes(self) -> list:
+        """Boxes (base frame, m) around the arm's links as they are now, for perception to leave
+        out; a robot without a link model gives none."""
+        return []
 
     def __enter__(self) -> Robot:
         self.connect()

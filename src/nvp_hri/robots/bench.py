@@ -54,7 +54,7 @@ def every_phase_plan(cell, robot):
                           (("pick", "cup"), ("pour", "bowl"), ("place", "plate"))), Metrics(angle_deg=90.0), True)
     check = CrossCheckConfig(home_tcp=cfg.home_tcp)
     out = plan_and_check(build_planner("grammar", check=check), PlanRequest(intent, scene, robot.state()), check,
-                         reachability=lambda p: robot.check_reachable(p, scene))
+                         reachability=lambda p, _verdict: robot.check_reachable(p, scene))
     plan = replace(out.checked.plan, steps=out.checked.plan.steps + (Home(),))
     verdict = cross_check(plan, scene, robot.state().tcp, check)
     if not verdict.ok:

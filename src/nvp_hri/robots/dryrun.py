@@ -33,6 +33,15 @@ class DryRunRobot(Robot):
 
     name = "dry-run"
 
+    @classmethod
+    def from_cell(cls, cell_file, context=None) -> DryRunRobot:
+        """The cell file's UR settings, the loop's envelope, ``robot.record``; printed to the loop's
+        log; paced like the simulated arm (``[sim] realtime``) in the simulated cell, else real time."""
+        world = getattr(context, "world", None)
+        return cls(config=cell_file.robot, envelope=getattr(context, "envelope", None), home_tcp=cell_file.home_tcp,
+                   record=cell_file.record, stream=getattr(context, "log", None) or sys.stderr,
+                   realtime=cell_file.sim.realtime if world is not None else 1.0)
+
     def __init__(self, config: URConfig | None = None, envelope: Envelope | None = None,
                  home_tcp=(0.22, 0.0, 0.48), record: str | Path | None = None, stream=sys.stdout,
                  realtime: float = 0.0, kinematics: bool = True):

@@ -73,6 +73,17 @@ class SimRobot(Robot):
         self.arm = shared_arm(cell.config.gripper_max_opening)  # the UR5's kinematics, shared with the check
         self._rotation: np.ndarray | None = None  # exact tool orientation after a stop mid-turn
 
+    @classmethod
+    def from_cell(cls, cell_file, context=None) -> SimRobot:
+        """The arm of the loop's simulated world, in the loop's envelope."""
+        from ..config import StageContext
+
+        context = context or StageContext()
+        arm = context.require_world("robot 'sim'").arm
+        if context.envelope is not None:
+            arm.envelope = context.envelope
+        return arm
+
     # -- lifecycle ------------------------------------------------------------------------------
     def connect(self) -> None:
         super().connect()

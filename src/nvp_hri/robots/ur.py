@@ -65,6 +65,11 @@ class URRobot(Robot):
 
     name = "ur"
 
+    @classmethod
+    def from_cell(cls, cell_file, context=None) -> URRobot:
+        """The cell file's ``[robot]`` (host, tool, speeds) in the loop's envelope."""
+        return cls(config=cell_file.robot, envelope=getattr(context, "envelope", None), home_tcp=cell_file.home_tcp)
+
     def __init__(self, host: str | None = None, config: URConfig | None = None, envelope: Envelope | None = None,
                  home_tcp: tuple[float, float, float] = (0.22, 0.0, 0.48)):
         super().__init__(envelope)

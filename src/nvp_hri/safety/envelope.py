@@ -165,12 +165,39 @@ class EnvelopeVerdict:
         return {"ok": self.ok, "reasons": list(self.reasons), "steps": list(self.steps)}
 
 
-def person_keep_out(joints: dict, pad: float, torso_depth: float = 0.5) -> list[Box]:
+#: The head as a ball (m): its radius, and how far its centre lies behind the eyes.
+HEAD_RADIUS = 0.10
+HEAD_CENTRE_BEHIND_EYES = 0.08
+#: How far (m, horizontally) the nose must lie ahead of the eyes for the face's direction to count.
+FACE_DIRECTION_MIN_M = 0.015
+
+
+def face_offset(joints: dict) -> np.ndarray | None:
+    """The nose's horizontal offset (m, base frame) from the eyes' midpoint, or None."""
+    eyes = [np.asarray(joints[n], float) for n in ("left_eye", "right_eye")
+            if n in joints and np.all(np.isfinite(joints[n]))]
+    nose = joints.get("nose")
+    if not eyes or nose is None or not np.all(np.isfinite(nose)):
+        return None
+    v = np.asarray(nose, float) - np.mean(eyes, axis=0)
+    v[2] = 0.0
+    return v
+
+
+def person_keep_out(joints: dict, pad: float, torso_depth: float = 0.5, facing: np.ndarray | None = None) -> list[Box]:
     """Keep-out boxes around the operator's torso and head from a base-frame skeleton's joints.
 
-    Torso: the box of both shoulders reaching ``torso_depth`` below them; head: the box of nose and
-    eyes grown by 0.10 m (about half a head). Both padded by ``pad``. Arms are left out on purpose:
-    the operator points across the table, and the torso pad covers the upper arm at rest.
+    Torso: the box of both shoulders reaching ``torso_depth`` below them. Head: the head itself, a
+    ball of :data:`HEAD_RADIUS` whose centre lies :data:`HEAD_CENTRE_BEHIND_EYES` behind the eyes
+    (away from the nose, in the horizontal plane): the face's front is where the nose is, and the
+    back of the head reaches behind it. The face's direction counts when the nose lies at least
+    :data:`FACE_DIRECTION_MIN_M` ahead of the eyes and across the shoulder line (within 60° of
+    the torso's forward); otherwise (no nose, a turned head, noise) the box of the face points is
+    grown by the radius on every side. ``facing``: the nose's offset from the eyes averaged over
+    recent frames (:func:`face_offset`; one frame's is used when None), since a single skeleton's
+    joint noise is of the size of that offset. Both padded by ``pad``, so ``pad`` is the margin kept
+    in front of the face. Arms are left out on purpose: the operator points across the
+    table, and the torso pad covers the upper arm at rest.
     """
     boxes = []
     sh = [np.asarray(joints[n], float) for n in ("left_shoulder", "right_shoulder")
@@ -181,11 +208,35 @@ def person_keep_out(joints: dict, pad: float, torso_depth: float = 0.5) -> list[
         lo = lo.copy()
         lo[2] -= torso_depth
         boxes.append(Box(tuple(lo - pad - 0.01), tuple(hi + pad + 0.01), "operator torso"))
-    head = [np.asarray(joints[n], float) for n in ("nose", "left_eye", "right_eye")
-            if n in joints and np.all(np.isfinite(joints[n]))]
-    if head:
-        pts = np.vstack(head)
-        boxes.append(Box(tuple(pts.min(axis=0) - 0.10 - pad), tuple(pts.max(axis=0) + 0.10 + pad), "operator head"))
+    face = {n: np.asarray(joints[n], float) for n in ("nose", "left_eye", "right_eye")
+            if n in joints and np.all(np.isfinite(joints[n]))}
+    if face:
+        eyes = [face[n] for n in ("left_eye", "right_eye") if n in face]
+        back = None
+        forward = np.array(facing, float) if facing is not None else face_offset(joints)
+        if eyes and forward is not None:
+            forward[2] = 0.0
+            n = np.linalg.norm(forward)
+            if n >= FACE_DIRECTION_MIN_M:
+                forward /= n
+                # The shoulders must agree (a face turned from the torso, or skeleton noise, keeps
+                # the box grown on every side).
+                if len(sh) == 2:
+                    across = (sh[1] - sh[0]) * [1.0, 1.0, 0.0]
+                    agrees = np.linalg.norm(across) > 1e-3 and abs(forward @ across) / np.linalg.norm(across) < 0.5
+                else:
+                    agrees = False
+                back = -forward if agrees else None
+        if back is not None:
+            centre = np.mean(eyes, axis=0) + HEAD_CENTRE_BEHIND_EYES * back
+            r = HEAD_RADIUS + pad
+            lo, hi = centre - r, centre + r
+            pts = np.vstack(list(face.values()))  # the face points stay inside, whatever the skeleton's noise
+            lo, hi = np.minimum(lo, pts.min(axis=0) - pad), np.maximum(hi, pts.max(axis=0) + pad)
+        else:
+            pts = np.vstack(list(face.values()))
+            lo, hi = pts.min(axis=0) - HEAD_RADIUS - pad, pts.max(axis=0) + HEAD_RADIUS + pad
+        boxes.append(Box(tuple(lo), tuple(hi), "operator head"))
     return boxes
 
 
@@ -277,22 +328,35 @@ class Envelope:
 
     config: EnvelopeConfig = field(default_factory=EnvelopeConfig)
 
+    #: Weight of the newest skeleton in the running mean of the face's direction.
+    FACING_SMOOTHING = 0.2
+
     def __post_init__(self) -> None:
         self._lock = threading.Lock()
         self._joints: dict | None = None
+        self._facing: np.ndarray | None = None
 
     def set_person(self, joints: dict | None) -> None:
-        """Joints of the operator's skeleton in the base frame (None: nobody in view, no boxes)."""
+        """Joints of the operator's skeleton in the base frame (None: nobody in view, no boxes).
+        The boxes follow the newest joints; only the face's direction is averaged over frames."""
+        offset = None if joints is None else face_offset(joints)
         with self._lock:
             self._joints = None if joints is None else dict(joints)
+            if offset is None:
+                self._facing = None
+            elif self._facing is None:
+                self._facing = offset
+            else:
+                a = self.FACING_SMOOTHING
+                self._facing = (1 - a) * self._facing + a * offset
 
     def person_boxes_for(self, moving: bool = False) -> tuple[Box, ...]:
         with self._lock:
-            joints = self._joints
+            joints, facing = self._joints, self._facing
         if joints is None:
             return ()
         pad = self.config.person_pad - (self.config.person_motion_tolerance if moving else 0.0)
-        return tuple(person_keep_out(joints, pad, self.config.torso_depth))
+        return tuple(person_keep_out(joints, pad, self.config.torso_depth, facing))
 
     @property
     def person_boxes(self) -> tuple[Box, ...]:

@@ -238,6 +238,18 @@ class SimCell:
     def object_by_body(self, body: int) -> SimObject | None:
         return next((o for o in self.objects if o.body == body), None)
 
+    def state_key(self) -> tuple:
+        """Every body's pose and the robot's joint positions, rounded to 0.1 mm / 1e-4: equal keys
+        render the same image (up to depth noise)."""
+        p = self.p
+        key = []
+        for i in range(p.getNumBodies()):
+            body = p.getBodyUniqueId(i)
+            pos, orn = p.getBasePositionAndOrientation(body)
+            key.append((body, *(round(v, 4) for v in (*pos, *orn))))
+        key.extend(round(s[0], 4) for s in p.getJointStates(self.robot, list(range(p.getNumJoints(self.robot)))))
+        return tuple(key)
+
     # -- camera -------------------------------------------------------------------------------
     def render(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Render the camera: RGB (H, W, 3) uint8, depth (H, W) float32 metres along the optical axis

@@ -127,6 +127,12 @@ class Recognizer(ABC):
         """End of stream: return whatever utterance is still open."""
         return []
 
+    @classmethod
+    def from_cell(cls, cell_file, context=None):
+        """The interaction loop's speech stage for this recogniser: a listener (``more()``,
+        ``listen(now)``, ``poll(now) -> list[Utterance]``, ``exhausted(now)``, ``close()``)."""
+        raise ConfigError(f"{cell_file.source}: backends.asr: {cls.name!r} has no listener for the interaction loop")
+
     def recognize(self, items: Iterable[AudioChunk | TimedText]) -> Iterator[Recognition]:
         """Every recognition of a whole stream, as each is made."""
         for item in items:
@@ -204,7 +210,7 @@ class AudioRecognizer(Recognizer):
         self._early_sent = False
 
     @classmethod
-    def from_cell(cls, cell_file):
+    def from_cell(cls, cell_file, context=None):
         """The live loop's speech stage: a :class:`~nvp_hri.speech.listener.SpeechListener` running this
         recogniser on the microphone (``[asr.options]`` ``device``) or a ``wav`` file; the other
         ``[asr.options]`` keys are this recogniser's keyword arguments."""

@@ -16,6 +16,15 @@ class TextRecognizer(Recognizer):
 
     name = "text"
 
+    @classmethod
+    def from_cell(cls, cell_file, context=None):
+        """The loop's speech stage: in the simulated cell the operator's script (the scenario's
+        utterances at their times); beside a real camera the timed text of ``[asr.options] file``
+        (:class:`TimedTextListener`)."""
+        if context is not None and context.world is not None:
+            return context.world.script
+        return TimedTextListener.from_cell(cell_file, context)
+
     def accept(self, item) -> list[Recognition]:
         if not isinstance(item, TimedText):
             raise ConfigError(f"the text recogniser takes TimedText, got {type(item).__name__}")
@@ -50,3 +59,55 @@ def read_text_stream(path: str | Path) -> Iterator[TimedText]:
         if item.t_end < item.t_start:
             raise InputFileError(f"{path}:{n}: t_end {item.t_end} is before t_start {item.t_start}")
         yield item
+
+
+class TimedTextListener:
+    """``asr = "text"`` beside a real camera: the timed text of ``[asr.options] file`` (``T_START T_END
+    words`` lines or JSON lines, as :func:`read_text_stream` reads them; relative paths from the cell
+    file's folder). Times are seconds from the moment the loop first listens (after the first
+    scene), put on the loop's clock; each utterance is delivered once its end has passed."""
+
+    ended = "speech: the timed text is over"
+
+    def __init__(self, file, base_dir="."):
+        path = Path(file)
+        if not path.is_absolute():
+            path = Path(base_dir) / path
+        self._items = sorted(read_text_stream(path), key=lambda i: i.t_end)
+        self._recognizer = TextRecognizer()
+        self._t0: float | None = None
+        self._last_end = -float("inf")
+
+    @classmethod
+    def from_cell(cls, cell_file, context=None) -> TimedTextListener:
+        opts = dict(cell_file.options.get("asr", {}))
+        if "file" not in opts:
+            raise ConfigError(f"{cell_file.source}: asr.options.file: asr = \"text\" beside a real camera needs "
+                              "a file of timed text ('T_START T_END words' lines)")
+        try:
+            return cls(opts.pop("file"), Path(cell_file.source).parent, **opts)
+        except TypeError as exc:
+            raise ConfigError(f"{cell_file.source}: asr.options: {exc}") from None
+
+    def more(self) -> bool:
+        """Whether anything is left to say."""
+        return self._t0 is None or bool(self._items)
+
+    def listen(self, now: float) -> None:
+        if self._t0 is None:
+            self._t0 = now
+
+    def poll(self, now: float) -> list:
+        out = []
+        while self._t0 is not None and self._items and self._t0 + self._items[0].t_end <= now:
+            item = self._items.pop(0)
+            timed = TimedText(item.text, self._t0 + item.t_start, self._t0 + item.t_end)
+            self._last_end = timed.t_end
+            out += [r.utterance for r in self._recognizer.accept(timed) if r.utterance is not None]
+        return out
+
+    def exhausted(self, now: float) -> bool:
+        """Everything has been said, a second ago: nothing more will be heard."""
+        return self._t0 is not None and not self._items and now - self._last_end > 1.0
+
+    def close(self) -> None: ...

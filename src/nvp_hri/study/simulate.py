@@ -2,7 +2,7 @@
 
 Each participant belongs to an age group (Y, M, O) and has a method order (the position of NVP-HRI
 among the four methods they tried, 1–4, balanced within each age group). They run each scenario
-(S1–S3 by default) ``repeats`` times through :class:`~nvp_hri.app.session.DemoSession`, and every
+(S1–S3 by default) ``repeats`` times through :class:`~nvp_hri.app.demo.DemoSession`, and every
 run is written to the interaction record, exactly as a live session would be.
 
 How age is modelled (assumptions of this simulation, not the paper's measurements): older
@@ -76,8 +76,8 @@ def simulate_study(record_path, n_participants: int = 12, scenarios=("S1", "S2",
                    seed: int = 0, progress=None, base_config=None) -> int:
     """Run every participant through every scenario ``repeats`` times, appending to ``record_path``.
     Returns the number of runs."""
-    from ..app.scenarios import load_scenarios
-    from ..app.session import DemoConfig, DemoSession
+    from ..app.demo import DemoConfig, DemoSession
+    from ..sim.scenarios import load_scenarios
 
     if repeats < 1:
         raise ConfigError("repeats must be >= 1")

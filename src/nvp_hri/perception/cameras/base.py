@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from ...errors import DeviceNotConnected, StaleFrame
+from ...errors import ConfigError, DeviceNotConnected, StaleFrame
 from ...registry import build_backend
 from ..frame import RGBDFrame
 
@@ -54,6 +54,19 @@ class Camera(ABC):
             raise StaleFrame(f"camera {self.name!r}: frame {key!r} was already delivered")
         self._last_key = key
         return frame
+
+    def read_watch(self) -> RGBDFrame:
+        """A frame for watching the operator while the arm moves; a backend may make it cheaper
+        than :meth:`read` (the simulated camera renders it small)."""
+        return self.read()
+
+    @classmethod
+    def from_cell(cls, cell_file, context=None) -> Camera:
+        """The camera a cell file names, from its ``[camera.options]``."""
+        try:
+            return cls(**cell_file.options.get("camera", {}))
+        except TypeError as exc:
+            raise ConfigError(f"{cell_file.source}: camera.options: {exc}") from None
 
     def __enter__(self) -> Camera:
         return self.open()

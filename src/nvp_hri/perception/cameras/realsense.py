@@ -38,7 +38,7 @@ class RealSenseCamera(Camera):
     name = "realsense"
 
     @classmethod
-    def from_cell(cls, cell_file) -> RealSenseCamera:
+    def from_cell(cls, cell_file, context=None) -> RealSenseCamera:
         """``camera.T_base_cam`` of the cell file and its ``[camera.options]`` (serial, bag, width, ...)."""
         opts = dict(cell_file.options.get("camera", {}))
         try:

@@ -191,7 +191,7 @@ class RecordingCamera(Camera):
         self._started: float | None = None
 
     @classmethod
-    def from_cell(cls, cell_file) -> RecordingCamera:
+    def from_cell(cls, cell_file, context=None) -> RecordingCamera:
         """From a cell file's ``[camera.options]`` (``folder``, relative to the cell file; ``realtime``).
         The cell's ``camera.T_base_cam``, when given, replaces the recording's; its ``intrinsics``,
         when given, must be the recording's (checked on open)."""

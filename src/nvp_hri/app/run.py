@@ -1,0 +1,98 @@
+"""``nvp-hri run --config cell.toml``: the interaction loop (:mod:`nvp_hri.app.loop`) on the wall
+clock, on the backends a cell file names (:func:`nvp_hri.app.stages.stages_from_cell`).
+
+For the simulated cell (``camera = "sim"``) the cell's ``[sim]`` table sets the scenario the
+simulated operator plays, the seed of the layout and the arm's pace; a real camera, pose model,
+microphone and UR arm plug in by their registry names. The run ends when the listener has nothing
+more to say (the script, the timed text), the camera's recording ends, ``live.max_commands``, or
+Ctrl-C; its report is printed as JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import replace
+
+DESCRIPTION = "run the live loop on the backends a cell file names"
+
+
+def build_loop(cell_file, log=None, observers=()):
+    """The interaction loop for ``cell_file`` on the wall clock (its backends built and opened on
+    :meth:`~nvp_hri.app.loop.InteractionLoop.run`)."""
+    from .loop import InteractionLoop, LoopConfig, WallClock
+    from .stages import stages_from_cell
+
+    clock = WallClock()
+    log = log or sys.stderr
+    stages, envelope = stages_from_cell(cell_file, clock.now, log)
+    run_info = {"scenario": cell_file.sim.scenario, "seed": cell_file.sim.seed} if stages.world else {}
+    return InteractionLoop(stages, LoopConfig.from_cell(cell_file), clock, envelope, observers, log, run_info)
+
+
+# -- command line -----------------------------------------------------------------------------------
+def register(subparsers) -> None:
+    p = subparsers.add_parser("run", help=DESCRIPTION, description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", required=True, help="the cell file (TOML), e.g. examples/cell-sim.toml")
+    p.add_argument("--robot-host", default=None, help="the UR's address (overrides robot.host)")
+    p.add_argument("--robot", default=None, help="robot backend (overrides backends.robot): sim, ur, dry-run")
+    p.add_argument("--json", default=None, help="also write the run's report to this file")
+    from ..feedback.options import add_feedback_arguments
+
+    add_feedback_arguments(p, speak_default=True)
+    p.add_argument("--quiet", dest="speak", action="store_false", help="no spoken feedback (as tts = \"none\")")
+    p.set_defaults(func=cmd_run)
+
+
+def _choose_speech_output(args, cell):
+    """Which speaker ``nvp-hri run`` uses; sets ``args.speak``/``args.speaker`` for the feedback
+    options and returns the cell with the loop's own speaker (``print`` or ``none``)."""
+    # Spoken feedback: the cell's tts (espeak: the events spoken, as in the demo; print: the prompts on
+    # stderr), espeak when the file names none; --quiet or tts = "none": silent. Without espeak-ng,
+    # espeak falls back to print.
+    import shutil
+    import tomllib
+
+    with open(args.config, "rb") as fh:
+        named = "tts" in (tomllib.load(fh).get("backends") or {})
+    tts = cell.backends.tts if named else "espeak"  # by default the loop speaks, where espeak-ng is
+    tts = tts if args.speak else "none"
+    if tts == "espeak" and not shutil.which("espeak-ng"):
+        if named:
+            print("nvp-hri: espeak-ng is not installed (apt-get install espeak-ng); printing what would be said",
+                  file=sys.stderr)
+        tts = "print"
+    args.speak, args.speaker = tts not in ("print", "none"), tts
+    return replace(cell, backends=replace(cell.backends, tts=tts if tts in ("print", "none") else "none"))
+
+
+def cmd_run(args) -> int:
+    from ..config import load_cell, parse_cell
+
+    cell = load_cell(args.config)
+    if args.robot or args.robot_host:
+        import tomllib
+
+        with open(args.config, "rb") as fh:
+            data = tomllib.load(fh)
+        if args.robot:
+            data.setdefault("backends", {})["robot"] = args.robot
+        if args.robot_host:
+            data.setdefault("robot", {})["host"] = args.robot_host
+        cell = parse_cell(data, args.config)
+    from ..feedback.options import open_feedback
+
+    cell = _choose_speech_output(args, cell)
+    feedback = open_feedback(args)
+    try:
+        loop = build_loop(cell, observers=feedback.observers)
+        feedback.connect(loop.command)
+        report = loop.run()
+    finally:
+        feedback.close()
+    out = report.to_dict()
+    print(json.dumps(out, indent=2))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=2)
+    return 0 if report.ok else 1
