@@ -50,6 +50,10 @@ class DemoConfig:
     #: Pace the operator and the arm to the wall clock (1 = real time, 0 = as fast as the CPU goes),
     #: so a person can follow a run in the operator view and press its buttons in time.
     realtime: float = 0.0
+    #: The operator's keep-out boxes, as the live loop keeps them. Off by default here: with it the
+    #: 160-run demo succeeds in 152 runs instead of 159, 6 of the 8 failures being plans refused near
+    #: the simulated operator's head (5 hand-overs); an open item, not a verdict on the keep-out.
+    person_keep_out: bool = False
 
 
 @dataclass
@@ -207,7 +211,7 @@ class DemoSession:
             images = InteractionImages(self.out_dir, cfg.tracker.ray)
             observers.append(images)
         loop_config = LoopConfig(tuple(cfg.cell.home_tcp), cfg.cell.gripper_max_opening, cfg.tracker,
-                                 cfg.max_attempts, end_on_failure=True)
+                                 cfg.max_attempts, end_on_failure=True, person_keep_out=cfg.person_keep_out)
         self._loop = loop = InteractionLoop(stages, loop_config, clock, observers=[*observers, *self.observers],
                                             run_info={"scenario": scenario.name, "seed": seed},
                                             outcome=scorer.finish)

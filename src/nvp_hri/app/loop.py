@@ -116,6 +116,10 @@ class LoopConfig:
     #: End the run at the first command that does not complete (a scripted trial: the rest of the
     #: script no longer makes sense); the live cell goes on listening.
     end_on_failure: bool = False
+    #: The operator's torso and head as keep-out boxes of the envelope and the cross-check (from
+    #: every skeleton). Off only for the scripted demo, whose seated figure and hand-over pose lie
+    #: inside the head's box (see docs/live-loop.md); the live cell always keeps it.
+    person_keep_out: bool = True
     workspace_min: tuple[float, float, float] = (-1.0, -1.0, -0.05)
     workspace_max: tuple[float, float, float] = (1.0, 1.0, 1.1)
 
@@ -391,7 +395,8 @@ class InteractionLoop:
                     t0 = time.perf_counter()
                     estimate = tracker.update(skeleton)
                     target_ms = _ms(time.perf_counter() - t0)
-                    self.envelope.set_person(skeleton.joints)
+                    if self.config.person_keep_out:
+                        self.envelope.set_person(skeleton.joints)
                     self._note(f"pointing: {tracker.status}")
                     if tracker.last_ray is not None:
                         pointing = (skeleton, tracker.last_ray)
@@ -529,8 +534,9 @@ class InteractionLoop:
                     frame = None  # a frame is looked at once
                     if person is not None:
                         last_person = clock.now()
-                        self.envelope.set_person(person.joints)
-                        reason = self._person_in_the_way(checked)
+                        if self.config.person_keep_out:
+                            self.envelope.set_person(person.joints)
+                            reason = self._person_in_the_way(checked)
                 if reason is None and clock.now() - last_person > cfg.person_timeout_s:
                     reason = f"operator out of view for {cfg.person_timeout_s:.1f} s"
                 if reason is not None and rec.stop_reason is None:
