@@ -191,3 +191,19 @@ def test_scene_coordinates_beyond_the_cell_are_one_line_naming_the_field(tmp_pat
     code, _, err = run(capsys, "target", "--scene", str(tmp_path / "scene.json"), "--skeleton", str(skel))
     assert code == 2 and "objects[1].centroid: expected metres within ±100" in err
 
+
+
+@pytest.mark.parametrize("step, field", [
+    ({"action": ["move"]}, "plan.steps[1].action: unknown action"),
+    ({"action": {"move": 1}}, "plan.steps[1].action: unknown action"),
+    ({"action": 3}, "plan.steps[1].action: unknown action"),
+    ({"action": "move", "position": [0.45, -0.1, 1e308]}, "plan.steps[1].position[2]: 1e+308 m is beyond ±100 m"),
+    ({"action": "grasp", "target": 0, "width": 1e300}, "plan.steps[1].width: 1e+300 m is beyond"),
+])
+def test_a_plan_step_found_by_the_fuzzer_is_one_line(tmp_path, capsys, step, field):
+    (tmp_path / "scene.json").write_text(json.dumps(SCENE))
+    plan = {"safe_height": 0.3, "steps": [{"action": "home"}, step]}
+    (tmp_path / "plan.json").write_text(json.dumps(plan))
+    code, _, err = run(capsys, "check", "--scene", str(tmp_path / "scene.json"), "--plan", str(tmp_path / "plan.json"))
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert field in err

@@ -32,6 +32,8 @@ from typing import Any, Union
 from .errors import PlanValidationError
 
 MAX_STEPS = 40
+#: The farthest a plan's position, height or width may be from the robot base (m): far beyond any arm.
+MAX_METRES = 100.0
 
 
 def _finite(value: Any, where: str) -> float:
@@ -46,10 +48,18 @@ def _finite(value: Any, where: str) -> float:
     return value
 
 
+def _metres(value: Any, where: str) -> float:
+    """A finite length or coordinate within ±MAX_METRES (1e308 would overflow the motion's lengths)."""
+    value = _finite(value, where)
+    if abs(value) > MAX_METRES:
+        raise PlanValidationError(f"{where}: {value:g} m is beyond ±{MAX_METRES:g} m of the robot base")
+    return value
+
+
 def _position(value: Any, where: str) -> tuple[float, float, float]:
     if not isinstance(value, (list, tuple)) or len(value) != 3:
         raise PlanValidationError(f"{where}: expected [x, y, z] in metres, got {value!r}")
-    return tuple(_finite(v, f"{where}[{i}]") for i, v in enumerate(value))  # type: ignore[return-value]
+    return tuple(_metres(v, f"{where}[{i}]") for i, v in enumerate(value))  # type: ignore[return-value]
 
 
 def _index(value: Any, where: str) -> int:
@@ -140,7 +150,7 @@ class Plan:
             action = raw.get("action")
             allowed = {"move": {"position", "yaw_deg", "tilt_deg", "speed"}, "grasp": {"target", "width"},
                        "release": set(), "pour": {"target", "angle_deg"}, "home": set()}
-            if action not in allowed:
+            if not isinstance(action, str) or action not in allowed:
                 raise PlanValidationError(f"{where}.action: unknown action {action!r}; allowed: {', '.join(ACTIONS)}")
             extra = set(raw) - allowed[action] - {"action"}
             if extra:
@@ -158,7 +168,7 @@ class Plan:
                 if step.speed is not None and step.speed <= 0:
                     raise PlanValidationError(f"{where}.speed: must be > 0 m/s")
             elif action == "grasp":
-                step = Grasp(_index(raw.get("target"), f"{where}.target"), _finite(raw.get("width"), f"{where}.width"))
+                step = Grasp(_index(raw.get("target"), f"{where}.target"), _metres(raw.get("width"), f"{where}.width"))
                 if step.width <= 0:
                     raise PlanValidationError(f"{where}.width: must be > 0 m")
             elif action == "pour":
@@ -171,7 +181,7 @@ class Plan:
             else:
                 step = Home()
             steps.append(step)
-        safe = _finite(data.get("safe_height"), "plan.safe_height")
+        safe = _metres(data.get("safe_height"), "plan.safe_height")
         carried = data.get("carried")
         if carried is not None:
             carried = _index(carried, "plan.carried")
