@@ -666,7 +666,7 @@ def run_one(argv: list[str], limit_s: float) -> Outcome:
         w = runtime[0]
         return Outcome("failure", f"RuntimeWarning at {Path(w.filename).name}:{w.lineno}: {str(w.message)[:120]}",
                        code, text[-2000:])
-    lines = [line for line in text.splitlines() if line.strip()]
+    lines = [line for line in text.split("\n") if line.strip()]  # what a terminal shows as lines
     if code == 0:
         return Outcome("success", code=0)
     if code == 1 and not (lines and lines[-1].startswith("nvp-hri")) and (out.getvalue().strip() or lines):
@@ -691,18 +691,29 @@ class Tally:
     def add(self, outcome: Outcome, argv, files) -> None:
         self.counts["tried"] += 1
         self.counts[outcome.kind] += 1
-        if outcome.kind == "failure" and outcome.why not in self.failures and len(self.failures) < 20:
+        if outcome.kind == "failure" and outcome.why not in self.failures and len(self.failures) < 40:
             self.failures[outcome.why] = (argv, files, outcome.stderr)
 
 
 def _snapshot(root: Path) -> dict:
-    files = {}
-    for p in sorted(root.rglob("*")):
-        if p.is_file() and p.stat().st_size < 400:
-            files[str(p.relative_to(root))] = p.read_bytes()
-        elif p.is_file():
-            files[str(p.relative_to(root))] = f"<{p.stat().st_size} bytes>"
-    return files
+    """The input files as they were before the command ran: name -> bytes (up to 1 MB each)."""
+    return {str(p.relative_to(root)): p.read_bytes()[:1_000_000] for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _short(files: dict) -> dict:
+    return {k: v if len(v) < 400 else f"<{len(v)} bytes>" for k, v in files.items()}
+
+
+def save_failure(folder: Path, argv, files: dict) -> Path:
+    """Write a failing input (its files and argv.json) into a new numbered folder under ``folder``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    case = folder / f"case{len(list(folder.iterdir())):03d}"
+    for name, raw in files.items():
+        (case / name).parent.mkdir(parents=True, exist_ok=True)
+        (case / name).write_bytes(raw)
+    case.mkdir(exist_ok=True)
+    (case / "argv.json").write_text(json.dumps(argv))
+    return case
 
 
 def check_input(command: Command, data) -> tuple[Outcome, list[str], dict]:
@@ -742,7 +753,7 @@ def fuzz(command: Command, examples: int, tally: Tally | None = None, raise_on_f
         outcome, argv, files = check_input(command, data)
         tally.add(outcome, argv, files)
         if raise_on_failure and outcome.kind == "failure":
-            raise AssertionError(f"{command.name}: {outcome.why}\nargv: {argv}\nfiles: {files}\nstderr: "
+            raise AssertionError(f"{command.name}: {outcome.why}\nargv: {argv}\nfiles: {_short(files)}\nstderr: "
                                  f"{outcome.stderr}")
 
     if seed is not None:
@@ -769,6 +780,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--only", nargs="+", default=None, help="command names (quote 'study analyze')")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="also write the tallies to this file")
+    p.add_argument("--save-failures", default=None, metavar="DIR",
+                   help="write each distinct failure's input files and argv.json into DIR/caseNNN")
     args = p.parse_args(argv)
     _quiet_logs()
     missing = sorted(set(parser_commands()) - set(COMMANDS))
@@ -788,8 +801,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:<16} {c['tried']:>7} {c['clean_error']:>9} {c['success']:>8} {c['slow']:>8} {c['failure']:>8} "
               f"{tally.seconds:>7.0f}", flush=True)
         for why, (fargv, files, stderr) in tally.failures.items():
-            print(f"    FAILURE {why}\n      argv: {fargv}\n      files: {str(files)[:600]}\n"
-                  f"      stderr: {stderr[-600:]!r}", flush=True)
+            saved = f"\n      saved: {save_failure(Path(args.save_failures), fargv, files)}" if args.save_failures else ""
+            print(f"    FAILURE {why}\n      argv: {fargv}\n      files: {str(_short(files))[:600]}\n"
+                  f"      stderr: {stderr[-600:]!r}{saved}", flush=True)
         report[name] = {"examples": n, **{k: c[k] for k in ("tried", "clean_error", "success", "slow", "failure")},
                         "seconds": round(tally.seconds, 1), "failures": list(tally.failures)}
     if args.json:
