@@ -363,3 +363,21 @@ def test_prune_deletes_media_only_inside_the_media_folder_and_reads_bare_times_a
                                 "wall": old, "image": "../victim.txt"}) + "\n")
     assert prune_records(path, 1) == 1
     assert victim.read_text() == "keep me" and read_lines(path) == []
+
+
+@pytest.mark.parametrize("participant, field", [
+    ({"id": "P1", "age_group": []}, "run_start.participant.age_group"),  # found by the CLI fuzzer
+    ({"id": 7}, "run_start.participant.id"),
+    ({"id": "P1", "method_order": 0}, "run_start.participant.method_order"),
+    ("P1", "run_start.participant"),
+])
+def test_wrong_types_in_run_start_are_one_line_naming_file_and_line(tmp_path, capsys, participant, field):
+    path = tmp_path / "r.jsonl"
+    _anonymous_records(path)
+    lines = path.read_text().splitlines()
+    n = next(i for i, raw in enumerate(lines, 1) if '"run_start"' in raw)
+    lines[n - 1] = json.dumps({**json.loads(lines[n - 1]), "participant": participant})
+    path.write_text("\n".join(lines) + "\n")
+    assert main(["study", "analyze", str(path), "--out", str(tmp_path / "never")]) == 2
+    _one_line_error(capsys.readouterr().err, f"r.jsonl:{n}: {field}: expected")
+    assert not (tmp_path / "never").exists()

@@ -238,7 +238,7 @@ _START_FIELDS = {"scenario": (lambda v: isinstance(v, str), "a scenario name"),
                  "participant": (lambda v: isinstance(v, dict), "an object (id, age_group, method, method_order)")}
 _PARTICIPANT_FIELDS = {
     "id": (lambda v: isinstance(v, str), "a string"),
-    "age_group": (lambda v: v in AGE_GROUPS, "one of " + ", ".join(AGE_GROUPS)),
+    "age_group": (lambda v: isinstance(v, str) and v in AGE_GROUPS, "one of " + ", ".join(AGE_GROUPS)),
     "method": (lambda v: isinstance(v, str), "a string"),
     "method_order": (lambda v: not isinstance(v, bool) and isinstance(v, int) and v >= 1, "an integer >= 1")}
 _END_FIELDS = {"interaction_s": (lambda v: _number(v) and v >= 0, "seconds >= 0"),
