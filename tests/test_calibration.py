@@ -80,3 +80,11 @@ def test_camera_config_is_written_atomically_and_keeps_the_rest(tmp_path):
     with pytest.raises(InputFileError, match="not valid TOML"):
         write_camera_config(bad, T)
     assert bad.read_text() == "[camera\n"
+
+
+def test_calibrate_refuses_a_negative_seed_in_one_line(capsys):
+    from nvp_hri.cli import main
+
+    assert main(["calibrate", "--sim", "--seed", "-3"]) == 2  # found by the CLI fuzzer: numpy's traceback
+    err = capsys.readouterr().err
+    assert err.strip() == "nvp-hri calibrate: ConfigError: --seed: expected an integer >= 0, got -3"

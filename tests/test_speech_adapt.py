@@ -267,3 +267,20 @@ def test_adapt_command_prompts_and_synthetic_speaker(tmp_path, capsys):
     wav = tmp_path / "enrol" / "e000.wav"
     assert main(["listen", "--wav", str(wav), "--adaptation", str(tmp_path / "speaker"), "--no-garbage"]) == 0
     assert capsys.readouterr().out.strip()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["{file}", "--prompts"], "exists and is not a folder"),  # found by the CLI fuzzer
+    (["{missing}", "--out", "{out}", "--augment-snr", "3e99"], "--augment-snr: expected -20 to 80 dB"),
+    (["{missing}", "--out", "{out}", "--augment-snr", "nan"], "--augment-snr"),
+])
+def test_adapt_refuses_bad_arguments_in_one_line_before_writing(tmp_path, capsys, argv, message):
+    from nvp_hri.cli import main
+
+    file = tmp_path / "a_file"
+    file.write_text("x")
+    names = {"file": str(file), "missing": str(tmp_path / "enrol"), "out": str(tmp_path / "adapted")}
+    assert main(["adapt", *(a.format(**names) for a in argv)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err and message in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"] and file.read_text() == "x"

@@ -84,9 +84,11 @@ def cmd_record(args) -> int:
 def cmd_calibrate(args) -> int:
     import numpy as np
 
-    from ..errors import InputFileError, PerceptionError
+    from ..errors import ConfigError, InputFileError, PerceptionError
     from .calibration import board_pose, calibrate_eye_to_hand, write_camera_config
 
+    if args.seed < 0:
+        raise ConfigError(f"--seed: expected an integer >= 0, got {args.seed}")
     spec = _board(args.board)
     robot, board, truth = [], [], None
     if args.sim:
@@ -112,8 +114,9 @@ def cmd_calibrate(args) -> int:
         poses_path = Path(args.views_dir) / "tcp_poses.json"
         try:
             poses = np.asarray(json.loads(poses_path.read_text()), dtype=float)
-        except (OSError, ValueError) as exc:
-            raise InputFileError(f"{poses_path}: expected a JSON list of 4x4 T_base_tcp matrices ({exc})") from None
+        except (OSError, ValueError, RecursionError, OverflowError) as exc:
+            raise InputFileError(f"{poses_path}: expected a JSON list of 4x4 T_base_tcp matrices "
+                                 f"({str(exc)[:120]})") from None
         if poses.ndim != 3 or poses.shape[1:] != (4, 4):
             raise InputFileError(f"{poses_path}: expected a list of 4x4 matrices, got shape {poses.shape}")
         with RecordingCamera(args.views_dir) as cam:

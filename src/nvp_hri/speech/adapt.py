@@ -199,10 +199,15 @@ def write_prompts(folder: str | Path, prompts: list[str] | None = None) -> list[
     folder = Path(folder)
     prompts = enrolment_prompts() if prompts is None else prompts
     paths = [folder / f"e{k:03d}.txt" for k in range(len(prompts))]
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(f"{folder}: exists and is not a folder")
     clash = [p.name for p in paths if p.exists()]
     if clash:
         raise ConfigError(f"{folder} already holds prompts ({', '.join(clash[:3])}...); use an empty folder")
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{folder}: cannot create the folder ({exc.strerror or exc})") from None
     for path, text in zip(paths, prompts):
         path.write_text(text + "\n")
     return paths
@@ -545,6 +550,17 @@ def _estimate(ws: _Workspace, method: str, acc: Path, dest: Path, scratch: Path)
             dest / "mllr_matrix")
 
 
+#: The noise levels an augmentation may take (dB below the speech).
+AUGMENT_SNR_DB = (-20.0, 80.0)
+
+
+def check_augment_snr(augment_snr_db: float | None) -> None:
+    """ConfigError unless ``augment_snr_db`` is None or within :data:`AUGMENT_SNR_DB`."""
+    lo, hi = AUGMENT_SNR_DB
+    if augment_snr_db is not None and not lo <= augment_snr_db <= hi:
+        raise ConfigError(f"augment_snr_db: expected {lo:g} to {hi:g} dB below the speech, got {augment_snr_db}")
+
+
 def _noisy(items: list[Utterance], augment_snr_db: float | None) -> list[Utterance]:
     return items + (with_noise(items, augment_snr_db) if augment_snr_db is not None else [])
 
@@ -586,6 +602,7 @@ def adapt(items: list[Utterance], out: str | Path, method: str = "auto", force: 
     """
     if method not in METHODS + ("auto",):
         raise ConfigError(f"adaptation method {method!r}; known: auto, {', '.join(METHODS)}")
+    check_augment_snr(augment_snr_db)
     out = Path(out).absolute()
     if out.exists() and not force:
         raise ConfigError(f"{out} exists; choose another folder or pass force=True (--force)")

@@ -48,6 +48,11 @@ def cmd_adapt(args) -> int:
         return 0
     if args.out is None:
         raise ConfigError("--out FOLDER is required to adapt (or --prompts to write the prompts)")
+    if not args.no_augment:
+        try:
+            A.check_augment_snr(args.augment_snr)
+        except ConfigError as exc:
+            raise ConfigError(f"--augment-snr: {str(exc).split(': ', 1)[1]}") from None
     A.find_tools()  # fail before any synthesis if SphinxTrain is missing
     if args.espeak:
         A.synthesize_enrolment(args.enrolment, args.espeak, prompts)
