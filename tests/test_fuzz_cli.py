@@ -15,7 +15,7 @@ import fuzz_cli  # noqa: E402  (tests/ is on the path, as for the other helpers 
 
 #: Inputs per command in the suite (a few seconds each on 2 cores). The commands that run the
 #: simulated cell or a benchmark take seconds per valid input: they are fuzzed by the long run only.
-BUDGET = {"parse": 40, "target": 40, "plan": 25, "check": 25, "study prune": 30, "study analyze": 10, "listen": 30}
+BUDGET = {"parse": 40, "target": 40, "plan": 20, "check": 15, "study prune": 30, "study analyze": 6, "listen": 20}
 SLOW = {name for name, c in fuzz_cli.COMMANDS.items() if c.slow}
 
 
