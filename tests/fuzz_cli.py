@@ -140,7 +140,11 @@ def mutate(data, doc, values=json_values, max_mutations: int = 3):
             if op == "number":
                 new = data.draw(st.sampled_from(NASTY_NUMBERS), label="number")
             elif op == "scale" and isinstance(old, (int, float)) and not isinstance(old, bool):
-                new = old * data.draw(st.sampled_from([-1, 0, 1e3, 1e-3, 1e300]), label="scale")
+                factor = data.draw(st.sampled_from([-1, 0, 1e3, 1e-3, 1e300]), label="scale")
+                try:
+                    new = old * factor
+                except OverflowError:  # 10**400 * 1e300: an int beyond a float
+                    new = old * int(factor)
             else:
                 new = data.draw(values, label="value")
             if not path:
