@@ -37,7 +37,7 @@ def _post(view, length: str, body: bytes = b"") -> bytes:
     return _request(view.port, head.encode() + body)
 
 
-@pytest.mark.parametrize("length", ["-1", "99999999999999999999", "abc", "1e3", "", "\u0661"])
+@pytest.mark.parametrize("length", ["-1", "99999999999999999999", "9" * 5000, "abc", "1e3", "", "\u0661"])
 def test_a_bad_content_length_is_a_400_at_once_and_the_view_keeps_serving(length):
     pressed = []
     with OperatorView(on_command=pressed.append, request_timeout_s=30.0) as view:

@@ -352,7 +352,7 @@ class _Handler(BaseHTTPRequestHandler):
         if url.path != "/command":
             return self._send(HTTPStatus.NOT_FOUND, b"not found\n", "text/plain")
         length = self.headers.get("Content-Length", "0").strip()
-        if not (length.isascii() and length.isdigit()) or int(length) > MAX_BODY:
+        if not (length.isascii() and length.isdigit()) or len(length) > 9 or int(length) > MAX_BODY:
             # The body is not read (there may be none, or too much): the connection ends with the answer.
             self.close_connection = True
             body = json.dumps({"error": f"Content-Length: expected 0 to {MAX_BODY} bytes, got {length[:40]!r}"})
