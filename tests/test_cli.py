@@ -207,3 +207,20 @@ def test_a_plan_step_found_by_the_fuzzer_is_one_line(tmp_path, capsys, step, fie
     code, _, err = run(capsys, "check", "--scene", str(tmp_path / "scene.json"), "--plan", str(tmp_path / "plan.json"))
     assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert field in err
+
+
+def test_plan_inputs_found_by_the_fuzzer_are_one_line(tmp_path, capsys):
+    (tmp_path / "scene.json").write_text(json.dumps(SCENE))
+    intent = {"steps": [{"action": "pick", "target": 0}, {"action": ["pour"], "target": 1}], "complete": True,
+              "metrics": {"angle_deg": 90.0}}
+    (tmp_path / "intent.json").write_text(json.dumps(intent))
+    scene, path = str(tmp_path / "scene.json"), str(tmp_path / "intent.json")
+    code, _, err = run(capsys, "plan", "--scene", scene, "--intent", path)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "steps[1].action: unknown action" in err
+
+    intent["steps"][1]["action"] = "pour"
+    (tmp_path / "intent.json").write_text(json.dumps(intent))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # rounding 1e308 for the message overflowed into inf
+        code, _, err = run(capsys, "plan", "--scene", scene, "--intent", path, "--start", "0", "1e308", "0")
+    assert code == 1 and "start TCP [0.0, 1e+308, 0.0] is outside the workspace" in err

@@ -143,7 +143,7 @@ def _number(value: Any, where: str) -> float | None:
 
 def _step_from_dict(s: Any, where: str) -> IntentStep:
     _keys(s, where, {"action"}, {"target", "needs_target", "approved_at", "direction"})
-    if s["action"] not in ACTIONS:
+    if not isinstance(s["action"], str) or s["action"] not in ACTIONS:
         raise InputFileError(f"{where}.action: unknown action {s['action']!r} (one of {sorted(ACTIONS)})")
     target = s.get("target")
     if target is not None and (isinstance(target, bool) or not isinstance(target, int) or target < 0):

@@ -336,7 +336,7 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
     if tcp.shape != (3,) or not np.all(np.isfinite(tcp)):
         return Verdict(False, problems=(f"start TCP {tcp.tolist()}: expected 3 finite numbers (metres)",))
     if np.any(tcp < np.asarray(cfg.workspace_min)) or np.any(tcp > np.asarray(cfg.workspace_max)):
-        return Verdict(False, problems=(f"start TCP {np.round(tcp, 3).tolist()} is outside the workspace",))
+        return Verdict(False, problems=(f"start TCP {[round(float(v), 3) for v in tcp]} is outside the workspace",))
     if not (math.isfinite(start_yaw_deg) and math.isfinite(start_tilt_deg) and abs(start_tilt_deg) <= 180):
         return Verdict(False, problems=(f"start orientation yaw {start_yaw_deg}, tilt {start_tilt_deg}: "
                                         "expected finite degrees, |tilt| <= 180",))
