@@ -689,14 +689,18 @@ def run_one(argv: list[str], limit_s: float) -> Outcome:
 @dataclass
 class Tally:
     counts: Counter = field(default_factory=Counter)
-    failures: dict = field(default_factory=dict)  # why -> (argv, files, stderr)
+    failures: dict = field(default_factory=dict)  # place -> the first (argv, files, why + stderr) there
+    by_place: Counter = field(default_factory=Counter)  # place -> how many inputs failed there
     seconds: float = 0.0
 
     def add(self, outcome: Outcome, argv, files) -> None:
         self.counts["tried"] += 1
         self.counts[outcome.kind] += 1
-        if outcome.kind == "failure" and outcome.why not in self.failures and len(self.failures) < 40:
-            self.failures[outcome.why] = (argv, files, outcome.stderr)
+        if outcome.kind == "failure":
+            key = outcome.why.split(": ")[0]  # "uncaught TypeError at actions.py:143": one entry per place
+            self.by_place[key] += 1
+            if key not in self.failures and len(self.failures) < 40:
+                self.failures[key] = (argv, files, f"{outcome.why}\n{outcome.stderr}")
 
 
 def _snapshot(root: Path) -> dict:
@@ -804,12 +808,12 @@ def main(argv: list[str] | None = None) -> int:
         c = tally.counts
         print(f"{name:<16} {c['tried']:>7} {c['clean_error']:>9} {c['success']:>8} {c['slow']:>8} {c['failure']:>8} "
               f"{tally.seconds:>7.0f}", flush=True)
-        for why, (fargv, files, stderr) in tally.failures.items():
+        for place, (fargv, files, stderr) in tally.failures.items():
             saved = f"\n      saved: {save_failure(Path(args.save_failures), fargv, files)}" if args.save_failures else ""
-            print(f"    FAILURE {why}\n      argv: {fargv}\n      files: {str(_short(files))[:600]}\n"
-                  f"      stderr: {stderr[-600:]!r}{saved}", flush=True)
+            print(f"    FAILURE x{tally.by_place[place]} {place}\n      argv: {fargv}\n      files: "
+                  f"{str(_short(files))[:600]}\n      why: {stderr[-600:]!r}{saved}", flush=True)
         report[name] = {"examples": n, **{k: c[k] for k in ("tried", "clean_error", "success", "slow", "failure")},
-                        "seconds": round(tally.seconds, 1), "failures": list(tally.failures)}
+                        "seconds": round(tally.seconds, 1), "failures": dict(tally.by_place)}
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2))
     return 1 if any(r["failure"] for r in report.values()) else 0
