@@ -143,3 +143,19 @@ def test_realsense_without_its_package_says_how_to_install():
     cam = build_camera("realsense", T_base_cam=np.eye(4))
     with pytest.raises(DependencyMissing, match=r"nvp-hri\[realsense\]"):
         cam.open()
+
+
+@pytest.mark.parametrize("raw, message", [
+    (b'{"intrinsics": {}}\xff\xfe', "camera.json: not UTF-8 text"),  # both found by the CLI fuzzer
+    (b"[" * 100_000 + b"]" * 100_000, "camera.json: not readable JSON"),
+    (b"{", "camera.json: not valid JSON"),
+])
+def test_a_recording_whose_camera_json_is_unreadable_is_one_line(tmp_path, capsys, raw, message):
+    from nvp_hri.cli import main
+
+    (tmp_path / "rec").mkdir()
+    (tmp_path / "rec" / "camera.json").write_bytes(raw)
+    assert main(["record", str(tmp_path / "out"), "--camera", "recording", "--source", str(tmp_path / "rec")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err and message in err
+    assert not (tmp_path / "out").exists()

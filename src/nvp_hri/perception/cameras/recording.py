@@ -38,6 +38,7 @@ import numpy as np
 
 from ...errors import CameraError, ConfigError, EndOfStream, InputFileError
 from ...geometry import CameraIntrinsics
+from ...scene import read_json
 from ..frame import RGBDFrame, check_distortion
 from .base import Camera
 
@@ -65,15 +66,10 @@ class RecordingInfo:
         where = str(self.folder / "camera.json")
         if not self.folder.is_dir():
             raise InputFileError(f"{self.folder}: recording folder not found")
-        try:
-            text = (self.folder / "camera.json").read_text()
-        except FileNotFoundError:
+        if not (self.folder / "camera.json").exists():
             raise InputFileError(f"{where}: missing (a recording folder needs camera.json with K, "
-                                 "depth_scale and T_base_cam; see nvp_hri.perception.cameras.recording)") from None
-        try:
-            meta = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise InputFileError(f"{where}: not valid JSON ({exc})") from None
+                                 "depth_scale and T_base_cam; see nvp_hri.perception.cameras.recording)")
+        meta = read_json(self.folder / "camera.json")  # not UTF-8, not JSON, nested too deep: one line
         if not isinstance(meta, dict):
             raise InputFileError(f"{where}: expected a JSON object")
         if meta.get("format", FORMAT) != FORMAT or meta.get("version", VERSION) != VERSION:
