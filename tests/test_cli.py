@@ -224,3 +224,18 @@ def test_plan_inputs_found_by_the_fuzzer_are_one_line(tmp_path, capsys):
         warnings.simplefilter("error")  # rounding 1e308 for the message overflowed into inf
         code, _, err = run(capsys, "plan", "--scene", scene, "--intent", path, "--start", "0", "1e308", "0")
     assert code == 1 and "start TCP [0.0, 1e+308, 0.0] is outside the workspace" in err
+
+
+@pytest.mark.parametrize("value", ["6.5e-279", "-1", "nan", "inf", "1e9"])
+def test_demo_realtime_out_of_range_is_refused_by_the_parser(capsys, value):
+    with pytest.raises(SystemExit) as exc:  # 6.5e-279 overflowed the pacing clock (found by the CLI fuzzer)
+        main(["demo", "--scenario", "home", "--out", "", f"--realtime={value}"])
+    assert exc.value.code == 2 and "--realtime" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("days", ["-1", "nan"])
+def test_demo_retention_days_are_checked_before_the_runs(tmp_path, capsys, days):
+    record = tmp_path / "r.jsonl"
+    code = main(["demo", "--scenario", "home", "--out", "", "--record", str(record), f"--retention-days={days}"])
+    err = capsys.readouterr().err
+    assert code == 2 and "older_than_days" in err and "[  1/1]" not in err and not record.exists()

@@ -47,9 +47,25 @@ def add_feedback_arguments(parser: argparse.ArgumentParser, speak_default: bool 
     g.add_argument("--speaker", default="espeak", help="speech engine: espeak (espeak-ng) or none")
     g.add_argument("--speech-rate", type=int, default=150, help="words per minute (slower for older users)")
     if simulated:
-        g.add_argument("--realtime", type=float, default=0.0, metavar="FACTOR",
+        g.add_argument("--realtime", type=_realtime, default=0.0, metavar="FACTOR",
                        help="pace the simulated operator and arm to the clock (1 = real time; 0 = as fast as "
                             "possible), e.g. to follow a run in the operator view")
+
+
+#: The paces --realtime takes besides 0 (as fast as possible): a hundredth to a hundred times real time.
+REALTIME = (0.01, 100.0)
+
+
+def _realtime(text: str) -> float:
+    """--realtime: 0, or a factor within REALTIME (1e-279 overflowed the pacing clock)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (v == 0 or REALTIME[0] <= v <= REALTIME[1]):
+        raise argparse.ArgumentTypeError(f"expected 0 (as fast as possible) or {REALTIME[0]:g} to {REALTIME[1]:g}, "
+                                         f"got {text!r}")
+    return abs(v)
 
 
 class Feedback:
@@ -100,6 +116,10 @@ def open_feedback(args) -> Feedback:
             elif args.age_group or args.method_order:
                 raise ConfigError("--age-group/--method-order need --participant ID")
             fb.observers.append(InteractionRecorder(args.record, participant, tuple(args.record_media)))
+            if args.retention_days is not None:  # checked now: the prune runs after the runs
+                from ..study.records import check_retention_days
+
+                check_retention_days(args.retention_days)
             fb.record_path, fb.retention_days = args.record, args.retention_days
         elif args.retention_days is not None or args.participant or args.age_group or args.method_order:
             raise ConfigError("--participant/--age-group/--method-order/--retention-days apply to a record: "
