@@ -239,3 +239,11 @@ def test_demo_retention_days_are_checked_before_the_runs(tmp_path, capsys, days)
     code = main(["demo", "--scenario", "home", "--out", "", "--record", str(record), f"--retention-days={days}"])
     err = capsys.readouterr().err
     assert code == 2 and "older_than_days" in err and "[  1/1]" not in err and not record.exists()
+
+
+@pytest.mark.parametrize("flag, value", [("--pointing-scenes", "0"), ("--pointing-frames", "-3"),
+                                         ("--pointing-margin", "nan")])
+def test_bench_pointing_counts_are_refused_by_the_parser(capsys, flag, value):
+    with pytest.raises(SystemExit) as exc:  # 0 scenes gave NaN means (found by the CLI fuzzer)
+        main(["bench", "--only", "pointing", f"{flag}={value}"])
+    assert exc.value.code == 2 and flag in capsys.readouterr().err

@@ -33,12 +33,37 @@ PAPER = {"S1": 100.0, "S2": 95.0, "S3": 91.0}  # the paper's interaction accurac
 MARGINS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 
 
+def _count(text: str) -> int:
+    """An integer >= 1 (0 scenes or frames gave means of nothing: NaN figures)."""
+    import argparse
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return v
+
+
+def _degrees(text: str) -> float:
+    import argparse
+
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not 0 <= v <= 90:
+        raise argparse.ArgumentTypeError(f"expected degrees in 0..90, got {text!r}")
+    return v
+
+
 def add_arguments(parser) -> None:
     g = parser.add_argument_group("pointing section")
-    g.add_argument("--pointing-scenes", type=int, default=200, help="random cell layouts for the accuracy study")
+    g.add_argument("--pointing-scenes", type=_count, default=200, help="random cell layouts for the accuracy study")
     g.add_argument("--pointing-seed0", type=int, default=2000, help="first layout seed (held apart from tuning)")
-    g.add_argument("--pointing-frames", type=int, default=150, help="frames timed for the pointing loop")
-    g.add_argument("--pointing-margin", type=float, default=None,
+    g.add_argument("--pointing-frames", type=_count, default=150, help="frames timed for the pointing loop")
+    g.add_argument("--pointing-margin", type=_degrees, default=None,
                    help="ambiguity margin in degrees (default: the tracker's)")
 
 
