@@ -88,3 +88,14 @@ def test_calibrate_refuses_a_negative_seed_in_one_line(capsys):
     assert main(["calibrate", "--sim", "--seed", "-3"]) == 2  # found by the CLI fuzzer: numpy's traceback
     err = capsys.readouterr().err
     assert err.strip() == "nvp-hri calibrate: ConfigError: --seed: expected an integer >= 0, got -3"
+
+
+@pytest.mark.parametrize("dictionary", ["NOPE", "DICT_MAX", "CharucoBoard"])
+def test_an_unknown_board_dictionary_is_one_line(capsys, dictionary):
+    from nvp_hri.cli import main
+
+    # found by the CLI fuzzer: getattr(cv2.aruco, 'NOPE') was an AttributeError traceback
+    assert main(["calibrate", "--sim", "--views", "3", "--board", f"7x5,0.045,0.034,{dictionary}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (f"nvp-hri calibrate: ConfigError: BoardSpec.dictionary: {dictionary!r} is not an OpenCV "
+                       "ArUco dictionary (e.g. DICT_4X4_50, DICT_5X5_100)")

@@ -159,3 +159,11 @@ def test_a_recording_whose_camera_json_is_unreadable_is_one_line(tmp_path, capsy
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err and message in err
     assert not (tmp_path / "out").exists()
+
+
+def test_record_refuses_a_negative_seed_in_one_line(tmp_path, capsys):
+    from nvp_hri.cli import main
+
+    assert main(["record", str(tmp_path / "out"), "--camera", "sim", "--seed", "-1"]) == 2  # was numpy's ValueError
+    assert capsys.readouterr().err.strip() == "nvp-hri record: ConfigError: --seed: expected an integer >= 0, got -1"
+    assert not (tmp_path / "out").exists()

@@ -59,7 +59,11 @@ class BoardSpec:
 
     def board(self):
         cv2 = _cv2()
-        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
+        code = getattr(cv2.aruco, self.dictionary, None) if self.dictionary.startswith("DICT_") else None
+        if not isinstance(code, int):
+            raise ConfigError(f"BoardSpec.dictionary: {self.dictionary!r} is not an OpenCV ArUco dictionary "
+                              "(e.g. DICT_4X4_50, DICT_5X5_100)")
+        dictionary = cv2.aruco.getPredefinedDictionary(code)
         return cv2.aruco.CharucoBoard((self.squares_x, self.squares_y), self.square, self.marker, dictionary)
 
     def image(self, px_per_square: int = 100) -> np.ndarray:

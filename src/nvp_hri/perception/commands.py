@@ -62,6 +62,8 @@ def cmd_record(args) -> int:
 
     if args.frames < 1:
         raise ConfigError("--frames: at least 1")
+    if args.seed < 0:
+        raise ConfigError(f"--seed: expected an integer >= 0, got {args.seed}")
     if args.camera == "sim":
         camera = build_camera("sim", seed=args.seed)
     elif args.camera == "recording":
