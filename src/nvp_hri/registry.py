@@ -20,3 +20,12 @@ def resolve_backend(registry: dict[str, str], kind: str, name: str):
 def build_backend(registry: dict[str, str], kind: str, name: str, *args, **kwargs):
     """Import and instantiate ``registry[name]``; an unknown name is a ConfigError listing the known."""
     return resolve_backend(registry, kind, name)(*args, **kwargs)
+
+
+def build_from_options(cls, cell_file, stage: str, errors: tuple = (TypeError,), **given):
+    """``cls(**given, **[stage.options])`` of a cell file; an option the class does not take (one
+    of ``errors``) is a ConfigError naming ``file: stage.options``."""
+    try:
+        return cls(**given, **cell_file.options.get(stage, {}))
+    except errors as exc:
+        raise ConfigError(f"{cell_file.source}: {stage}.options: {exc}") from None

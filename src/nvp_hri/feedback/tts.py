@@ -24,7 +24,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from ..errors import ConfigError, DependencyMissing
-from ..registry import build_backend
+from ..registry import build_backend, build_from_options
 
 SPEAKERS = {
     "espeak": "nvp_hri.feedback.tts:EspeakSpeaker",
@@ -45,10 +45,7 @@ class Speaker(ABC):
     @classmethod
     def from_cell(cls, cell_file, context=None) -> Speaker:
         """The speaker a cell file names, from its ``[tts.options]``."""
-        try:
-            return cls(**cell_file.options.get("tts", {}))
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"{cell_file.source}: tts.options: {exc}") from None
+        return build_from_options(cls, cell_file, "tts", (TypeError, ValueError))
 
 
 class PrintSpeaker(Speaker):

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import ConfigError, InputFileError
 from ..perception.frame import RGBDFrame
-from ..registry import build_backend
+from ..registry import build_backend, build_from_options
 from ..scene import read_json
 from .skeleton import Skeleton
 
@@ -57,10 +57,7 @@ class PoseEstimator(ABC):
     @classmethod
     def from_cell(cls, cell_file, context=None) -> PoseEstimator:
         """The pose backend a cell file names, from its ``[pose.options]``."""
-        try:
-            return cls(**cell_file.options.get("pose", {}))
-        except TypeError as exc:
-            raise ConfigError(f"{cell_file.source}: pose.options: {exc}") from None
+        return build_from_options(cls, cell_file, "pose")
 
     def __enter__(self) -> PoseEstimator:
         return self

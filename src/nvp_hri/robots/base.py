@@ -118,12 +118,9 @@ class Robot(ABC):
     def from_cell(cls, cell_file, context=None) -> Robot:
         """The robot a cell file names, in the loop's envelope (``context.envelope``), from its
         ``[robot.options]``."""
-        try:
-            return cls(envelope=getattr(context, "envelope", None), **cell_file.options.get("robot", {}))
-        except TypeError as exc:
-            from ..errors import ConfigError
+        from ..registry import build_from_options
 
-            raise ConfigError(f"{cell_file.source}: robot.options: {exc}") from None
+        return build_from_options(cls, cell_file, "robot", envelope=getattr(context, "envelope", None))
 
     def connect(self) -> None:
         self._connected = True

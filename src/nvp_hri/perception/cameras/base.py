@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from ...errors import ConfigError, DeviceNotConnected, StaleFrame
-from ...registry import build_backend
+from ...errors import DeviceNotConnected, StaleFrame
+from ...registry import build_backend, build_from_options
 from ..frame import RGBDFrame
 
 
@@ -63,10 +63,7 @@ class Camera(ABC):
     @classmethod
     def from_cell(cls, cell_file, context=None) -> Camera:
         """The camera a cell file names, from its ``[camera.options]``."""
-        try:
-            return cls(**cell_file.options.get("camera", {}))
-        except TypeError as exc:
-            raise ConfigError(f"{cell_file.source}: camera.options: {exc}") from None
+        return build_from_options(cls, cell_file, "camera")
 
     def __enter__(self) -> Camera:
         return self.open()
