@@ -96,14 +96,43 @@ def test_bad_intent_and_plan_files_are_input_errors(tmp_path, capsys):
     assert code == 2 and "not valid JSON" in err
 
 
-def test_bench_reports_every_stage(tmp_path, capsys):
-    out = tmp_path / "bench.json"
-    assert main(["bench", "--repeat", "1", "--only", "core", "--json", str(out)]) == 0
-    figures = json.loads(out.read_text())["core"]
-    assert set(figures["median_ms"]) >= {"segmentation", "target_per_frame", "parse_fuse", "plan_and_check",
-                                         "cross_check", "finish_to_first_command"}
-    assert all(v is not None and v > 0 for v in figures["median_ms"].values())
-    assert "stage" in capsys.readouterr().out
+def test_bench_reports_every_stage_and_the_loops_cold_first_command(tmp_path, capsys):
+    out, md = tmp_path / "bench.json", tmp_path / "bench.md"
+    assert main(["bench", "--repeat", "1", "--only", "core", "--json", str(out), "--markdown", str(md)]) == 0
+    everything = json.loads(out.read_text())
+    stamp = everything["stamp"]
+    assert stamp["machine"]["cores"] >= 1 and stamp["machine"]["cpu"] and stamp["utc"].endswith("+00:00")
+    assert stamp["commit"] is None or len(stamp["commit"]) == 40
+    figures = everything["core"]
+    stages = figures["stages_ms"]
+    assert set(stages) >= {"segmentation", "target_per_frame", "parse_fuse", "plan_and_check", "cross_check",
+                           "robot_reach_check"}
+    assert all(s["n"] > 0 and s["p10"] <= s["median"] <= s["p90"] for s in stages.values())
+    loop = figures["loop"]
+    assert loop["runs"] == 3 and loop["succeeded"] == 3  # S1, S3, add water and pass, on seed 0
+    first = loop["finish_to_first_command_ms"]
+    assert first["cold"]["n"] == 3 and first["first_of_process"] > 0
+    assert first["warm"]["n"] == 1  # the hand-over, the second command of "add water and pass"
+    page = md.read_text()
+    assert stamp["utc"] in page and "finish → first command, cold" in page and "| stage |" in page
+    assert "finish → first command, cold" in capsys.readouterr().out
+    again = tmp_path / "again.md"  # the page is regenerated from the JSON alone
+    assert main(["bench", "--from-json", str(out), "--markdown", str(again)]) == 0
+    assert again.read_text() == page
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--json", "{tmp}/no/such/folder/b.json"], "does not exist"),
+    (["--markdown", "{tmp}"], "is a folder"),
+    (["--from-json", "{tmp}/b.json"], "needs --markdown"),
+    (["--from-json", "{tmp}/missing.json", "--markdown", "{tmp}/b.md"], "missing.json"),
+    (["--repeat", "0"], "at least 1"),
+])
+def test_bench_refuses_bad_paths_before_running_anything(tmp_path, capsys, argv, message):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert main(["bench", "--only", "core", *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
 def test_demo_with_an_unreachable_llm_moves_nothing_unless_the_grammar_planner_may_take_over(tmp_path, capsys):

@@ -6,9 +6,13 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "nvp_hri"
 
-#: Stage modules that still reach up into ``nvp_hri.app`` (two benches built on the demo session, the
-#: study's simulated participants). The one-interaction-loop redesign removes them; none may be added.
-KNOWN_UPHILL = {"nvp_hri.feedback.bench", "nvp_hri.posture.bench", "nvp_hri.study.simulate"}
+#: The top floor: the command line (``nvp_hri.cli`` and the per-stage command modules it registers)
+#: and the bench, which may import the app; the app may import every stage; no stage imports either.
+TOP_FLOOR = ("nvp_hri.cli", "nvp_hri.bench", "nvp_hri.app")
+
+
+def _is_command_module(name: str) -> bool:
+    return name.endswith((".cli", "_cli"))
 
 
 def _modules() -> dict[str, Path]:
@@ -43,19 +47,48 @@ def _imports(name: str, path: Path, top_level_only: bool) -> set[str]:
     return found
 
 
-def test_stages_do_not_import_the_app():
+def test_stages_do_not_import_the_app_or_the_bench():
     mods = _modules()
-    uphill = {name for name, path in mods.items()
-              if not name.startswith(("nvp_hri.app", "nvp_hri.cli"))
-              and any(i == "nvp_hri.app" or i.startswith("nvp_hri.app.") for i in _imports(name, path, False))}
-    assert uphill <= KNOWN_UPHILL, f"new imports of nvp_hri.app from a stage: {sorted(uphill - KNOWN_UPHILL)}"
+    uphill = {}
+    for name, path in mods.items():
+        if name.startswith(TOP_FLOOR) or _is_command_module(name):
+            continue
+        above = {i for i in _imports(name, path, False) if i.startswith(TOP_FLOOR)}
+        if above:
+            uphill[name] = sorted(above)
+    assert not uphill, f"stages importing the app, the bench or the CLI: {uphill}"
+
+
+def test_the_app_does_not_import_the_bench_or_the_cli():
+    mods = _modules()
+    for name, path in mods.items():
+        if name.startswith("nvp_hri.app"):
+            bad = {i for i in _imports(name, path, False) if i.startswith(("nvp_hri.bench", "nvp_hri.cli"))}
+            assert not bad, f"{name} imports {sorted(bad)}"
+
+
+def test_the_bench_uses_only_public_names():
+    """The bench builds on the stages' and the app's public APIs: no ``_private`` name imported from
+    them, no ``obj._private`` attribute used."""
+    mods = _modules()
+    for name, path in mods.items():
+        if not name.startswith("nvp_hri.bench"):
+            continue
+        tree = ast.parse(path.read_text(), str(path))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.level > 1 or (node.module or "").startswith("nvp_hri")):
+                private = [a.name for a in node.names if a.name.startswith("_") and not a.name.startswith("__")]
+                assert not private, f"{name}:{node.lineno} imports {private} from {node.module}"
+            if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+                    and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
+                raise AssertionError(f"{name}:{node.lineno} uses the private {node.attr}")
 
 
 def test_the_action_language_and_robot_state_are_shared_contracts():
     """Safety and the robots read plans and robot states from the ground floor, not from planning."""
     mods = _modules()
     for name, path in mods.items():
-        if name.startswith(("nvp_hri.safety", "nvp_hri.robots")) and not name.endswith(".bench"):
+        if name.startswith(("nvp_hri.safety", "nvp_hri.robots")):
             bad = {i for i in _imports(name, path, False) if i.startswith("nvp_hri.planning")}
             assert not bad, f"{name} imports {sorted(bad)}"
 

@@ -318,7 +318,7 @@ def test_llm_options_are_refused_for_the_grammar_planner(tmp_path, capsys):
 
 def test_bench_scenes_put_an_obstacle_in_the_way():
     from nvp_hri.actions import Plan
-    from nvp_hri.planning.bench import random_scene
+    from nvp_hri.bench.planner import random_scene
 
     for seed in range(20):
         scene, intent = random_scene(seed)
@@ -337,7 +337,7 @@ def test_bench_scenes_put_an_obstacle_in_the_way():
 def test_bench_section_runs_the_grammar_planner(capsys):
     import argparse
 
-    from nvp_hri.planning import bench
+    from nvp_hri.bench import planner as bench
 
     parser = argparse.ArgumentParser()
     bench.add_arguments(parser)

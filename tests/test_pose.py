@@ -178,7 +178,7 @@ def test_skeleton_backend_from_file_callable_and_nan(tmp_path):
 
 
 def test_pointing_bench_runs_on_a_tiny_study():
-    from nvp_hri.posture.bench import accuracy_study
+    from nvp_hri.bench.pointing import accuracy_study
 
     out = accuracy_study(1, seed0=1000, verbose=False)
     assert out["layouts"] == 1
@@ -206,23 +206,23 @@ def test_pointing_bench_runs_on_a_tiny_study():
 
 
 def test_accuracy_rates_count_answers_asks_and_catchable_mistakes():
-    from nvp_hri.posture.bench import _rates
+    from nvp_hri.bench.pointing import accuracy_rates
 
     # (intended, single-frame target, filtered target, runner-up, margin °) per gesture.
     trials = [(0, 0, 0, 1, 5.0),  # right, clearly
               (0, 1, 1, 0, 0.5),  # wrong, and the intended one was the close runner-up: asked
               (0, 1, 0, 1, 0.8),  # right but close: asked
               (0, None, None, None, None)]  # no ray
-    r = _rates(trials, "filtered+ask", 1.0)
+    r = accuracy_rates(trials, "filtered+ask", 1.0)
     assert (r["answered_pct"], r["correct_pct"], r["correct_of_answered_pct"]) == (25.0, 25.0, 100.0)
     assert (r["catchable_wrong"], r["catchable_flagged"]) == (1, 1)
-    r = _rates(trials, "filtered", 1.0)
+    r = accuracy_rates(trials, "filtered", 1.0)
     assert (r["answered_pct"], r["correct_pct"], r["correct_of_answered_pct"]) == (75.0, 50.0, 200 / 3)
     assert (r["catchable_wrong"], r["catchable_flagged"]) == (1, 0)
-    r = _rates(trials, "single", 1.0)
+    r = accuracy_rates(trials, "single", 1.0)
     assert (r["answered_pct"], r["correct_pct"], r["catchable_wrong"]) == (75.0, 25.0, 0)
-    assert _rates(trials, "filtered+ask", None)["answered_pct"] == 75.0  # no margin: never asks
-    assert _rates([], "filtered", 1.0)["answered_pct"] is None
+    assert accuracy_rates(trials, "filtered+ask", None)["answered_pct"] == 75.0  # no margin: never asks
+    assert accuracy_rates([], "filtered", 1.0)["answered_pct"] is None
 
 
 def test_arm_out_of_the_frame_gives_no_wrist_and_no_ray(mp_pose):

@@ -6,9 +6,9 @@ import time
 import numpy as np
 import pytest
 
+from nvp_hri.bench.robot import PHASES, every_phase_plan
 from nvp_hri.errors import ExecutionError
 from nvp_hri.robots.base import phase_of
-from nvp_hri.robots.bench import PHASES, every_phase_plan
 from nvp_hri.robots.sim import SimRobot
 from nvp_hri.sim.cell import CellConfig, SimCell
 

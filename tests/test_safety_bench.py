@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("pybullet")
 pytest.importorskip("ur_analytic_ik")
 
-from nvp_hri.safety import bench  # noqa: E402
+from nvp_hri.bench import safety as bench  # noqa: E402
 
 
 def _args(*argv: str) -> argparse.Namespace:
@@ -21,9 +21,9 @@ def _args(*argv: str) -> argparse.Namespace:
 
 
 def test_defaults_and_registration():
-    from nvp_hri.app.bench import SECTION_MODULES
+    from nvp_hri.bench import SECTIONS
 
-    assert "nvp_hri.safety.bench" in SECTION_MODULES
+    assert "safety" in SECTIONS
     a = _args()
     assert (a.safety_plans, a.safety_repeat, a.safety_obstacles) == (200, 20, [10, 100, 1000])
     assert "min" in bench.HELP  # says how long it takes

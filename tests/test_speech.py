@@ -430,7 +430,7 @@ def test_real_sounddevice_without_a_device_is_a_clear_error():
 
 
 def test_word_error_count():
-    from nvp_hri.speech.bench import word_errors
+    from nvp_hri.bench.speech import word_errors
 
     assert word_errors("pick this up".split(), "pick this up".split()) == 0
     assert word_errors("pick this up".split(), "pick the cup up".split()) == 2

@@ -72,7 +72,7 @@ def map_adaptation(enrolment, tmp_path_factory):
 
 
 def _exact(held_out, **options) -> int:
-    from nvp_hri.speech.bench import _key
+    from nvp_hri.bench.speech import command_key
     from nvp_hri.speech.pocketsphinx_asr import PocketSphinxRecognizer
 
     rec = PocketSphinxRecognizer(**options)
@@ -81,7 +81,7 @@ def _exact(held_out, **options) -> int:
         rec.decoder.start_utt()
         rec.decoder.process_raw(u.samples.tobytes(), False, True)
         text, _ = rec._end()
-        hits += _key(text) == _key(" ".join(u.words))
+        hits += command_key(text) == command_key(" ".join(u.words))
     return hits
 
 

@@ -150,7 +150,7 @@ def cmd_demo(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .app.bench import run_bench
+    from .bench import run_bench
 
     return run_bench(args)
 
@@ -180,10 +180,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("bench", help="per-stage medians and accuracy over repeated runs (every section: tens of "
-                                     "minutes on 2 cores; --only core: about a minute)")
-    p.add_argument("--repeat", type=int, default=10)
-    p.add_argument("--json", default=None, help="also write the figures to this file")
-    from .app.bench import add_bench_arguments
+                                     "minutes on 2 cores; --only core: a few minutes)")
+    from .bench import add_bench_arguments
     add_bench_arguments(p)
     p.set_defaults(func=cmd_bench)
 

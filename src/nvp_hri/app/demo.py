@@ -13,7 +13,6 @@ over seeds and prints a summary table (JSON records on request).
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 from collections import defaultdict
@@ -24,6 +23,7 @@ import numpy as np
 
 from ..errors import InputFileError, NvpHriError
 from ..feedback.options import open_feedback
+from ..files import check_output_file
 from ..perception.scoring import centroid_errors, score_segmentation
 from ..perception.segmentation import build_segmenter
 from ..planning import build_planner
@@ -233,15 +233,7 @@ def run_demo(args) -> int:
     if unknown:
         raise InputFileError(f"unknown scenario(s) {unknown}; known: {', '.join(scenarios)}")
     if args.json:  # checked before the runs, so their results are never lost to a bad path
-        from pathlib import Path
-
-        target = Path(args.json)
-        if target.is_dir():
-            raise InputFileError(f"--json {args.json}: is a folder; give a file name")
-        if not target.parent.exists():
-            raise InputFileError(f"--json {args.json}: the folder {target.parent} does not exist")
-        if not os.access(target.parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
-            raise InputFileError(f"--json {args.json}: not writable")
+        check_output_file(args.json, "--json")
     config = DemoConfig()
     config = replace(config, operator=replace(config.operator, sigma_deg=args.sigma,
                                               uses_feedback=not args.no_feedback),

@@ -295,6 +295,18 @@ class TargetTracker:
         self._challenger: tuple[int | None, int] = (None, 0)
         self.status = "no frame yet"
 
+    @property
+    def recent_rays(self) -> tuple[tuple[float, PointingRay | None], ...]:
+        """(time s, ray in the base frame, or None where the frame had no pointing arm) per frame
+        kept, oldest first: the last ``history_s`` seconds."""
+        return tuple(self._frames)
+
+    def reset(self) -> None:
+        """Forget every frame and the highlight, as a new gesture on the same Γ starts."""
+        self._frames.clear()
+        self.highlight, self.last_ray, self._challenger = None, None, (None, 0)
+        self.status = "no frame yet"
+
     def ray_of(self, skeleton_base: Skeleton) -> PointingRay:
         c = self.config
         return pointing_ray(skeleton_base, c.ray, c.arm, c.eye)

@@ -20,6 +20,7 @@ line at ``stop_deceleration`` (m/s², like ``stopL``) and stands still. Gripper 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -72,6 +73,9 @@ class SimRobot(Robot):
         self.home_joints: np.ndarray | None = None
         self.arm = shared_arm(cell.config.gripper_max_opening)  # the UR5's kinematics, shared with the check
         self._rotation: np.ndarray | None = None  # exact tool orientation after a stop mid-turn
+        #: Called with the step index after every control sub-step, before its contact check (a
+        #: simulator probe: e.g. a bench measuring clearances as a plan runs).
+        self.substep_probe: Callable[[int], None] | None = None
 
     @classmethod
     def from_cell(cls, cell_file, context=None) -> SimRobot:
@@ -153,6 +157,23 @@ class SimRobot(Robot):
         closed-form IK at every sample, inside the joint limits, without a wrist flip. (The links
         against the scene are the cross-check's, on the same model.)"""
         return arm_reachable(self.arm, plan, self.pose(), self.home_tcp, self.held_index, self._joints())
+
+    def reset(self) -> None:
+        """Simulator only: let go of what it holds (no release motion), forget the tool-orientation
+        bookkeeping, clear a stop and go home with the fingers open — the arm as after
+        :meth:`connect`, for the next of many plans in one cell."""
+        self.held_body = self.held_index = None
+        self._T_tcp_obj = self._mouth_local = self._rotation = None
+        self.yaw = self.tilt = 0.0
+        self.resume()
+        self.connect()
+
+    def run_unadmitted(self, checked: CheckedPlan) -> ExecutionResult:
+        """SIMULATOR ONLY: run ``checked`` without :meth:`execute`'s admission (seal, start state,
+        envelope), to see what a plan the cross-check refused would really have touched — the
+        ground truth its false alarms are counted against. No real robot has this; in the system a
+        refused plan never reaches a robot."""
+        return self._execute(checked)
 
     # -- execution --------------------------------------------------------------------------------
     def _execute(self, checked: CheckedPlan) -> ExecutionResult:
@@ -254,6 +275,8 @@ class SimRobot(Robot):
             self.tilt = motion.start.tilt_deg + f * (motion.end.tilt_deg - motion.start.tilt_deg)
             self._rotation = None if k == n else R
             self._carry()
+            if self.substep_probe is not None:
+                self.substep_probe(i)
             self._check_contacts(i, result)
             self.control_steps += 1
             if scale > 0:

@@ -30,7 +30,7 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from .simulate import simulate_study
+    from ..app.participants import simulate_study
 
     runs = simulate_study(args.record, args.participants, tuple(args.scenario), args.repeats, args.seed,
                           progress=lambda line: print(line, file=sys.stderr, flush=True))

@@ -33,7 +33,7 @@ against the world it was given.
   TCP path), median ms with and without the whole-arm part.
 
 Every figure is wall time on this CPU; the ranges printed are min–max of the per-round medians.
-Reproduce one random plan with ``python -m nvp_hri.safety.bench SEED K [PLANS_PER_CELL]`` (prints
+Reproduce one random plan with ``python -m nvp_hri.bench.safety SEED K [PLANS_PER_CELL]`` (prints
 the plan, the verdict and what the arm did).
 """
 
@@ -116,12 +116,7 @@ class _Stage:
         for body, (pos, orn) in self.poses.items():
             p.resetBasePositionAndOrientation(body, pos, orn)
             p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])
-        # What the sim robot keeps between plans (what it holds, its orientation bookkeeping).
-        robot.held_body = robot.held_index = None
-        robot._T_tcp_obj = robot._mouth_local = robot._rotation = None
-        robot.yaw = robot.tilt = 0.0
-        robot.resume()
-        robot.connect()  # home joints, fingers open
+        robot.reset()  # home, empty, fingers open
 
     def close(self) -> None:
         self.cell.close()
@@ -264,7 +259,7 @@ def random_plan(rng, scene, start_xyz, start_yaw: float, start_tilt: float, grip
 def _flagged_clearance_probe(robot, verdict) -> dict:
     """Record, after every control sub-step of a step the check flagged, the smallest distance
     (m, up to 5 cm) between the arm (base link aside) or what it holds and the obstacle flagged at
-    that step (bench-only instrumentation wrapped around the sim's contact check). Returns
+    that step (bench-only instrumentation, through the sim's ``substep_probe``). Returns
     {(step, Γ index or -1 for the table): distance}, filled in as the plan runs."""
     from ..safety.crosscheck import TABLE
 
@@ -274,9 +269,8 @@ def _flagged_clearance_probe(robot, verdict) -> dict:
     for c in verdict.collisions:
         flagged.setdefault(c.step, set()).add(c.obstacle)
     record: dict[tuple[int, int], float] = {(s, o): 0.05 for s, obs in flagged.items() for o in obs}
-    original = robot._check_contacts
 
-    def check(i, result):
+    def probe(i):
         movers = [cell.robot] + ([robot.held_body] if robot.held_body is not None else [])
         for index in flagged.get(i, ()):
             other = cell.table if index == TABLE else cell.objects[index].body
@@ -287,25 +281,24 @@ def _flagged_clearance_probe(robot, verdict) -> dict:
                     if body == cell.robot and cp[3] == base:
                         continue
                     record[(i, index)] = min(record[(i, index)], float(cp[8]))
-        original(i, result)
 
-    robot._check_contacts = check
+    robot.substep_probe = probe
     return record
 
 
 def _execute_refused(robot, plan, verdict, scene):
     """BENCH ONLY: run a plan the cross-check refused for collisions, to see whether it would really
-    touch. The verdict is rewritten as passing only to build a CheckedPlan, and the robot's admission
-    (``execute``: seal, start state, envelope) is bypassed by calling ``_execute``. Nothing outside
-    this bench may do this; in the system a refused plan never reaches a robot."""
+    touch. The verdict is rewritten as passing only to build a CheckedPlan, and the simulated robot's
+    admission (``execute``: seal, start state, envelope) is bypassed with ``SimRobot.run_unadmitted``.
+    Nothing outside this bench may do this; in the system a refused plan never reaches a robot."""
     from ..safety.crosscheck import approve
 
     forced = approve(plan, dataclasses.replace(verdict, ok=True, collisions=()), scene)
     record = _flagged_clearance_probe(robot, verdict)
     try:
-        result = robot._execute(forced)
+        result = robot.run_unadmitted(forced)
     finally:
-        del robot._check_contacts  # back to the class's method
+        robot.substep_probe = None
     return result, record
 
 
@@ -743,7 +736,7 @@ def replay(seed: int, k: int, per_cell: int = 10) -> dict:
         stage.close()
 
 
-if __name__ == "__main__":  # python -m nvp_hri.safety.bench SEED K [PLANS_PER_CELL]
+if __name__ == "__main__":  # python -m nvp_hri.bench.safety SEED K [PLANS_PER_CELL]
     a = argparse.ArgumentParser(description="replay one random plan of the safety bench")
     a.add_argument("seed", type=int)
     a.add_argument("k", type=int)

@@ -18,14 +18,14 @@ PATH_KINDS = ("intent", "plan", "execution_start")
 
 
 def _observers(tmp: Path) -> dict:
+    from ..feedback.tts import SpokenFeedback, build_speaker
+    from ..feedback.web.server import OperatorView
     from ..study.records import InteractionRecorder, Participant
-    from .tts import SpokenFeedback, build_speaker
-    from .web.server import OperatorView
 
     obs = {"record": InteractionRecorder(tmp / "bench.jsonl", Participant("bench", "Y", method_order=1)),
            "operator view": OperatorView().start(), "speech (queue only)": SpokenFeedback(build_speaker("none"))}
     try:
-        from .rerun_log import RerunLog
+        from ..feedback.rerun_log import RerunLog
 
         obs["rerun (.rrd)"] = RerunLog(save=str(tmp / "bench.rrd"))
     except ImportError:
@@ -35,8 +35,8 @@ def _observers(tmp: Path) -> dict:
 
 def run(args) -> dict:
     from ..app.demo import DemoSession
+    from ..feedback.draw import draw_interaction
     from ..sim.scenarios import load_scenarios
-    from .draw import draw_interaction
 
     events = []
     DemoSession(observers=[events.append]).run(load_scenarios()["S2"], 0)

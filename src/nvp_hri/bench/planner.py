@@ -24,7 +24,7 @@ SECTION = "planner"
 
 
 def add_arguments(parser) -> None:
-    from .options import add_planner_arguments
+    from ..planning.options import add_planner_arguments
 
     add_planner_arguments(parser, default="grammar")
     parser.add_argument("--planner-scenes", type=int, default=100, help="random scenes for the planner section")
@@ -105,8 +105,8 @@ def _pct(k: int, n: int) -> str:
 
 def _run_one(planner, fallback, scene, intent, check, attempts):
     from ..errors import PlanRejected
-    from .base import PlanRequest, RobotState, plan_and_check
-    from .llm.reply import intent_problems
+    from ..planning.base import PlanRequest, RobotState, plan_and_check
+    from ..planning.llm.reply import intent_problems
 
     request = PlanRequest(intent, scene, RobotState(tuple(check.home_tcp)))
     t0 = time.perf_counter()
@@ -156,9 +156,9 @@ def _summarise(name: str, rows: list[dict], calls: list[float]) -> dict:
 
 
 def run(args) -> dict:
+    from ..planning.base import build_planner
+    from ..planning.options import planner_from_args
     from ..safety.crosscheck import CrossCheckConfig
-    from .base import build_planner
-    from .options import planner_from_args
 
     n = max(1, int(args.planner_scenes))
     attempts = max(1, int(args.planner_attempts))

@@ -30,7 +30,7 @@ def add_arguments(parser) -> None:
     g.add_argument("--whisper-model", default=None, help="faster-whisper model folder (measures whisper)")
 
 
-def _key(text: str) -> list:
+def command_key(text: str) -> list:
     from ..language.grammar import parse_text
 
     return [(e.kind, round(e.value, 3) if isinstance(e.value, float) else e.value, e.unit) for e in parse_text(text)]
@@ -66,7 +66,7 @@ class _Adaptations:
 
     def __call__(self, voice: str) -> dict:
         if voice not in self.options:
-            from .adapt import adapt, read_enrolment, synthesize_enrolment
+            from ..speech.adapt import adapt, read_enrolment, synthesize_enrolment
 
             root = Path(self._tmp.name)
             synthesize_enrolment(root / f"enrol-{voice}", voice)
@@ -79,7 +79,7 @@ class _Adaptations:
 
 
 def _build(name: str, args, voice: str | None = None):
-    from . import build_recognizer
+    from ..speech import build_recognizer
 
     if name == NO_GARBAGE:
         return build_recognizer("pocketsphinx", garbage_weight=0)
@@ -93,7 +93,7 @@ def _build(name: str, args, voice: str | None = None):
 
 
 def _run(rec, samples: np.ndarray):
-    from .audio import chunks
+    from ..speech.audio import chunks
 
     t0 = time.process_time()
     out = [r for r in rec.recognize(chunks(samples)) if not r.early]
@@ -110,7 +110,7 @@ def score_stream(recs, segments) -> dict:
         hits = [k for k, r in enumerate(recs) if r.t_start < s.t_end + 0.3 and r.t_end > s.t_start - 0.3]
         used.update(hits)
         hyp = " ".join(recs[k].text for k in hits)
-        exact += _key(hyp) == _key(s.text)
+        exact += command_key(hyp) == command_key(s.text)
         ref = tokenize(s.text)
         errors += word_errors(ref, tokenize(hyp))
         words += len(ref)
@@ -125,7 +125,7 @@ def score_stream(recs, segments) -> dict:
 
 
 def _false_accepts(rec_factory, minutes: float, rng) -> dict:
-    from .corpus import FLOOR_RMS, SPEECH_RMS, noise
+    from ..speech.corpus import FLOOR_RMS, SPEECH_RMS, noise
 
     n = int(minutes * 60 * 16000 / 4)
     out = {}
@@ -144,7 +144,7 @@ def _false_accepts(rec_factory, minutes: float, rng) -> dict:
 
 
 def _real_speech(rec_factory) -> dict:
-    from .audio import read_raw, read_wav
+    from ..speech.audio import read_raw, read_wav
 
     out: dict = {}
     if not TESTDATA.is_dir():
@@ -154,7 +154,7 @@ def _real_speech(rec_factory) -> dict:
     recs, cpu = _run(rec_factory(), np.concatenate([go, pad]))
     text = " ".join(r.text for r in recs)
     out["goforward"] = {"reference": "go forward ten meters", "heard": text,
-                        "exact": _key(text) == _key("go forward ten meters"), "rtf": round(cpu / (len(go) / 16000), 3)}
+                        "exact": command_key(text) == command_key("go forward ten meters"), "rtf": round(cpu / (len(go) / 16000), 3)}
     oog = sorted((TESTDATA / "librivox").glob("*.wav")) + sorted((TESTDATA / "cards").glob("*.wav"))
     commands, approvals, heard = 0, 0, []
     for path in oog:
@@ -173,8 +173,8 @@ def _ms(xs, q=50):
 
 
 def run(args) -> dict:
-    from . import RECOGNIZERS
-    from .corpus import RATES, VOICES, command_texts, have_espeak, make_stream
+    from ..speech import RECOGNIZERS
+    from ..speech.corpus import RATES, VOICES, command_texts, have_espeak, make_stream
 
     if not have_espeak():
         print("speech: espeak-ng missing (apt-get install espeak-ng); skipped")
@@ -186,7 +186,7 @@ def run(args) -> dict:
     for name in names:
         try:
             if name == ADAPTED:
-                from .adapt import find_tools
+                from ..speech.adapt import find_tools
 
                 find_tools()  # SphinxTrain missing: reported below, not measured
             _build(name, args)

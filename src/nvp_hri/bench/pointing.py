@@ -79,13 +79,13 @@ def run(args) -> dict:
 def _bench_loop(n_frames: int) -> dict:
     from ..geometry import CameraIntrinsics
     from ..perception.frame import RGBDFrame
+    from ..posture.pointing import TargetTracker
     from ..sim.cell import CellConfig
-    from .pointing import TargetTracker
 
     try:
         import skimage.data
 
-        from .pose import build_pose_estimator
+        from ..posture.pose import build_pose_estimator
         est = build_pose_estimator("mediapipe")
     except ImportError as exc:
         print(f"pointing loop: skipped ({exc})")
@@ -100,8 +100,8 @@ def _bench_loop(n_frames: int) -> dict:
     scene = _synthetic_scene()
     tracker = TargetTracker(scene)
     times: dict[str, list[float]] = {"pose": [], "lift": [], "ray_target": [], "total": [], "cpu_total": []}
-    from .lifting import lift_landmarks
-    from .mediapipe_pose import LANDMARKS
+    from ..posture.lifting import lift_landmarks
+    from ..posture.mediapipe_pose import LANDMARKS
     names = list(LANDMARKS)
     idx = [LANDMARKS[n] for n in names]
     found = 0
@@ -113,7 +113,7 @@ def _bench_loop(n_frames: int) -> dict:
         t1 = time.perf_counter()
         skel = None
         if marks is not None:
-            from .skeleton import Skeleton
+            from ..posture.skeleton import Skeleton
             pts = lift_landmarks(marks.pixels[idx], marks.visibility[idx], frame.depth, K, est.lift)
             skel = Skeleton({n: p for n, p in zip(names, pts) if np.all(np.isfinite(p))}, "camera", frame.timestamp)
         t2 = time.perf_counter()
@@ -188,9 +188,9 @@ def _layouts(n: int, seed0: int):
 
 def accuracy_study(n_scenes: int, seed0: int = 1000, margin: float | None = None, verbose: bool = True) -> dict:
     from ..errors import PerceptionError
+    from ..posture.pointing import TargetTracker, TrackerConfig
     from ..sim.cell import CellConfig
     from ..sim.operator import OperatorConfig, SimulatedOperator
-    from .pointing import TargetTracker, TrackerConfig
 
     T = CellConfig().T_base_cam
     base = TrackerConfig() if margin is None else TrackerConfig(ambiguity_margin=margin)
@@ -211,10 +211,9 @@ def accuracy_study(n_scenes: int, seed0: int = 1000, margin: float | None = None
                     op = SimulatedOperator(T, rng, OperatorConfig(sigma_deg=sigma, aim_line=aim_line))
                     skels = [op.skeleton(k / 30.0, point, new_gesture=k == 0).to_base(T) for k in range(30)]
                     for kind, tr in trackers.items():
-                        tr._frames.clear()
-                        tr.highlight = None
+                        tr.reset()
                         shown = [tr.update(s).target for s in skels]
-                        raw = [None if r is None else tr.select(r, None).target for _, r in tr._frames]
+                        raw = [None if r is None else tr.select(r, None).target for _, r in tr.recent_rays]
                         flicker.setdefault((aim_line, sigma, kind), []).append((_switches(raw), _switches(shown)))
                         records.setdefault((aim_line, sigma, name, kind), []).append(
                             _trial(tr, intended, action, exclude, PerceptionError))
@@ -240,11 +239,11 @@ def _switches(seq: list) -> int:
 
 def _trial(tr, intended: int, action: str, exclude: frozenset, perception_error) -> tuple:
     """(single-frame target, filtered target, filtered runner-up, filtered margin) of one gesture."""
-    from .pointing import select_target
+    from ..posture.pointing import select_target
 
     t_word = 0.8
     single = None
-    near = [(abs(ft - t_word), r) for ft, r in tr._frames if r is not None]
+    near = [(abs(ft - t_word), r) for ft, r in tr.recent_rays if r is not None]
     if near:
         ray = min(near, key=lambda x: x[0])[1]
         single = select_target(ray, tr.scene, action, tr.config.max_distance, exclude=exclude, metric="line",
@@ -255,7 +254,7 @@ def _trial(tr, intended: int, action: str, exclude: frozenset, perception_error)
     return intended, single, est.target, est.runner_up, est.margin
 
 
-def _rates(trials: list, condition: str, margin: float | None) -> dict:
+def accuracy_rates(trials: list, condition: str, margin: float | None) -> dict:
     n = len(trials)
     answered = correct = catchable = flagged = 0
     for intended, single, filt, runner, m in trials:
@@ -294,7 +293,7 @@ def _report(records: dict, n_layouts: int, n_scenes: int, seed0: int, margin: fl
                 row = []
                 for sigma in SIGMAS:
                     for sc in SCENARIOS:
-                        r = _rates(records.get((aim_line, sigma, sc, kind), []), cond, margin)
+                        r = accuracy_rates(records.get((aim_line, sigma, sc, kind), []), cond, margin)
                         out["tables"].setdefault(aim_line, {}).setdefault(kind, {}).setdefault(cond, {})[
                             f"{sigma:g}/{sc}"] = r
                         row.append(r)
@@ -305,7 +304,7 @@ def _report(records: dict, n_layouts: int, n_scenes: int, seed0: int, margin: fl
                 print(f"{kind:<15} {cond:<13} " + " ".join(f"{c:>11}" for c in cells))
         flag = {}
         for kind in RAY_KINDS:
-            r = [_rates(records.get((aim_line, 5.0, sc, kind), []), "filtered+ask", margin) for sc in SCENARIOS]
+            r = [accuracy_rates(records.get((aim_line, 5.0, sc, kind), []), "filtered+ask", margin) for sc in SCENARIOS]
             flag[kind] = (sum(x["catchable_flagged"] for x in r), sum(x["catchable_wrong"] for x in r))
         print("  (filtered+ask: correct among answered / answered %)   catchable wrong answers flagged at σ=5°: "
               + ", ".join(f"{k} {a}/{b}" for k, (a, b) in flag.items()))
@@ -314,7 +313,7 @@ def _report(records: dict, n_layouts: int, n_scenes: int, seed0: int, margin: fl
     print(f"{'margin °':>9} {'answered %':>11} {'correct of answered %':>22} {'catchable flagged':>18}")
     trials = [t for sc in SCENARIOS for t in records.get(("eye_index", 5.0, sc, "eye_index"), [])]
     for m in MARGINS:
-        r = _rates(trials, "filtered+ask", m)
+        r = accuracy_rates(trials, "filtered+ask", m)
         out["margin_sweep"][str(m)] = r
         print(f"{m:>9} {fmt(r['answered_pct']):>11} {fmt(r['correct_of_answered_pct']):>22} "
               f"{r['catchable_flagged']:>9}/{r['catchable_wrong']}")

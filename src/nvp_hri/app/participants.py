@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import ConfigError, NvpHriError
-from .records import AGE_GROUPS, InteractionRecorder, Participant
+from ..study.records import AGE_GROUPS, InteractionRecorder, Participant
 
 
 @dataclass(frozen=True)
@@ -76,8 +76,8 @@ def simulate_study(record_path, n_participants: int = 12, scenarios=("S1", "S2",
                    seed: int = 0, progress=None, base_config=None) -> int:
     """Run every participant through every scenario ``repeats`` times, appending to ``record_path``.
     Returns the number of runs."""
-    from ..app.demo import DemoConfig, DemoSession
     from ..sim.scenarios import load_scenarios
+    from .demo import DemoConfig, DemoSession
 
     if repeats < 1:
         raise ConfigError("repeats must be >= 1")

@@ -1,0 +1,26 @@
+"""Files the commands write: checked before the work that fills them, so a wrong path is one line
+at the start, never a result lost at the end."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .errors import InputFileError
+
+
+def check_output_file(path: str | Path, option: str) -> Path:
+    """``path`` as a :class:`~pathlib.Path` if a file can be written there (its folder exists and is
+    writable, it is not a folder, an existing file is writable); else :class:`InputFileError`
+    naming ``option`` (e.g. ``"--json"``)."""
+    target = Path(path)
+    if str(path) == "" or target.is_dir():
+        raise InputFileError(f"{option} {path}: is a folder; give a file name")
+    parent = target.parent
+    if not parent.exists():
+        raise InputFileError(f"{option} {path}: the folder {parent} does not exist")
+    if not parent.is_dir():
+        raise InputFileError(f"{option} {path}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+        raise InputFileError(f"{option} {path}: not writable")
+    return target
