@@ -113,7 +113,23 @@ def test_run_cli_bad_config_exits_2_naming_the_field(tmp_path, capsys):
     assert "backends.robot: unknown robot backend 'kuka'" in capsys.readouterr().err
 
 
-def test_run_cli_robot_host_override_reaches_the_ur_backend(tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize("extra, host", [([], "192.168.0.10"), (["--robot-host", "10.1.2.3"], "10.1.2.3")])
+def test_run_cli_connects_the_ur_backend_to_the_cell_files_host_or_the_override(tmp_path, capsys, monkeypatch,
+                                                                                 extra, host):
+    from fake_ur_rtde import FakeArm, install  # ur_rtde faked at its module boundary, as in test_ur
+    from nvp_hri.robots.urscript import to_controller_pose
+
+    arm = FakeArm(to_controller_pose((0.22, 0.0, 0.48), 0.0, 0.0, 180.0), time_scale=40.0)
+    install(monkeypatch, arm)
+    path = tmp_path / "cell.toml"
+    path.write_text('[backends]\ncamera = "sim"\nrobot = "ur"\ntts = "none"\n[sim]\nscenario = "home"\n'
+                    '[robot]\nhost = "192.168.0.10"\n')
+    main(["run", "--config", str(path), *extra])
+    connects = [c for c in arm.calls if c[0] in ("RTDEControlInterface", "RTDEReceiveInterface")]
+    assert connects and {c[1] for c in connects} == {host}, (arm.calls[:5], capsys.readouterr().err)
+
+
+def test_run_cli_without_ur_rtde_names_the_install_line(tmp_path, capsys, monkeypatch):
     import sys
 
     for name in ("rtde_control", "rtde_receive", "rtde_io"):
