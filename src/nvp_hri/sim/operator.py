@@ -70,7 +70,7 @@ class OperatorConfig:
     #: Watch the feedback screen: when the highlighted object is not the one meant, re-aim (a new
     #: gesture, so a new aim error) before saying the approval word, as the paper's users did.
     uses_feedback: bool = True
-    reaction_s: float = 0.25  # from the arm's arrival to judging the highlight
+    reaction_s: float = 0.25  # from the arm's arrival, or a wrong highlight appearing, to reacting to it
     reaim_s: float = 0.5  # how much a correction delays the rest of the sequence
     max_corrections: int = 3
 
@@ -84,8 +84,11 @@ class OperatorConfig:
             lo, hi = getattr(self, name)
             if not low <= lo <= hi <= 1.0:
                 raise ConfigError(f"OperatorConfig.{name}: expected {low} <= low <= high <= 1")
-        if self.sigma_deg < 0 or self.tremor_deg < 0 or self.joint_noise_m < 0:
-            raise ConfigError("OperatorConfig: sigma_deg, tremor_deg and joint_noise_m must be >= 0")
+        for name, high in (("sigma_deg", 45.0), ("tremor_deg", 45.0), ("joint_noise_m", 0.2), ("reach_time_s", 10.0),
+                           ("reaction_s", 10.0), ("reaim_s", 10.0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= high:  # NaN fails too
+                raise ConfigError(f"OperatorConfig.{name}: expected a number in 0..{high:g}, got {v!r}")
 
 
 class SimulatedOperator:

@@ -9,8 +9,9 @@ interaction loop's clock. It is three things to the loop, all on the same script
 * a **listener** — :meth:`listen` / :meth:`poll` / :meth:`exhausted`, the speech stage's
   interface: the scenario's utterances, each delivered once its end time has passed;
 * an **observer** of the loop's events (:meth:`observe`), as a person looks at the operator view:
-  it sees Γ and what is highlighted, and re-aims when the highlight is not the object meant, or
-  points again when the system asks "which one?".
+  it sees Γ and what is highlighted, and re-aims when the highlight has not been the object meant
+  for a reaction time (``OperatorConfig.reaction_s``; a one-frame flicker goes unanswered, as it
+  would by a person), or points again when the system asks "which one?".
 
 Times are seconds on the loop's clock; a command sequence's cues are relative to the moment the loop
 starts listening. The cell's ground truth is read here to decide what the operator means (the roles,
@@ -150,12 +151,19 @@ class OperatorScript:
         aim = self._aim_of(self._point_role)
         if aim is not None and self._prev_point is not None and t - self._point_since < ocfg.reach_time_s:
             aim = self._prev_point + (t - self._point_since) / ocfg.reach_time_s * (aim - self._prev_point)
+        # What the operator has been shown: a person reacts to a highlight that stayed wrong (another
+        # object, or none) for a reaction time, not to a single 33 ms frame.
+        action, shown = self._seen
+        meant = self._intended.get(self._point_role)
+        if not action or shown == meant:
+            self._wrong_since = None
+        elif self._wrong_since is None:
+            self._wrong_since = t
         if ocfg.uses_feedback and aim is not None and not self._approved and t >= self._next_check:
             # The operator keeps an eye on the highlight until the approval word is out.
-            action, shown = self._seen
             self._next_check = t + self.tick_s
-            meant = self._intended.get(self._point_role)
-            if action and shown != meant and self._gesture_corrections < ocfg.max_corrections:
+            wrong_for = t - self._wrong_since if self._wrong_since is not None else -1.0
+            if wrong_for >= ocfg.reaction_s - 1e-9 and self._gesture_corrections < ocfg.max_corrections:
                 self._gesture_corrections += 1
                 self.corrections += 1
                 self._delay += ocfg.reaim_s
@@ -163,7 +171,7 @@ class OperatorScript:
                 if shown is not None and self._scene is not None and shown in self._scene:
                     op.correct_away_from(self._aim_of(self._point_role), self._scene.get(shown).box_center)
                 self._point_since, self._prev_point, new_gesture = t, None, True
-                self._next_check = t + ocfg.reach_time_s + ocfg.reaction_s
+                self._next_check, self._wrong_since = t + ocfg.reach_time_s + ocfg.reaction_s, None
         return op.skeleton(now, aim, new_gesture=new_gesture)
 
     # -- the observer ---------------------------------------------------------------------------------
@@ -221,6 +229,7 @@ class OperatorScript:
         self._last_said = None
         self._new_gesture_next = False
         self._seen: tuple = (None, None)
+        self._wrong_since: float | None = None  # since when (s, sequence time) the highlight is wrong
         if not hasattr(self, "_scene"):
             self._scene, self._intended = None, {}
 
