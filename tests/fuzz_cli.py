@@ -564,6 +564,10 @@ def argv_demo(data, box):
     return argv + _feedback_flags(data, box)
 
 
+BENCH_JSON = {"stamp": {"commit": None, "utc": "2026-01-01T00:00:00+00:00", "machine": {"cores": 2, "cpu": "x"}},
+              "repeat": 1, "robot": {"stop_ms": {"approach": {"median": 90.0, "max": 120.0}}, "goal_ms": 200.0}}
+
+
 def argv_bench(data, box):
     argv = ["bench", "--only", data.draw(st.sampled_from(["core", "robot", "feedback", "perception", "pointing",
                                                           "nope"]), label="only")]
@@ -571,6 +575,9 @@ def argv_bench(data, box):
                  "--pointing-margin", "--speech-noise-minutes", "--safety-plans", "--planner-scenes"):
         argv += maybe(data, flag, number_text)
     argv += maybe(data, "--json", st.sampled_from(["bench.json", "nowhere/b.json", "a_folder"]))
+    argv += maybe(data, "--markdown", st.sampled_from(["bench.md", "nowhere/b.md", "a_folder"]))
+    if data.draw(st.booleans(), label="from json"):  # an earlier run's JSON, damaged or not
+        argv += ["--from-json", box.place(data, "bench.json", lambda: json_bytes(data, BENCH_JSON))]
     return argv
 
 

@@ -1,5 +1,6 @@
 import json
 import warnings
+from pathlib import Path
 
 import pytest
 
@@ -276,3 +277,24 @@ def test_bench_pointing_counts_are_refused_by_the_parser(capsys, flag, value):
     with pytest.raises(SystemExit) as exc:  # 0 scenes gave NaN means (found by the CLI fuzzer)
         main(["bench", "--only", "pointing", f"{flag}={value}"])
     assert exc.value.code == 2 and flag in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value", ["nan", "1e308", "-1", "inf", "x"])
+def test_demo_sigma_outside_0_to_45_degrees_is_refused(capsys, value):
+    with pytest.raises(SystemExit) as caught:
+        main(["demo", "--scenario", "home", "--out", "", f"--sigma={value}"])
+    assert caught.value.code == 2 and "--sigma: expected degrees in 0..45" in capsys.readouterr().err
+
+
+def test_an_argument_error_stays_on_one_line_when_a_value_holds_a_line_break(capsys):
+    with pytest.raises(SystemExit):
+        main(["parse", "pick this", "--bogus", "x\ny"])
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith("nvp-hri") and "x\\ny" in last
+
+
+def test_run_checks_its_json_path_before_the_run(tmp_path, capsys):
+    cell = Path(__file__).resolve().parents[1] / "examples" / "cell-sim.toml"
+    assert main(["run", "--config", str(cell), "--json", str(tmp_path / "no" / "r.json")]) == 2
+    out = capsys.readouterr()
+    assert "--json" in out.err and "does not exist" in out.err and out.out == ""

@@ -105,3 +105,86 @@ def test_an_error_names_the_file_once():
     with pytest.raises(ConfigError) as err:
         parse_cell({"robot": {"speed": 5.0}}, "case.toml")
     assert str(err.value).count("case.toml") == 1 and "robot.speed" in str(err.value)
+
+
+def test_a_cell_file_that_is_not_utf8_or_a_folder_is_one_line(tmp_path):
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes(b'[robot]\nhost = "caf\xe9"\n')
+    with pytest.raises(InputFileError, match="not UTF-8"):
+        load_cell(bad)
+    with pytest.raises(InputFileError, match="is a folder"):
+        load_cell(tmp_path)
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[camera]\noptions = 5', "camera.options: expected a table"),
+    ('[segmenter.options]\nbogus = 1', "segmenter.options: unknown option(s) ['bogus']; known: "),
+    ('[segmenter.options]\nmerge_gap = "x"', "segmenter.options: SegmenterConfig.merge_gap"),
+    ('[planner.options]\nbogus = 1', "planner.options: unknown option(s) ['bogus']; known: drop_zone"),
+    ('[planner.options]\ntravel_margin = -1', "planner.options: PlannerConfig.travel_margin must be >= 0"),
+    ('[robot.options]\nbogus = 1', "robot.options: the 'sim' robot"),
+    ('[camera.options]\nbogus = 1', "camera.options: the 'sim' camera"),
+    ('[pose.options]\nbogus = 1', "pose.options: the 'skeleton' pose in the simulated cell"),
+    ('[asr.options]\nbogus = 1', "asr.options: the 'text' recogniser in the simulated cell"),
+])
+def test_stage_options_that_no_backend_takes_are_refused_before_the_run(tmp_path, capsys, text, message):
+    from nvp_hri.cli import main
+
+    path = tmp_path / "cell.toml"
+    path.write_text(text + "\n")
+    assert main(["run", "--config", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_segmenter_and_planner_options_reach_their_backends(tmp_path):
+    from nvp_hri.app.loop import WallClock
+    from nvp_hri.app.stages import stages_from_cell
+
+    cell = parse_cell({"segmenter": {"options": {"min_pixels": 77, "roi_max": [0.9, 0.5, 0.3]}},
+                       "planner": {"options": {"travel_margin": 0.08}}}, "cell.toml")
+    stages, _ = stages_from_cell(cell, WallClock().now)
+    try:
+        assert stages.segmenter.config.min_pixels == 77 and stages.segmenter.config.roi_max == (0.9, 0.5, 0.3)
+        assert stages.planner.config.travel_margin == 0.08
+    finally:
+        stages.close()
+
+
+@pytest.mark.parametrize("record, message", [("{tmp}/no/such/folder/cmds.jsonl", "the folder"),
+                                             ("{tmp}", "is a folder")])
+def test_a_dry_run_record_path_is_checked_before_anything_moves(tmp_path, capsys, record, message):
+    from nvp_hri.cli import main
+
+    path = tmp_path / "cell.toml"
+    path.write_text(f'[backends]\nrobot = "dry-run"\n[robot]\nrecord = "{record.format(tmp=tmp_path)}"\n'
+                    '[sim]\nscenario = "S1"\n')
+    assert main(["run", "--config", str(path)]) == 2
+    out = capsys.readouterr()
+    assert "robot.record" in out.err and message in out.err
+    assert "movel" not in out.out + out.err  # refused before the first motion, not after it
+
+
+@pytest.mark.parametrize("text, message", [
+    ("x = 5", "[x]: expected a table"),
+    ("", "no scenario in it"),
+    ('[a]\nsegments = 5', "[a].segments: expected a list"),
+    ('[a]\nroles = 3\nsegments = [[{at = 1}]]', "[a].roles: expected a table"),
+    ('[a]\nroles = {A = "cup"}\nsegments = [[{at = "1"}]]', "[a].segments[0][0].at: expected seconds"),
+    ('[a]\nroles = {A = "cup"}\nsegments = [[{at = 1, say = 5}]]', "[a].segments[0][0].say: expected text"),
+    ('[a]\nroles = {A = "cup"}\nsegments = [[{at = 1, wave = true}]]', "unknown field(s) ['wave']"),
+    ('[a]\nroles = {A = "cup"}\nsegments = [[{at = 1}]]\nsuccess = [{on = "A"}]', '[a].success[0].on: expected ['),
+    ('[a]\nroles = {A = "cup"}\nsegments = [[{at = 1}]]\nsuccess = [{held = "Z"}]', "[a].success[0].held"),
+    ('[a]\nroles = {A = "cup"}\nsegments = [[{at = 1}]]\nsuccess = 3', "[a].success: expected a list"),
+])
+def test_a_bad_scenario_file_names_the_scenario_and_field(tmp_path, text, message):
+    from nvp_hri.sim.scenarios import load_scenarios
+
+    path = tmp_path / "scenarios.toml"
+    path.write_text(text + "\n")
+    with pytest.raises(InputFileError) as caught:
+        load_scenarios(path)
+    assert message in str(caught.value) and str(caught.value).startswith(str(path))
+    path.write_bytes(b"[a]\ndescription = \"\xff\"\n")
+    with pytest.raises(InputFileError, match="not UTF-8"):
+        load_scenarios(path)

@@ -155,9 +155,18 @@ def cmd_bench(args) -> int:
     return run_bench(args)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its error on one line: a value that holds a line break (a pasted file, a
+    quoted newline) is shown escaped, so the last line on stderr is still the error."""
+
+    def error(self, message: str):
+        message = message.replace("\r", "\\r").replace("\n", "\\n")
+        super().error(message)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="nvp-hri", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = _Parser(prog="nvp-hri", description=__doc__,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("demo", help="run the paper's scenarios in the simulated cell")
@@ -167,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out", help="folder for the feedback images ('' for none)")
     p.add_argument("--json", default=None, help="write every run's record to this file")
     p.add_argument("--scenarios-file", default=None, help="a scenario TOML instead of the paper's")
-    p.add_argument("--sigma", type=float, default=5.0, help="operator's pointing error, degrees (1-sigma)")
+    p.add_argument("--sigma", type=_sigma, default=5.0, help="operator's pointing error, degrees (1-sigma, 0..45)")
     p.add_argument("--no-feedback", action="store_true",
                    help="the operator does not watch the highlighted target (no re-aiming)")
     from .feedback.options import add_feedback_arguments
@@ -247,6 +256,17 @@ def _margin(text: str) -> float:
     if not (v >= 0 and v < float("inf")):
         raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
     return v
+
+
+def _sigma(text: str) -> float:
+    """--sigma: the simulated operator's aim error, 0..45 degrees."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected degrees in 0..45, got {text!r}") from None
+    if not 0.0 <= v <= 45.0:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"expected degrees in 0..45, got {text!r}")
+    return abs(v)  # -0 is 0
 
 
 def main(argv: list[str] | None = None) -> int:

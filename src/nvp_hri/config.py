@@ -32,14 +32,13 @@ from __future__ import annotations
 
 import importlib
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError, InputFileError
+from .errors import ConfigError
 from .geometry import CameraIntrinsics
 
 #: Where each stage's registry lives (module, attribute). A module not present in this install
@@ -244,7 +243,7 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
     if backends.camera not in ("sim", "recording") and (intrinsics is None or T is None):
         raise cam.error("intrinsics" if intrinsics is None else "T_base_cam",
                         f"camera {backends.camera!r} needs its calibration: camera.intrinsics and camera.T_base_cam")
-    options = {"camera": dict(cam.get("options", {}) or {})}
+    options = {"camera": _options(cam)}
     # What ``nvp-hri calibrate`` writes beside T_base_cam: a record of how good it is, not read here.
     cam.done(allowed_extra=("calibration_residual_mm", "calibration_residual_deg", "calibration_views"))
 
@@ -275,7 +274,7 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
     if home[2] < 0.10:
         raise r.error("home_tcp", f"z = {home[2]} m: home must be at least 0.10 m above the table (z = 0)")
     record = r.text("record", None)
-    options["robot"] = dict(r.get("options", {}) or {})
+    options["robot"] = _options(r)
     r.done()
 
     e = top.table("envelope")
@@ -327,10 +326,19 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
     for stage in ("pose", "asr", "tts", "segmenter", "planner"):
         if stage in data:
             t = top.table(stage)
-            options[stage] = dict(t.get("options", {}) or {})
+            options[stage] = _options(t)
             t.done()
     top.done()
     return CellFile(source, backends, intrinsics, T, ur, home, record, envelope, sim, live, options, pointing)
+
+
+def _options(t: _Reader) -> dict:
+    """A stage table's ``options`` sub-table (keyword arguments for its backend, checked when the
+    backend is built)."""
+    v = t.get("options", {})
+    if not isinstance(v, dict):
+        raise t.error("options", f"expected a table ([{t.path}.options]), got {v!r}")
+    return dict(v)
 
 
 def _pointing(t: _Reader):
@@ -374,15 +382,8 @@ def _pointing(t: _Reader):
 
 def load_cell(path: str | Path) -> CellFile:
     """Read and validate a cell TOML file; InputFileError for an unreadable file, ConfigError for a bad field."""
+    from .files import read_toml
+
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise InputFileError(f"{path}: file not found") from None
-    except OSError as exc:
-        raise InputFileError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputFileError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path)
     return parse_cell(data, str(path))

@@ -24,3 +24,29 @@ def check_output_file(path: str | Path, option: str) -> Path:
     if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
         raise InputFileError(f"{option} {path}: not writable")
     return target
+
+
+def read_toml(path: str | Path) -> dict:
+    """The TOML document at ``path``; :class:`InputFileError` naming the file when it is missing, a
+    folder, unreadable, not UTF-8 or not valid TOML."""
+    import tomllib
+
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: file not found") from None
+    except IsADirectoryError:
+        raise InputFileError(f"{path}: is a folder; give a TOML file") from None
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputFileError(f"{path}: not UTF-8 (byte {exc.start})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputFileError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise InputFileError(f"{path}: nested too deep") from None

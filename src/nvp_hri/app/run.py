@@ -51,10 +51,10 @@ def _choose_speech_output(args, cell):
     # stderr), espeak when the file names none; --quiet or tts = "none": silent. Without espeak-ng,
     # espeak falls back to print.
     import shutil
-    import tomllib
 
-    with open(args.config, "rb") as fh:
-        named = "tts" in (tomllib.load(fh).get("backends") or {})
+    from ..files import read_toml
+
+    named = "tts" in (read_toml(args.config).get("backends") or {})
     tts = cell.backends.tts if named else "espeak"  # by default the loop speaks, where espeak-ng is
     tts = tts if args.speak else "none"
     if tts == "espeak" and not shutil.which("espeak-ng"):
@@ -68,13 +68,13 @@ def _choose_speech_output(args, cell):
 
 def cmd_run(args) -> int:
     from ..config import load_cell, parse_cell
+    from ..files import check_output_file, read_toml
 
+    if args.json:  # before anything moves, so the run's report is never lost to a bad path
+        check_output_file(args.json, "--json")
     cell = load_cell(args.config)
     if args.robot or args.robot_host:
-        import tomllib
-
-        with open(args.config, "rb") as fh:
-            data = tomllib.load(fh)
+        data = read_toml(args.config)
         if args.robot:
             data.setdefault("backends", {})["robot"] = args.robot
         if args.robot_host:

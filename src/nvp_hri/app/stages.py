@@ -107,8 +107,9 @@ def stages_from_cell(cell_file, clock, log=None, world=None):
     With ``camera = "sim"`` the simulated world comes from the cell's ``[sim]`` table unless
     ``world`` is given."""
     from ..config import StageContext, build_stage
-    from ..perception.segmentation import build_segmenter
-    from ..planning import build_planner
+    from ..perception.segmentation import SEGMENTERS, SegmenterConfig
+    from ..planning import PLANNERS, PlannerConfig
+    from ..registry import build_with_options, resolve_backend
     from ..safety.crosscheck import CrossCheckConfig
     from ..safety.envelope import Envelope
 
@@ -123,10 +124,14 @@ def stages_from_cell(cell_file, clock, log=None, world=None):
     try:
         for stage in ("camera", "pose", "asr", "tts", "robot"):
             built[stage] = build_stage(stage, cell_file, context)
-        built["segmenter"] = build_segmenter(b.segmenter, **cell_file.options.get("segmenter", {}))
+        built["segmenter"] = build_with_options(resolve_backend(SEGMENTERS, "segmenter", b.segmenter),
+                                                cell_file.options.get("segmenter", {}),
+                                                f"{cell_file.source}: segmenter.options", SegmenterConfig)
         check = CrossCheckConfig(home_tcp=cell_file.home_tcp, workspace_min=cell_file.envelope.workspace_min,
                                  workspace_max=cell_file.envelope.workspace_max)
-        built["planner"] = build_planner(b.planner, check=check, **cell_file.options.get("planner", {}))
+        built["planner"] = build_with_options(resolve_backend(PLANNERS, "planner", b.planner),
+                                              cell_file.options.get("planner", {}),
+                                              f"{cell_file.source}: planner.options", PlannerConfig, check=check)
     except BaseException:
         for stage in ("camera", "pose", "asr", "tts"):
             if stage in built:

@@ -24,7 +24,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from ..errors import ConfigError, DependencyMissing
-from ..registry import build_backend, build_from_options
+from ..registry import build_backend, build_from_options, refuse_options
 
 SPEAKERS = {
     "espeak": "nvp_hri.feedback.tts:EspeakSpeaker",
@@ -56,6 +56,7 @@ class PrintSpeaker(Speaker):
 
     @classmethod
     def from_cell(cls, cell_file, context=None) -> PrintSpeaker:
+        refuse_options(cell_file, "tts", "the 'print' speaker")
         return cls(getattr(context, "log", None))
 
     def say(self, text: str) -> None:

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import ConfigError, InputFileError
 from ..perception.frame import RGBDFrame
-from ..registry import build_backend, build_from_options
+from ..registry import build_backend, build_from_options, refuse_options
 from ..scene import read_json
 from .skeleton import Skeleton
 
@@ -103,6 +103,7 @@ class SkeletonSource(PoseEstimator):
         """In the simulated cell: the simulated operator's skeleton at each frame's time; otherwise
         the skeletons of ``[pose.options] source`` (a JSON file)."""
         if context is not None and context.world is not None:
+            refuse_options(cell_file, "pose", "the 'skeleton' pose in the simulated cell (the operator's script)")
             return cls(context.world.script.skeleton)
         return super().from_cell(cell_file, context)
 

@@ -19,6 +19,8 @@ from scipy.spatial.transform import Rotation
 
 from ..actions import RobotState
 from ..errors import ExecutionError
+from ..files import check_output_file
+from ..registry import refuse_options
 from ..safety.crosscheck import CheckedPlan
 from ..safety.envelope import Envelope
 from ..safety.motion import ToolPose, motions, pose_from_rotation, trajectory
@@ -38,6 +40,7 @@ class DryRunRobot(Robot):
         """The cell file's UR settings, the loop's envelope, ``robot.record``; printed to the loop's
         log; paced like the simulated arm (``[sim] realtime``) in the simulated cell, else real time."""
         world = getattr(context, "world", None)
+        refuse_options(cell_file, "robot", "the 'dry-run' robot (its settings are [robot]'s own keys)")
         return cls(config=cell_file.robot, envelope=getattr(context, "envelope", None), home_tcp=cell_file.home_tcp,
                    record=cell_file.record, stream=getattr(context, "log", None) or sys.stderr,
                    realtime=cell_file.sim.realtime if world is not None else 1.0)
@@ -48,7 +51,8 @@ class DryRunRobot(Robot):
         super().__init__(envelope)
         self.config = config or URConfig()
         self.home_tcp = tuple(float(v) for v in home_tcp)
-        self.record = Path(record) if record else None
+        # Checked now, before anything moves: a wrong path is refused up front, not after a movel.
+        self.record = check_output_file(record, "robot.record") if record else None
         self.stream = stream
         self.realtime = float(realtime)
         self.use_kinematics = kinematics

@@ -27,6 +27,7 @@ from scipy.spatial.transform import Rotation
 
 from ..actions import Grasp, RobotState
 from ..errors import ExecutionError, RobotFault
+from ..registry import refuse_options
 from ..safety.crosscheck import CheckedPlan, shared_arm
 from ..safety.envelope import Envelope, EnvelopeConfig
 from ..safety.motion import Motion, ToolPose, tool_rotation, trajectory
@@ -84,6 +85,7 @@ class SimRobot(Robot):
 
         context = context or StageContext()
         arm = context.require_world("robot 'sim'").arm
+        refuse_options(cell_file, "robot", "the 'sim' robot (the simulated world's arm)")
         if context.envelope is not None:
             arm.envelope = context.envelope
         return arm

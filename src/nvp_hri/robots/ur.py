@@ -34,6 +34,7 @@ from scipy.spatial.transform import Rotation
 
 from ..actions import RobotState
 from ..errors import ConfigError, DependencyMissing, ExecutionError, RobotFault
+from ..registry import refuse_options
 from ..safety.crosscheck import CheckedPlan
 from ..safety.envelope import Envelope
 from .base import ExecutionResult, Robot
@@ -68,6 +69,7 @@ class URRobot(Robot):
     @classmethod
     def from_cell(cls, cell_file, context=None) -> URRobot:
         """The cell file's ``[robot]`` (host, tool, speeds) in the loop's envelope."""
+        refuse_options(cell_file, "robot", "the 'ur' robot (its settings are [robot]'s own keys)")
         return cls(config=cell_file.robot, envelope=getattr(context, "envelope", None), home_tcp=cell_file.home_tcp)
 
     def __init__(self, host: str | None = None, config: URConfig | None = None, envelope: Envelope | None = None,

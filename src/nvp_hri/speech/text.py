@@ -8,6 +8,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from ..errors import ConfigError, InputFileError
+from ..registry import refuse_options
 from .base import Recognition, Recognizer, TimedText, make_recognition
 
 
@@ -22,6 +23,7 @@ class TextRecognizer(Recognizer):
         utterances at their times); beside a real camera the timed text of ``[asr.options] file``
         (:class:`TimedTextListener`)."""
         if context is not None and context.world is not None:
+            refuse_options(cell_file, "asr", "the 'text' recogniser in the simulated cell (the operator's script)")
             return context.world.script
         return TimedTextListener.from_cell(cell_file, context)
 

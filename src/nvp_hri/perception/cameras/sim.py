@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from ...errors import ConfigError
+from ...registry import refuse_options
 from ..frame import RGBDFrame
 from .base import Camera
 
@@ -47,6 +48,7 @@ class SimCamera(Camera):
         from ...config import StageContext
 
         world = (context or StageContext()).require_world("camera 'sim'")
+        refuse_options(cell_file, "camera", "the 'sim' camera (the simulated world's, set by [sim])")
         return cls(world.cell, clock=context.clock)
 
     def _open_impl(self) -> None:
