@@ -110,7 +110,7 @@ def test_the_page_follows_a_run_and_its_stop_button_halts_the_arm(tmp_path):
     assert not rec.success and "stopped on request" in (rec.failure or "")
     steps = rec.executions[-1]["steps_done"]
     assert steps < 9  # halted partway: the S2 plan has more steps than that
-    if os.environ.get("NVP_HRI_UPDATE_DOCS"):  # refresh the README's screenshots
+    if os.environ.get("NVP_HRI_UPDATE_DOCS"):  # refresh the screenshots in docs/ (docs/feedback.md shows them)
         shutil.copy(tmp_path / "view.png", DOCS / "operator-view.png")
         shutil.copy(tmp_path / "view-executing.png", DOCS / "operator-view-executing.png")
 

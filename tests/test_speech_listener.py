@@ -33,7 +33,7 @@ def test_wav_through_poll_gives_loop_clock_utterances_and_an_early_stop(tmp_path
     cls = resolve_backend(stage_registry("asr"), "asr", "pocketsphinx")  # as the live loop builds it
     assert RECOGNIZERS["pocketsphinx"].endswith(cls.__name__)
     # Recogniser options pass through [asr.options]; the out-of-grammar model off, as the espeak
-    # voice's "pick this up" and "confirm" fall to it (see the README's figures).
+    # voice's "pick this up" and "confirm" fall to it (see docs/benchmarks.md#speech).
     listener = cls.from_cell(_cell(wav=str(wav), window=0.3, garbage_weight=0))
     t0 = 100.0  # the loop's clock at the first poll: the file's first sample
     got, stop_seen_at = [], None

@@ -25,7 +25,7 @@ T_base_cam = [[...4 rows of 4...]]   # camera optical frame -> robot base frame,
                         # metric, ambiguity_margin (degrees, or false: never ask), filtered, ...
 ```
 Units: metres, seconds, degrees (radians only inside ``robot.tcp_offset``'s rotation vector, as
-the UR controller takes it); frames as in the README (base: x forward, y left, z up).
+the UR controller takes it); frames as in docs/perception.md (base: x forward, y left, z up).
 """
 
 from __future__ import annotations

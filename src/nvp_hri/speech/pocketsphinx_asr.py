@@ -46,7 +46,7 @@ class PocketSphinxRecognizer(AudioRecognizer):
     cost: a grammar's partial hypothesis is cheap). ``garbage_weight``: 0 turns the out-of-grammar model off (frequent
     non-command words and a phone loop offered beside the commands; an utterance they win is dropped);
     ``garbage_phones`` False keeps only the words (more synthetic commands heard, a few real
-    out-of-grammar sentences let through: see the README's figures). ``window``, ``ratio``,
+    out-of-grammar sentences let through: see docs/benchmarks.md#speech). ``window``, ``ratio``,
     ``vad_mode``, ``final_silence_s``, ``frame_s``, ``preroll_s``: endpointing, see
     :class:`~nvp_hri.speech.base.AudioRecognizer` (a hypothesis is a whole command when the grammar's
     FSG accepts it). ``hmm`` / ``mllr``: a speaker adaptation (:mod:`nvp_hri.speech.adapt`).
