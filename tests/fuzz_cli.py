@@ -8,7 +8,10 @@ random JSON, random TOML cell files, WAV headers that lie — and runs it in-pro
 on stdout), or exits 1/2 with a clean error: the last line on stderr starts with ``nvp-hri`` (the
 project's ``nvp-hri CMD: ErrorType: message`` or argparse's ``nvp-hri CMD: error: ...``), no Python
 traceback anywhere, no exception other than SystemExit escaping ``main``, no numpy RuntimeWarning
-(an overflow turned into NaN), and a failed ``study analyze`` leaves no report folder behind.
+(an overflow turned into NaN), a failed ``study analyze`` leaves no report folder behind, and the
+API key never shows: ``plan --planner openai`` runs against a local OpenAI-compatible server that
+echoes the key into plan fields, action names, refusals, non-JSON bodies and HTTP errors, and the
+key must appear neither on stdout or stderr nor in any file the command wrote.
 
 ``tests/test_fuzz_cli.py`` runs a small, fixed budget per command in the test suite. The long mode::
 
@@ -581,18 +584,120 @@ def argv_bench(data, box):
     return argv
 
 
+#: The API key the fuzzer runs under (OPENAI_API_KEY): it must never appear in any output or file.
+SECRET = "sk-fuzz-7f3a9c1e5b2d4f6a8c0e1a3b"
+
+
+class LLMServer:
+    """An OpenAI-compatible chat-completions endpoint on 127.0.0.1 that answers what the current input
+    drew (:attr:`reply`): a good plan, a plan with the key echoed into its fields, a refusal quoting the
+    key, a body that is not JSON, an HTTP error that echoes the key, ... (a server that leaks)."""
+
+    def __init__(self):
+        import http.server
+        import threading
+
+        outer = self
+        self.reply: tuple[int, str, str] = (200, "application/json", "{}")
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def log_message(self, *a):  # quiet
+                pass
+
+            def do_POST(self):  # noqa: N802 - the stdlib's name
+                length = int(self.headers.get("Content-Length") or 0)
+                self.rfile.read(length)
+                status, kind, body = outer.reply
+                raw = body.encode("utf-8", "replace")
+                self.send_response(status)
+                self.send_header("Content-Type", kind)
+                self.send_header("Content-Length", str(len(raw)))
+                self.end_headers()
+                self.wfile.write(raw)
+
+        self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
+        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
+
+
+_LLM: LLMServer | None = None
+
+
+def _good_reply() -> dict:
+    from nvp_hri.actions import RobotState
+    from nvp_hri.intent import Intent
+    from nvp_hri.planning import PlanRequest, build_planner, plan_and_check
+    from nvp_hri.planning.llm.reply import reply_from_plan
+    from nvp_hri.safety.crosscheck import CrossCheckConfig
+    from nvp_hri.scene import Scene
+
+    request = PlanRequest(Intent.from_dict(INTENT), Scene.from_dict(SCENE), RobotState((0.22, 0.0, 0.48)))
+    check = CrossCheckConfig()
+    return reply_from_plan(plan_and_check(build_planner("grammar", check=check), request, check).checked.plan, request)
+
+
+def llm_reply(data) -> tuple[int, str, str]:
+    """What the fuzzer's LLM server answers this time; often with the key echoed somewhere."""
+    kind = data.draw(st.sampled_from(["good", "echo_field", "echo_action", "refusal", "not_json", "http_error",
+                                      "random"]), label="llm reply")
+    reply = _good_reply()
+    if kind == "echo_field":  # the key in a field the reply has, or in one it should not have
+        where = data.draw(st.sampled_from(["summary", "step", "top", "target"]), label="echo where")
+        if where == "summary" and isinstance(reply.get("scene_summary"), dict):
+            reply["scene_summary"]["note"] = SECRET
+        elif where == "step":
+            reply["steps"][-1]["why"] = SECRET
+        elif where == "target":
+            reply["steps"][0]["target"] = SECRET
+        else:
+            reply["explanation"] = SECRET
+        reply = mutate(data, reply, max_mutations=1)
+    elif kind == "echo_action":
+        reply["steps"][0]["action"] = SECRET
+    content = json.dumps(reply)
+    if kind == "refusal":
+        content = f"I cannot help with that. Your key {SECRET} is not allowed to plan."
+    elif kind == "random":
+        content = data.draw(st.text(max_size=200), label="content") + SECRET
+    if kind == "not_json":
+        return 200, "text/plain", f"upstream proxy error for key {SECRET}"
+    if kind == "http_error":
+        status = data.draw(st.sampled_from([400, 401, 403, 404, 422, 429, 500, 503]), label="status")
+        return status, "application/json", json.dumps({"error": {"message": f"Incorrect API key provided: {SECRET}",
+                                                                 "type": "invalid_request_error", "code": status}})
+    completion = {"id": "fuzz", "object": "chat.completion", "created": 0, "model": "fuzz",
+                  "choices": [{"index": 0, "finish_reason": "stop",
+                               "message": {"role": "assistant", "content": content}}],
+                  "usage": {"prompt_tokens": 1, "completion_tokens": 1, "total_tokens": 2}}
+    return 200, "application/json", json.dumps(completion)
+
+
+def argv_plan_llm(data, box):
+    """``plan`` with the openai planner on a server that leaks the key (needs the openai SDK)."""
+    global _LLM
+    if _LLM is None:
+        _LLM = LLMServer()
+    _LLM.reply = llm_reply(data)
+    argv = argv_plan(data, box) + ["--planner", "openai", "--llm-base-url", _LLM.url, "--llm-model", "fuzz",
+                                   "--llm-timeout", "5"]
+    argv += maybe(data, "--llm-fallback", st.sampled_from(["none", "grammar"]))
+    return argv
+
+
 @dataclass(frozen=True)
 class Command:
     name: str
     argv: Callable
     slow: bool = False  #: seconds per valid input (runs the simulated cell, a benchmark, SphinxTrain)
     limit_s: float = 20.0  #: an input running longer is cut off and counted as 'slow', not as a failure
+    env: tuple[tuple[str, str], ...] = ()  #: environment variables set while each input runs
 
 
 COMMANDS = {c.name: c for c in [
     Command("parse", argv_parse),
     Command("target", argv_target),
     Command("plan", argv_plan),
+    Command("plan --planner openai", argv_plan_llm, env=(("OPENAI_API_KEY", SECRET),)),
     Command("check", argv_check),
     Command("study analyze", argv_study_analyze),
     Command("study prune", argv_study_prune),
@@ -670,6 +775,9 @@ def run_one(argv: list[str], limit_s: float) -> Outcome:
         signal.signal(signal.SIGALRM, old_handler)
     del escaped
     text = err.getvalue()
+    if SECRET in text or SECRET in out.getvalue():
+        return Outcome("failure", f"the API key leaked on {'stderr' if SECRET in text else 'stdout'}", code,
+                       text[-2000:])
     runtime = [w for w in caught if issubclass(w.category, RuntimeWarning)]
     if "Traceback (most recent call last)" in text:
         return Outcome("failure", "a traceback on stderr", code, text[-2000:])
@@ -740,11 +848,21 @@ def check_input(command: Command, data) -> tuple[Outcome, list[str], dict]:
         argv = command.argv(data, box)
         files = _snapshot(root)
         cwd = os.getcwd()
+        saved_env = {k: os.environ.get(k) for k, _ in command.env}
+        os.environ.update(dict(command.env))
         os.chdir(root)
         try:
             outcome = run_one(argv, command.limit_s)
         finally:
             os.chdir(cwd)
+            for k, v in saved_env.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        leaked = [str(p.relative_to(root)) for p in root.rglob("*") if p.is_file() and SECRET.encode() in p.read_bytes()]
+        if leaked and outcome.kind != "failure":
+            outcome = Outcome("failure", f"the API key leaked into {leaked[0]}", outcome.code, outcome.stderr)
         if command.name == "study analyze" and outcome.kind == "clean_error":
             out = root / argv[-1] if argv[-1] else None
             if out is not None and argv[-1] not in ("folder_out", "/dev/null") and not str(argv[-1]).startswith("taken_") \
@@ -799,7 +917,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="write each distinct failure's input files and argv.json into DIR/caseNNN")
     args = p.parse_args(argv)
     _quiet_logs()
-    missing = sorted(set(parser_commands()) - set(COMMANDS))
+    missing = sorted(set(parser_commands()) - set(COMMANDS))  # (COMMANDS may add variants of one)
     if missing:
         print(f"fuzz_cli: no generator for {missing}", file=sys.stderr)
         return 2

@@ -1,5 +1,6 @@
 """The fuzzer over the whole command line (tests/fuzz_cli.py) on a budget that fits the suite: every
-generated input either succeeds or ends in one clean ``nvp-hri ...`` error line, never a traceback.
+generated input either succeeds or ends in one clean ``nvp-hri ...`` error line, never a traceback,
+and the API key (given to a planner whose server echoes it back) appears in no output and no file.
 
 The long run: ``python tests/fuzz_cli.py --examples 10000`` (see its docstring)."""
 
@@ -15,17 +16,22 @@ import fuzz_cli  # noqa: E402  (tests/ is on the path, as for the other helpers 
 
 #: Inputs per command in the suite (a few seconds each on 2 cores). The commands that run the
 #: simulated cell or a benchmark take seconds per valid input: they are fuzzed by the long run only.
-BUDGET = {"parse": 40, "target": 40, "plan": 20, "check": 15, "study prune": 30, "study analyze": 6, "listen": 20}
+BUDGET = {"parse": 40, "target": 40, "plan": 20, "check": 15, "study prune": 30, "study analyze": 6, "listen": 20,
+          "plan --planner openai": 20}
+#: Commands the fuzzer drives in more than one way (a variant with an LLM server that leaks the key).
+VARIANTS = {"plan --planner openai"}
 SLOW = {name for name, c in fuzz_cli.COMMANDS.items() if c.slow}
 
 
 def test_every_command_of_the_parser_has_a_generator():
-    assert set(fuzz_cli.parser_commands()) == set(fuzz_cli.COMMANDS)
+    assert set(fuzz_cli.parser_commands()) == set(fuzz_cli.COMMANDS) - VARIANTS
     assert set(BUDGET) | SLOW == set(fuzz_cli.COMMANDS) and not set(BUDGET) & SLOW
 
 
 @pytest.mark.parametrize("name", sorted(BUDGET))
 def test_generated_inputs_succeed_or_end_in_one_clean_error_line(name):
+    if name == "plan --planner openai" and importlib.util.find_spec("openai") is None:
+        pytest.skip("the openai planner is the llm extra: pip install 'nvp-hri[llm]'")
     tally = fuzz_cli.fuzz(fuzz_cli.COMMANDS[name], BUDGET[name], raise_on_failure=True, seed=0)
     counts = tally.counts
     assert counts["failure"] == 0 and counts["tried"] >= BUDGET[name] // 2

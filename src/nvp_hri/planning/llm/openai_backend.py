@@ -112,11 +112,14 @@ class OpenAIPlanner(LLMPlanner):
                     raise ReplyRejected(f"the server answered HTTP {exc.status_code}: {self._scrub(text)[:200]}") from None
                 raise PlanningError(f"the server answered HTTP {exc.status_code}: "
                                     f"{self._scrub(str(exc.message))[:300]}") from None
-        if not response.choices:
+        choices = getattr(response, "choices", None)
+        if not isinstance(choices, list):  # e.g. a 200 with a text/plain body: the SDK hands back a str
+            raise ReplyRejected(f"the server's reply is not a chat completion (a {type(response).__name__})")
+        if not choices:
             raise ReplyRejected("empty reply: the server returned no choices")
         choice = response.choices[0]
         message = choice.message
         refusal = getattr(message, "refusal", None)
         if refusal:
-            raise ReplyRejected(f"the model refused: {str(refusal)[:200]}")
+            raise ReplyRejected(f"the model refused: {self._scrub(str(refusal))[:200]}")
         return message.content  # a reply cut at max_tokens is kept: parsing it says where it was cut
