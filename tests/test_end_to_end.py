@@ -70,16 +70,18 @@ def test_operator_watching_the_feedback_fixes_a_wrong_highlight():
     assert blind.corrections == 0 and not blind.target_correct and not blind.success
 
 
-def test_a_question_is_answered_by_pointing_again_and_the_sequence_goes_on():
+@pytest.mark.parametrize("margin, answered", [(3.0, True), (4.0, False)])
+def test_a_question_is_answered_by_pointing_again_and_the_sequence_goes_on(margin, answered):
     """Seed 1's cup stands in line with two other objects from the operator's seat: with a wide
     ambiguity margin the approval gets "which one?"; each question is answered by pointing again
     (away from the other candidate) and saying 'confirm' again, and nothing is locked in between.
-    The operator gives up after ``max_corrections`` questions."""
+    At 3° the second answer settles it and the run succeeds; at 4° no pointing settles it and the
+    operator gives up after ``max_corrections`` questions, with nothing moved."""
     from nvp_hri.app.demo import DemoConfig
     from nvp_hri.posture.pointing import TrackerConfig
 
     events = []
-    config = DemoConfig(tracker=TrackerConfig(ambiguity_margin=4.0))
+    config = DemoConfig(tracker=TrackerConfig(ambiguity_margin=margin))
     rec = DemoSession(config, observers=[events.append]).run(load_scenarios()["S2"], 1)
     asked = [k for k, e in enumerate(events) if e.kind == "ambiguous"]
     assert asked and rec.corrections >= len(asked)
@@ -89,4 +91,8 @@ def test_a_question_is_answered_by_pointing_again_and_the_sequence_goes_on():
         again = next(j for j, e in enumerate(following) if e.kind == "utterance" and e.data["text"] == "confirm")
         assert not any(e.kind == "approval" for e in following[:again])
     completed = any(e.kind == "intent" for e in events)
-    assert completed or len(asked) == config.operator.max_corrections + 1, rec.failure
+    if answered:
+        assert completed and rec.success and rec.target_correct, rec.failure
+    else:
+        assert not completed and len(asked) == config.operator.max_corrections + 1
+        assert not any(e.kind == "execution_start" for e in events)
