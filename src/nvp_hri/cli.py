@@ -276,7 +276,9 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()  # inside the try: a reader that went away is seen here, not at exit
         return code
     except NvpHriError as exc:
-        print(f"nvp-hri {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        # One line, whatever the message quotes (a JSON key or a file name with a line break in it).
+        message = str(exc).replace("\r", "\\r").replace("\n", "\\n")
+        print(f"nvp-hri {args.command}: {type(exc).__name__}: {message}", file=sys.stderr)
         return 2 if isinstance(exc, ValueError) else 1
     except KeyboardInterrupt:
         print("nvp-hri: interrupted", file=sys.stderr)
