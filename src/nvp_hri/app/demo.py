@@ -51,8 +51,9 @@ class DemoConfig:
     #: so a person can follow a run in the operator view and press its buttons in time.
     realtime: float = 0.0
     #: The operator's keep-out boxes, as the live loop keeps them. Off by default here: with it the
-    #: 160-run demo succeeds in 152 runs instead of 159, 6 of the 8 failures being plans refused near
-    #: the simulated operator's head (5 hand-overs); an open item, not a verdict on the keep-out.
+    #: 160-run demo succeeds in 154 runs instead of 160, all 6 failures plans that cannot stay clear
+    #: of the simulated operator (5 hand-overs, whose fixed pose is within the head's pad); an open
+    #: item of the hand-over pose, not a verdict on the keep-out (docs/live-loop.md).
     person_keep_out: bool = False
 
 
