@@ -94,6 +94,14 @@ def test_the_head_box_is_the_head_behind_the_face_padded_by_person_pad():
     turned = {**OPERATOR, "nose": [1.04, 0.24, 0.45]}
     side = person_keep_out(turned, pad=pad)[1]
     assert side.min[0] <= 1.04 - 0.10 - pad + 1e-9
+    # turned 45° (within 60° of the torso's forward, as a person follows their arm): still the head ball,
+    # its front the pad ahead of the nose, not the box grown on every side; at 70°, grown again
+    for deg, ball in ((45.0, True), (70.0, False)):
+        r = math.radians(deg)
+        nose = [eyes[0] - 0.03 * math.cos(r), eyes[1] + 0.03 * math.sin(r), 0.45]
+        box = person_keep_out({**OPERATOR, "nose": nose}, pad=pad)[1]
+        grown = min(nose[0], OPERATOR["left_eye"][0]) - 0.10 - pad
+        assert (box.min[0] > grown + 0.02) == ball, (deg, box.min[0], grown)
 
 
 def test_reachability_runs_last_and_its_refusal_is_a_reason():

@@ -170,6 +170,10 @@ HEAD_RADIUS = 0.10
 HEAD_CENTRE_BEHIND_EYES = 0.08
 #: How far (m, horizontally) the nose must lie ahead of the eyes for the face's direction to count.
 FACE_DIRECTION_MIN_M = 0.015
+#: The face's direction counts while it is within this many degrees of the torso's forward (a head
+#: turned further, towards the shoulder line, gets the box grown on every side). A seated person
+#: turns the head 30° and more to follow the arm or an object handed to them.
+FACE_TURN_MAX_DEG = 60.0
 
 
 def face_offset(joints: dict) -> np.ndarray | None:
@@ -223,7 +227,9 @@ def person_keep_out(joints: dict, pad: float, torso_depth: float = 0.5, facing: 
                 # the box grown on every side).
                 if len(sh) == 2:
                     across = (sh[1] - sh[0]) * [1.0, 1.0, 0.0]
-                    agrees = np.linalg.norm(across) > 1e-3 and abs(forward @ across) / np.linalg.norm(across) < 0.5
+                    # within FACE_TURN_MAX_DEG of the torso's forward (or back): away from the shoulder line
+                    agrees = (np.linalg.norm(across) > 1e-3 and abs(forward @ across) / np.linalg.norm(across)
+                              < math.sin(math.radians(FACE_TURN_MAX_DEG)))
                 else:
                     agrees = False
                 back = -forward if agrees else None
