@@ -183,3 +183,21 @@ def test_the_face_direction_is_averaged_over_frames_the_boxes_follow_the_newest_
     assert env.person_boxes[1].min[0] < 1.01 - 0.3 - 0.15 + 0.04  # the newest joints, at once
     env.set_person(None)
     assert env.person_boxes == ()
+
+
+def test_a_two_centimetre_nose_lead_under_one_centimetre_joint_noise_keeps_the_head_ball():
+    """A seated person's nose leads the eyes by about 2 cm; with 1 cm of noise on every joint per
+    frame the averaged direction must hold: after two seconds, the head falls back to the box grown
+    on every side in under 2 % of frames (each fallback moves the box's front ~7 cm towards the robot)."""
+    import numpy as np
+
+    rng = np.random.default_rng(11)
+    lead = {**OPERATOR, "nose": [1.02, 0.18, 0.45]}  # eyes at x = 1.04: 2 cm towards the robot
+    env = Envelope(EnvelopeConfig())
+    grown = min(1.02, 1.04) - 0.10 - 0.15 + 0.02
+    fallbacks = 0
+    for k in range(600):
+        env.set_person({n: list(np.asarray(v) + rng.normal(0, 0.01, 3)) for n, v in lead.items()})
+        if k >= 60:
+            fallbacks += env.person_boxes[1].min[0] < grown
+    assert fallbacks / 540 < 0.02, fallbacks

@@ -334,8 +334,11 @@ class Envelope:
 
     config: EnvelopeConfig = field(default_factory=EnvelopeConfig)
 
-    #: Weight of the newest skeleton in the running mean of the face's direction.
-    FACING_SMOOTHING = 0.2
+    #: Weight of the newest skeleton in the running mean of the face's direction: about the last
+    #: 0.7 s at 30 frames/s. The nose leads the eyes by only ~2 cm, the size of one frame's joint
+    #: noise; a lag is safe, since the face points themselves are inside the head box, padded, in
+    #: every frame (the direction only places the back of the head).
+    FACING_SMOOTHING = 0.05
 
     def __post_init__(self) -> None:
         self._lock = threading.Lock()
