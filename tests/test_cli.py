@@ -298,3 +298,13 @@ def test_run_checks_its_json_path_before_the_run(tmp_path, capsys):
     assert main(["run", "--config", str(cell), "--json", str(tmp_path / "no" / "r.json")]) == 2
     out = capsys.readouterr()
     assert "--json" in out.err and "does not exist" in out.err and out.out == ""
+
+
+def test_an_error_that_quotes_a_line_break_stays_on_one_line(tmp_path, capsys):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps({"frame": "base", "gripper_max_opening": 0.085, "objects": []}))
+    intent = tmp_path / "intent.json"
+    intent.write_text(json.dumps({"steps": [], "metrics": {}, "complete": True, "bad\nkey": 1}))
+    assert main(["plan", "--scene", str(scene), "--intent", str(intent)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("nvp-hri plan:") and "bad\\nkey" in err
