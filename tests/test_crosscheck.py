@@ -143,3 +143,16 @@ def test_start_state_is_validated():
     v = cross_check(pick_and_place(0.4), SCENE, (float("nan"), 0.0, 0.3), CFG)
     assert not v.ok and "finite" in v.problems[0]
     assert not cross_check(pick_and_place(0.4), SCENE, (3.0, 0.0, 0.3), CFG).ok
+
+
+def test_the_process_keeps_a_few_arm_models_not_one_per_gripper_opening_ever_seen():
+    """An arm model is ~60 MB: a process that checks plans for many grippers (a service, a fuzzer)
+    keeps the last few, and the one in use stays the same object while it is in use."""
+    from nvp_hri.safety import crosscheck as C
+
+    first = C.shared_arm(0.085)
+    assert C.shared_arm(0.085) is first
+    for k in range(C._ARMS_KEPT + 3):
+        C.shared_arm(0.050 + 0.001 * k)
+    assert len(C._ARMS) == C._ARMS_KEPT and 0.085 not in C._ARMS
+    assert C.shared_arm(0.050 + 0.001 * (C._ARMS_KEPT + 2)) is C._ARMS[round(0.050 + 0.001 * (C._ARMS_KEPT + 2), 4)]

@@ -29,6 +29,7 @@ import json
 import math
 import secrets
 import threading
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -296,18 +297,27 @@ def segment_hits_box(p0: np.ndarray, p1: np.ndarray, lo: np.ndarray, hi: np.ndar
     return t_enter
 
 
-_ARMS: dict[float, object] = {}
+#: Arm models kept per gripper opening, most recently used last; a cell has one gripper, and a
+#: process that sees many openings (a service checking plans for many cells, a fuzzer) must not
+#: keep a model for every one of them.
+_ARMS: OrderedDict[float, object] = OrderedDict()
+_ARMS_KEPT = 4
 _ARMS_LOCK = threading.Lock()
 
 
 def shared_arm(gripper_max_opening: float = 0.085):
-    """The process's :class:`~nvp_hri.safety.arm.ArmModel` for this gripper (built once, ~0.3 s)."""
+    """The process's :class:`~nvp_hri.safety.arm.ArmModel` for this gripper (built once, ~0.3 s;
+    the last :data:`_ARMS_KEPT` openings are kept)."""
     from .arm import ArmModel
 
     key = round(float(gripper_max_opening), 4)
     with _ARMS_LOCK:
-        if key not in _ARMS:
+        if key in _ARMS:
+            _ARMS.move_to_end(key)
+        else:
             _ARMS[key] = ArmModel(key)
+            while len(_ARMS) > _ARMS_KEPT:
+                _ARMS.popitem(last=False)
         return _ARMS[key]
 
 
