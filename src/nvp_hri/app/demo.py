@@ -50,10 +50,9 @@ class DemoConfig:
     #: Pace the operator and the arm to the wall clock (1 = real time, 0 = as fast as the CPU goes),
     #: so a person can follow a run in the operator view and press its buttons in time.
     realtime: float = 0.0
-    #: The operator's keep-out boxes, as the live loop keeps them. Off by default here: with it the
-    #: 160-run demo succeeds in 154 runs instead of 160, all 6 failures plans that cannot stay clear
-    #: of the simulated operator (5 hand-overs, whose fixed pose is within the head's pad); an open
-    #: item of the hand-over pose, not a verdict on the keep-out (docs/live-loop.md).
+    #: The operator's keep-out boxes, as the live loop keeps them. Off by default here, as before the
+    #: loop was one; with it the 160-run demo succeeds in 159 runs instead of 160 (a hand-over seed
+    #: whose fixed pose meets the operator's head box; docs/live-loop.md).
     person_keep_out: bool = False
 
 
