@@ -183,9 +183,16 @@ class ArmModel:
     def close(self) -> None:
         import pybullet as p
 
-        if self.client is not None:
+        if getattr(self, "client", None) is not None:
             p.disconnect(self.client)
             self.client = None
+
+    def __del__(self):
+        # The physics client is C memory (~58 MB): give it back when the last holder lets go.
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown: pybullet may be gone already
+            pass
 
     def __enter__(self) -> ArmModel:
         return self

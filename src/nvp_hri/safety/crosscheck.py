@@ -317,7 +317,7 @@ def shared_arm(gripper_max_opening: float = 0.085):
         else:
             _ARMS[key] = ArmModel(key)
             while len(_ARMS) > _ARMS_KEPT:
-                _ARMS.popitem(last=False)
+                _ARMS.popitem(last=False)  # freed (its physics client disconnected) once no one holds it
         return _ARMS[key]
 
 
