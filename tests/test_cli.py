@@ -308,3 +308,14 @@ def test_an_error_that_quotes_a_line_break_stays_on_one_line(tmp_path, capsys):
     assert main(["plan", "--scene", str(scene), "--intent", str(intent)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("nvp-hri plan:") and "bad\\nkey" in err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["demo", "--scenario", "home", "--out", "", "--seed", "-5"], "--seed: expected an integer in 0..2147483647"),
+    (["demo", "--scenario", "home", "--out", "", "--seeds", "0"], "--seeds: expected an integer in 1..100000"),
+    (["study", "simulate", "--participants", "1", "--seed", "-4", "--record", "r.jsonl"], "--seed: expected an integer"),
+])
+def test_seeds_outside_their_range_are_one_line(capsys, argv, message):
+    with pytest.raises(SystemExit) as caught:
+        main(argv)
+    assert caught.value.code == 2 and message in capsys.readouterr().err

@@ -26,6 +26,7 @@ import importlib
 import json
 import sys
 
+from .argtypes import int_in
 from .errors import NvpHriError
 
 # Commands that live beside their stage. Each module defines ``register(subparsers)`` and imports
@@ -171,8 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="run the paper's scenarios in the simulated cell")
     p.add_argument("--scenario", nargs="+", default=None, help="scenario names (default: all)")
-    p.add_argument("--seed", type=int, default=0, help="first seed (layout, noise, operator)")
-    p.add_argument("--seeds", type=int, default=1, help="how many consecutive seeds per scenario")
+    p.add_argument("--seed", type=int_in(0, 2**31 - 1), default=0, help="first seed (layout, noise, operator)")
+    p.add_argument("--seeds", type=int_in(1, 100_000), default=1, help="how many consecutive seeds per scenario")
     p.add_argument("--out", default="out", help="folder for the feedback images ('' for none)")
     p.add_argument("--json", default=None, help="write every run's record to this file")
     p.add_argument("--scenarios-file", default=None, help="a scenario TOML instead of the paper's")

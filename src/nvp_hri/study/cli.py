@@ -13,6 +13,8 @@ import argparse
 import json
 import sys
 
+from ..argtypes import int_in
+
 
 def cmd_analyze(args) -> int:
     from .analysis import analyze, check_report_dir, write_report
@@ -70,7 +72,7 @@ def register(sub) -> None:
                    help="how many (age groups in turn; 12 = 4 per group, each method order once)")
     s.add_argument("--repeats", type=int, default=1, help="runs per scenario and participant (the paper: 5)")
     s.add_argument("--scenario", nargs="+", default=["S1", "S2", "S3"])
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int_in(0, 2**31 - 1), default=0)
     s.add_argument("--record", default="study.jsonl", help="append the runs to this record file")
     s.add_argument("--analyze", default=None, metavar="DIR", help="then analyse the record into DIR")
     s.set_defaults(func=cmd_simulate)
