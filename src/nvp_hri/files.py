@@ -26,24 +26,29 @@ def check_output_file(path: str | Path, option: str) -> Path:
     return target
 
 
-def read_toml(path: str | Path) -> dict:
-    """The TOML document at ``path``; :class:`InputFileError` naming the file when it is missing, a
-    folder, unreadable, not UTF-8 or not valid TOML."""
-    import tomllib
-
-    path = Path(path)
+def read_text(path: str | Path, kind: str) -> str:
+    """The UTF-8 text at ``path``; :class:`InputFileError` naming the file when it is missing, a
+    folder (``kind`` says what was expected, e.g. ``"JSON file"``), unreadable or not UTF-8."""
     try:
-        raw = path.read_bytes()
+        return Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputFileError(f"{path}: file not found") from None
     except IsADirectoryError:
-        raise InputFileError(f"{path}: is a folder; give a TOML file") from None
-    except OSError as exc:
-        raise InputFileError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8")
+        raise InputFileError(f"{path}: is a folder, not a {kind}") from None
+    except PermissionError:
+        raise InputFileError(f"{path}: not readable (permission denied)") from None
     except UnicodeDecodeError as exc:
-        raise InputFileError(f"{path}: not UTF-8 (byte {exc.start})") from None
+        raise InputFileError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+
+
+def read_toml(path: str | Path) -> dict:
+    """The TOML document at ``path``; :class:`InputFileError` naming the file when it cannot be
+    read (:func:`read_text`) or is not valid TOML."""
+    import tomllib
+
+    text = read_text(path, "TOML file")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

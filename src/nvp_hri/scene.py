@@ -179,18 +179,11 @@ def parse_vec3(value: Any, where: str, limit: float = MAX_COORD) -> np.ndarray:
 
 def read_json(path: str | Path) -> Any:
     """Read a JSON file, turning I/O and syntax errors into InputFileError with the file name."""
+    from .files import read_text
+
+    text = read_text(path, "JSON file")
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputFileError(f"{path}: file not found") from None
-    except IsADirectoryError:
-        raise InputFileError(f"{path}: is a folder, not a JSON file") from None
-    except PermissionError:
-        raise InputFileError(f"{path}: not readable (permission denied)") from None
-    except UnicodeDecodeError as exc:
-        raise InputFileError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    except OSError as exc:
-        raise InputFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputFileError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
     except (ValueError, RecursionError) as exc:  # a number too long to convert, nesting too deep
