@@ -64,6 +64,10 @@ class CellConfig:
     min_visible_px: int = 300  # staging: every object shows at least this many pixels to the camera
     visibility_retries: int = 4
     home_tcp: tuple[float, float, float] = (0.22, 0.0, 0.48)
+    #: The objects to place instead of the paper's living-room set (plate, bowls, cups and
+    #: ``n_unknown`` unknowns), in this order; one that does not fit on the table is left out.
+    #: :func:`nvp_hri.sim.layouts.varied_layout` draws such sets.
+    object_specs: tuple[obj.ObjectSpec, ...] | None = None
 
     def __post_init__(self) -> None:
         if not 0.02 <= self.gripper_max_opening <= 0.2:
@@ -177,14 +181,17 @@ class SimCell:
     def _place_objects(self) -> None:
         """Rejection-sample non-overlapping positions; the seed fixes the whole layout."""
         cfg, p, rng = self.config, self.p, self.rng
-        # Half the unknown objects fit the gripper, half are too wide (obstacles); small ones are
-        # placed first so that a crowded table drops a wide one rather than a pickable one.
-        n_small = (cfg.n_unknown + 1) // 2
-        small = rng.choice(len(obj.SMALL_UNKNOWNS), size=min(n_small, len(obj.SMALL_UNKNOWNS)), replace=False)
-        wide = rng.choice(len(obj.WIDE_UNKNOWNS), size=min(cfg.n_unknown - len(small), len(obj.WIDE_UNKNOWNS)),
-                          replace=False)
-        specs = [obj.PLATE_SPEC, *obj.BOWLS, *obj.CUPS, *(obj.SMALL_UNKNOWNS[i] for i in sorted(small)),
-                 *(obj.WIDE_UNKNOWNS[i] for i in sorted(wide))]
+        if cfg.object_specs is not None:
+            specs = list(cfg.object_specs)
+        else:
+            # Half the unknown objects fit the gripper, half are too wide (obstacles); small ones are
+            # placed first so that a crowded table drops a wide one rather than a pickable one.
+            n_small = (cfg.n_unknown + 1) // 2
+            small = rng.choice(len(obj.SMALL_UNKNOWNS), size=min(n_small, len(obj.SMALL_UNKNOWNS)), replace=False)
+            wide = rng.choice(len(obj.WIDE_UNKNOWNS), size=min(cfg.n_unknown - len(small), len(obj.WIDE_UNKNOWNS)),
+                              replace=False)
+            specs = [obj.PLATE_SPEC, *obj.BOWLS, *obj.CUPS, *(obj.SMALL_UNKNOWNS[i] for i in sorted(small)),
+                     *(obj.WIDE_UNKNOWNS[i] for i in sorted(wide))]
         self._placed: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # body -> (centre xy, half extents xy)
         for spec in specs:
             yaw = float(rng.choice(spec.yaw_choices)) + float(rng.uniform(-10, 10))

@@ -24,7 +24,7 @@ class ObjectSpec:
     rgba: tuple[float, float, float, float] | None = None
     urdf: str | None = None
     scale: float = 1.0
-    shape: str | None = None  # "bowl" | "plate" | "box"
+    shape: str | None = None  # "bowl" | "plate" | "cylinder" (dims: radius, height) | "box" (dims: x, y, z)
     dims: tuple[float, ...] = ()  # procedural dimensions (metres), meaning per shape
     yaw_choices: tuple[float, ...] = (0.0, 90.0)  # degrees; a jitter of +-10 deg is added
 
@@ -90,7 +90,7 @@ def spawn(p, spec: ObjectSpec, position, yaw_deg: float, data_path: str) -> int:
                 p.changeVisualShape(body, link, rgbaColor=spec.rgba)
     elif spec.shape == "bowl":
         body = _bowl_body(p, *spec.dims, spec.rgba, orn)
-    elif spec.shape == "plate":
+    elif spec.shape in ("plate", "cylinder"):
         radius, height = spec.dims
         col = p.createCollisionShape(p.GEOM_CYLINDER, radius=radius, height=height)
         vis = p.createVisualShape(p.GEOM_CYLINDER, radius=radius, length=height, rgbaColor=spec.rgba)
