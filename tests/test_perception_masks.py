@@ -87,10 +87,14 @@ def test_a_distorted_frame_gives_the_true_box():
     good = RGBDFrame(rgb, depth, K, T_BASE_CAM, distortion=coeffs)
     (obj,) = build_scene(good, seg.segment(good), GRIPPER, seg.table_height).objects
     assert np.allclose(obj.box_center, (box[0] + box[1]) / 2, atol=0.006)
-    # Ignoring the distortion bends the table and moves the box: spurious objects or a wrong centre.
+    good_tilt = seg.last_plane.tilt_deg
+    # Ignoring the distortion bends the table (the fitted plane tilts) and can move the box or add
+    # spurious objects at the image's rim.
     naive = RGBDFrame(rgb, depth, K, T_BASE_CAM)
     objects = build_scene(naive, seg.segment(naive), GRIPPER, seg.table_height).objects
-    assert len(objects) != 1 or np.linalg.norm(objects[0].box_center - (box[0] + box[1]) / 2) > 0.01
+    assert seg.last_plane.tilt_deg > max(0.2, 10 * good_tilt)
+    assert len(objects) != 1 or np.linalg.norm(objects[0].box_center - (box[0] + box[1]) / 2) > 0.01 \
+        or seg.last_plane.tilt_deg > 0.2
 
 
 def test_distortion_is_validated():

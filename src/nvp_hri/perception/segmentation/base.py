@@ -48,11 +48,16 @@ class SegmenterConfig:
         differ by more than this (Euclidean; brightness and shading ignored) are a colour edge; 0
         turns colour edges off.
         Colour edges cut like depth edges; the parts of one object they cut are joined again
-        (``merge_gap``) unless both have ``min_pixels`` and their mean colours differ by more than
+        (``merge_gap``) unless neither is a speck and their mean colours differ by more than
         this: two objects of one height touching are told apart by colour where depth cannot.
     merge_gap: image-adjacent components whose points come this close in 3D (metres) are merged:
         the parts of one object split by self-occlusion. Objects closer than this become one mask.
-    min_pixels: masks with fewer pixels are dropped as specks.
+    min_area: masks whose surface facing the camera is smaller than this (m²: each pixel counts
+        ``z² / (fx fy)``, the patch it sees at its depth z) are dropped as specks. A floor in metres,
+        not pixels: a 4 cm object 1.5 m away covers ~120 px and stays; a speck at 0.8 m does not.
+        The default, 4 cm², is a 2 x 2 cm patch.
+    min_pixels: ... and so are masks of fewer pixels than this, whatever their depth (too few to
+        have a shape).
     max_depth: readings beyond this are discarded (metres along the optical axis).
     plane_inlier_threshold: RANSAC residual (vertical metres) for a table point.
     plane_samples: how many low points RANSAC fits the table plane on.
@@ -66,7 +71,8 @@ class SegmenterConfig:
     depth_edge_threshold: float = 0.015
     colour_edge_threshold: float = 40.0
     merge_gap: float = 0.02
-    min_pixels: int = 150
+    min_area: float = 4e-4
+    min_pixels: int = 30
     max_depth: float = 2.5
     plane_inlier_threshold: float = 0.006
     plane_samples: int = 2000
@@ -88,6 +94,7 @@ class SegmenterConfig:
             "max_depth": (0.0, 20.0),
             "plane_inlier_threshold": (0.0, 0.1),
             "max_table_tilt_deg": (0.0, 60.0),
+            "min_area": (0.0, 0.1),
         }
         for name, (low, high) in positive.items():
             value = getattr(self, name)
@@ -105,6 +112,28 @@ class SegmenterConfig:
     def roi_center(self) -> np.ndarray:
         """(3,) centre of the workspace box, base frame."""
         return (np.asarray(self.roi_min) + np.asarray(self.roi_max)) / 2
+
+
+def facing_areas(labels: np.ndarray, depth: np.ndarray, fx: float, fy: float) -> np.ndarray:
+    """Per label 0..max, the surface it shows the camera (m²): the sum of ``z² / (fx fy)`` over its
+    pixels (z: depth, metres; fx, fy: focal lengths, pixels). labels: (H, W) int; depth: (H, W)."""
+    z = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0)
+    return np.bincount(labels.ravel(), weights=(z * z).ravel(), minlength=int(labels.max()) + 1) / (fx * fy)
+
+
+def is_speck(mask: np.ndarray, frame: RGBDFrame, config: SegmenterConfig) -> bool:
+    """True when ``mask`` ((H, W) bool on ``frame``) is below the speck floor: fewer than
+    ``config.min_pixels`` pixels, or less than ``config.min_area`` m² facing the camera (pixels
+    without a depth reading count at the mask's median depth)."""
+    n = int(np.count_nonzero(mask))
+    if n < config.min_pixels:
+        return True
+    z = frame.depth[mask]
+    z = z[np.isfinite(z) & (z > 0)]
+    if z.size == 0:
+        return False  # no depth to measure it by: the pixel floor alone decides
+    K = frame.intrinsics
+    return n * float(np.median(z)) ** 2 / (K.fx * K.fy) < config.min_area
 
 
 def frame_points_base(frame: RGBDFrame, max_depth: float = np.inf) -> tuple[np.ndarray, np.ndarray]:

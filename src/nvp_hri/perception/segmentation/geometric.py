@@ -15,7 +15,7 @@ from scipy import ndimage
 
 from ...errors import PerceptionError
 from ..frame import RGBDFrame
-from .base import Box, Segmenter, SegmenterConfig, frame_points_base, validate_boxes, workspace_mask
+from .base import Box, Segmenter, SegmenterConfig, facing_areas, frame_points_base, validate_boxes, workspace_mask
 
 #: RANSAC needs at least this many workspace points to call something a table.
 _MIN_PLANE_POINTS = 200
@@ -132,8 +132,8 @@ class GeometricSegmenter(Segmenter):
        object split by self-occlusion (a duck's head over its body, a mug handle behind the mug)
        and are merged; objects closer together than that merge too;
     6. holes a component encloses in the image are filled where they are unreadable or are
-       table-level points inside its horizontal footprint (a bowl's floor), then components smaller
-       than ``min_pixels`` are dropped.
+       table-level points inside its horizontal footprint (a bowl's floor), then specks are dropped:
+       components showing the camera less than ``min_area`` m² (or fewer than ``min_pixels``).
 
     After each :meth:`segment` call, :attr:`last_plane` holds the fitted :class:`TablePlane`
     (and :attr:`table_height` its height at the ROI centre) for the scene builder. The segmenter
@@ -174,9 +174,10 @@ class GeometricSegmenter(Segmenter):
         depth = z[crop]
         chroma = _chromaticity(frame.rgb[crop]) if cfg.colour_edge_threshold > 0 else None
         labels = self._label(P, depth, fg[crop], chroma)
-        labels = self._merge_parts(P, labels, depth, max(frame.intrinsics.fx, frame.intrinsics.fy), chroma)
+        K = frame.intrinsics
+        labels = self._merge_parts(P, labels, depth, K, chroma)
 
-        keep = np.bincount(labels.ravel()) >= cfg.min_pixels
+        keep = self._not_specks(labels, depth, K)
         keep[0] = False
         free = ~keep[labels]  # background and specks: what hole filling may hand to a component
         masks = []
@@ -192,6 +193,12 @@ class GeometricSegmenter(Segmenter):
         return masks
 
     # -- steps ----------------------------------------------------------------------------------
+    def _not_specks(self, labels: np.ndarray, depth: np.ndarray, K) -> np.ndarray:
+        """(max label + 1,) bool: the components above the speck floor (``min_area``, ``min_pixels``)."""
+        cfg = self.config
+        counts = np.bincount(labels.ravel(), minlength=int(labels.max()) + 1)
+        return (facing_areas(labels, depth, K.fx, K.fy) >= cfg.min_area) & (counts >= cfg.min_pixels)
+
     def fit_table_plane(self, points: np.ndarray, workspace: np.ndarray) -> TablePlane:
         """RANSAC plane z = a x + b y + c through the low workspace points.
 
@@ -311,16 +318,16 @@ class GeometricSegmenter(Segmenter):
                 break
         return labels
 
-    def _merge_parts(self, P: np.ndarray, labels: np.ndarray, depth: np.ndarray, focal: float,
+    def _merge_parts(self, P: np.ndarray, labels: np.ndarray, depth: np.ndarray, K,
                      rgb: np.ndarray | None = None) -> np.ndarray:
         """Merge image-adjacent components whose surfaces come within ``merge_gap`` in 3D.
 
         Self-occlusion splits one object into components (a duck's head over its body, a mug
         handle behind the mug, the arms of a cross-shaped part); they still touch in 3D, while
         separate objects that only overlap in the image are far apart.
-        P: (3, h, w) planar points, labels: (h, w) int components, depth: (h, w) metres, focal: the
-        larger focal length (pixels), rgb: (h, w, 3) colours or None. Two parts that both have at
-        least ``min_pixels`` pixels and whose mean colours differ by more than
+        P: (3, h, w) planar points, labels: (h, w) int components, depth: (h, w) metres, K: the
+        camera's intrinsics, rgb: (h, w, 3) colours or None. Two parts that are both above the speck
+        floor and whose mean colours differ by more than
         ``colour_edge_threshold`` stay apart however close they are: two objects that touch.
         Returns relabelled components (consecutive labels from 1).
         """
@@ -361,7 +368,8 @@ class GeometricSegmenter(Segmenter):
             for ch in range(3):
                 colour[:, ch] = np.bincount(flat, weights=np.nan_to_num(rgb[..., ch], nan=255 / 3).ravel(),
                                             minlength=n + 1) / np.maximum(counts, 1)
-        big_part = counts >= self.config.min_pixels
+        big_part = self._not_specks(labels, depth, K)
+        focal = max(K.fx, K.fy)
 
         def root(i: int) -> int:
             while parent[i] != i:

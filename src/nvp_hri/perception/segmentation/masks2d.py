@@ -16,7 +16,7 @@ scene builder can trust, with the same workspace rules as the geometric backend:
    ``duplicate_iou`` is merged into it; one lying mostly (``containment``) inside a kept mask is a
    part of it and is dropped; pixels claimed by two masks stay with the one kept first, so the
    output masks are disjoint;
-5. masks smaller than ``min_pixels`` are dropped as specks.
+5. masks below the speck floor (``min_area`` m² facing the camera, ``min_pixels``) are dropped.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from scipy import ndimage
 
 from ...errors import PerceptionError
 from ..frame import RGBDFrame
-from .base import Box, Segmenter, SegmenterConfig, frame_points_base, validate_boxes, workspace_mask
+from .base import Box, Segmenter, SegmenterConfig, frame_points_base, is_speck, validate_boxes, workspace_mask
 
 
 @dataclass(frozen=True)
@@ -137,7 +137,7 @@ def refine_masks(frame: RGBDFrame, proposals: Sequence[np.ndarray], points: np.n
         out = np.zeros((H, W), dtype=bool)
         out[sl] = part
         stats.trimmed_px += area - int(np.count_nonzero(out))
-        if np.count_nonzero(out) < config.min_pixels:
+        if is_speck(out, frame, config):
             stats.specks += 1
             continue
         candidates.append(out)
@@ -164,7 +164,7 @@ def refine_masks(frame: RGBDFrame, proposals: Sequence[np.ndarray], points: np.n
             stats.parts += 1
             continue
         own = m & ~claimed
-        if np.count_nonzero(own) < config.min_pixels:
+        if is_speck(own, frame, config):
             stats.specks += 1
             continue
         kept.append(own)
