@@ -29,9 +29,10 @@ MAX_COORD = 100.0
 GRASP_MARGIN = 0.005
 
 
-def fits_gripper(size, gripper_max_opening: float, margin: float = GRASP_MARGIN) -> bool:
-    """True when the narrower horizontal extent (base x or y, metres) fits the opening with margin."""
-    return bool(min(float(size[0]), float(size[1])) <= gripper_max_opening - margin)
+def fits_gripper(size, gripper_max_opening: float, margin: float = GRASP_MARGIN, uncertainty: float = 0.0) -> bool:
+    """True when the narrower horizontal extent (base x or y, metres), plus its measurement
+    ``uncertainty`` (metres), fits the opening with margin."""
+    return bool(min(float(size[0]), float(size[1])) + uncertainty <= gripper_max_opening - margin)
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,6 +53,7 @@ class SceneObject:
     center: np.ndarray | None = None
     mask: np.ndarray | None = field(default=None, repr=False)
     points: np.ndarray | None = field(default=None, repr=False)
+    width_uncertainty: float = 0.0
 
     @property
     def box_center(self) -> np.ndarray:
@@ -74,7 +76,21 @@ class SceneObject:
              "graspable": bool(self.graspable)}
         if self.center is not None:
             d["center"] = _r(self.center)
+        if self.width_uncertainty:
+            d["width_uncertainty"] = round(float(self.width_uncertainty), 5)
         return d
+
+
+def why_not_graspable(obj: SceneObject, gripper_max_opening: float) -> str:
+    """Why ``obj`` (not graspable) stays an obstacle, for the status line: too wide, or within its
+    measurement uncertainty of what the gripper takes."""
+    width = min(float(obj.size[0]), float(obj.size[1]))
+    if obj.width_uncertainty > 0 and fits_gripper(obj.size, gripper_max_opening):
+        return (f"object {obj.index} measures {width * 100:.1f} cm across, within its {obj.width_uncertainty * 1000:.0f} "
+                f"mm measurement uncertainty of the {(gripper_max_opening - GRASP_MARGIN) * 100:.1f} cm the gripper "
+                f"takes, so it stays an obstacle (the camera may not see all of it: move it into plain view)")
+    return (f"object {obj.index} is {width * 100:.1f} cm wide: wider than the gripper's "
+            f"{gripper_max_opening * 100:.1f} cm, so it stays an obstacle")
 
 
 def _r(v) -> list[float]:
@@ -136,12 +152,16 @@ class Scene:
                 vecs[key] = parse_vec3(o.get(key), f"{source}: {where}.{key}")
             if np.any(vecs["size"] < 0):
                 raise bad(f"{where}.size: extents must be >= 0")
+            unc = o.get("width_uncertainty", 0.0)
+            if isinstance(unc, bool) or not isinstance(unc, (int, float)) or not 0 <= unc < 1:
+                raise bad(f"{where}.width_uncertainty: expected metres in [0, 1)")
             graspable = o.get("graspable")
             if graspable is None:
-                graspable = fits_gripper(vecs["size"], opening)
+                graspable = fits_gripper(vecs["size"], opening, uncertainty=unc)
             elif not isinstance(graspable, bool):
                 raise bad(f"{where}.graspable: expected true/false")
-            objects.append(SceneObject(idx, vecs["centroid"], vecs["size"], graspable, vecs.get("center")))
+            objects.append(SceneObject(idx, vecs["centroid"], vecs["size"], graspable, vecs.get("center"),
+                                       width_uncertainty=float(unc)))
         table = data.get("table_height", 0.0)
         try:
             table_z = float(table) if not isinstance(table, bool) and isinstance(table, (int, float)) else math.nan

@@ -168,9 +168,9 @@ def _layouts(n: int, seed0: int):
                 targets = {}
                 for name, (kind, action) in SCENARIOS.items():
                     pool = [o for o in cell.objects if o.kind == kind]
-                    if kind == "unknown":
-                        pool = [o for o in pool if min((cell.aabb(o.body)[1] - cell.aabb(o.body)[0])[:2])
-                                <= cfg.gripper_max_opening - 0.005]
+                    if action == "pick":  # what Γ offers for picking (what a person is told they can pick)
+                        offered = {o.body: intended_index(scene, cell, o) for o in pool}
+                        pool = [o for o in pool if offered[o.body] is not None and scene.get(offered[o.body]).graspable]
                     if not pool:
                         continue
                     o = pool[int(rng.integers(len(pool)))]

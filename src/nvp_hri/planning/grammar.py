@@ -17,7 +17,7 @@ from ..actions import Grasp, Home, Move, Plan, Pour, Release, Step
 from ..errors import PlanningError
 from ..intent import Intent
 from ..safety.crosscheck import CrossCheckConfig, MovingBody, Verdict, tool_rotation
-from ..scene import Scene, SceneObject
+from ..scene import Scene, SceneObject, why_not_graspable
 from .base import Planner, PlannerConfig, PlanRequest
 
 
@@ -152,8 +152,7 @@ class GrammarPlanner(Planner):
             raise PlanningError(f"cannot pick object {step.target}: the gripper already holds object {b.held}")
         o = self._object(b.scene, step.target, "target")
         if not o.graspable:
-            raise PlanningError(f"object {o.index} is {min(o.size[:2]) * 100:.1f} cm wide: wider than the "
-                                f"gripper's {b.scene.gripper_max_opening * 100:.1f} cm, so it stays an obstacle")
+            raise PlanningError(why_not_graspable(o, b.scene.gripper_max_opening))
         yaw, axis = grasp_yaw(o, o.index in b.adj.flipped, b.scene.gripper_max_opening)
         width = min(o.size[axis] + self.config.grasp_clearance, b.scene.gripper_max_opening)
         if o.size[axis] > b.scene.gripper_max_opening:

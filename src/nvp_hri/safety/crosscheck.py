@@ -36,7 +36,7 @@ import numpy as np
 
 from ..actions import Plan
 from ..errors import ConfigError
-from ..scene import Scene
+from ..scene import Scene, why_not_graspable
 from .motion import GripperAction, Motion, ToolPose, tool_rotation, trajectory
 
 TABLE = -1  # obstacle index reported for the table
@@ -466,7 +466,7 @@ def cross_check(plan: Plan, scene: Scene, start_tcp=None, config: CrossCheckConf
             o = scene.get(step.target)
             o_min, o_max = boxes[o.index]
             if not o.graspable:
-                problems.append(f"step {i}: object {o.index} is wider than the gripper opens; it is an obstacle")
+                problems.append(f"step {i}: {why_not_graspable(o, scene.gripper_max_opening)}")
             closing = pose.rotation[:, 1]  # the fingers close along tool y
             closing_axis = int(np.argmax(np.abs(closing[:2])))
             # The box's extent along the closing direction (its projection), not along the nearest base
