@@ -515,6 +515,21 @@ def argv_record(data, box):
     return argv
 
 
+def argv_scene(data, box):
+    argv = ["scene"]
+    source = data.draw(st.sampled_from(["recording"] * 3 + ["sim", "none", "both"]), label="source")
+    if source in ("recording", "both"):
+        argv += ["--recording", data.draw(st.sampled_from([recording_folder(data, box), "missing", "/dev/null"]),
+                                          label="recording")]
+    if source in ("sim", "both"):
+        argv += ["--camera", "sim"]
+    argv += maybe(data, "--frame", number_text)
+    argv += maybe(data, "--seed", number_text)
+    argv += maybe(data, "--segmenter", st.sampled_from(["geometric", "masks2d", "nope", ""]))
+    argv += maybe(data, "--png", st.sampled_from(["scene.png", "nowhere/s.png", "a_folder"]))
+    return argv
+
+
 def argv_calibrate(data, box):
     if data.draw(st.integers(0, 3), label="sim?") == 0:
         argv = ["calibrate", "--sim"]
@@ -574,7 +589,7 @@ BENCH_JSON = {"stamp": {"commit": None, "utc": "2026-01-01T00:00:00+00:00", "mac
 def argv_bench(data, box):
     argv = ["bench", "--only", data.draw(st.sampled_from(["core", "robot", "feedback", "perception", "pointing",
                                                           "nope"]), label="only")]
-    for flag in ("--repeat", "--robot-repeat", "--perception-scenes", "--pointing-scenes", "--pointing-frames",
+    for flag in ("--repeat", "--robot-repeat", "--perception-scenes", "--perception-layouts", "--pointing-scenes", "--pointing-frames",
                  "--pointing-margin", "--speech-noise-minutes", "--safety-plans", "--planner-scenes"):
         argv += maybe(data, flag, number_text)
     argv += maybe(data, "--json", st.sampled_from(["bench.json", "nowhere/b.json", "a_folder"]))
@@ -705,6 +720,7 @@ COMMANDS = {c.name: c for c in [
     Command("study simulate", argv_study_simulate, slow=True),
     Command("adapt", argv_adapt, slow=True),
     Command("record", argv_record, slow=True),
+    Command("scene", argv_scene, slow=True),
     Command("calibrate", argv_calibrate, slow=True),
     Command("run", argv_run, slow=True),
     Command("demo", argv_demo, slow=True),

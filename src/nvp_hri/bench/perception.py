@@ -4,6 +4,9 @@
 * over ``--perception-scenes`` random scenes (seeds 0..N-1, 640x480): mask IoU, box-centre error
   (mm), size error (mm), and objects missed / split / merged, per segmenter;
 * the share of graspable objects found with a box-centre error <= 1 cm (goal: >= 95 %);
+* over ``--perception-layouts`` varied layouts (:mod:`nvp_hri.sim.layouts`: the camera 0.8-1.6 m
+  away, objects 4-20 cm), tuning and held-out seeds reported apart: graspable objects within 1 cm
+  (all, and those in plain view), objects of 4 cm or more missed, graspable flags agreeing;
 * the Middlebury motorcycle of ``skimage.data.stereo_motorcycle()`` (real RGB + ground-truth
   disparity, shipped inside scikit-image): clusters and time, and a picture with ``--perception-out``.
 """
@@ -16,6 +19,8 @@ import time
 
 import numpy as np
 
+from ..argtypes import int_in
+
 SECTION = "perception"
 
 #: A mask covering at least this share of two objects' ground truth merged them.
@@ -25,6 +30,9 @@ MERGE_SHARE = 0.3
 def add_arguments(parser) -> None:
     parser.add_argument("--perception-scenes", type=int, default=50, metavar="N",
                         help="random simulated scenes scored per segmenter (perception section; default 50)")
+    parser.add_argument("--perception-layouts", type=int_in(0, 1000), default=30, metavar="N",
+                        help="varied layouts (camera 0.8-1.6 m, objects 4-20 cm) scored per segmenter, N tuning "
+                             "and N held-out (perception section; default 30; 0 skips them)")
     parser.add_argument("--perception-out", default=None, metavar="PNG",
                         help="write the motorcycle segmentation picture here (perception section)")
     parser.add_argument("--sam-checkpoint", default=None, metavar="PATH",
@@ -84,6 +92,110 @@ def score_scene(cell, frame, gt_ids, segmenter) -> dict:
         if fits_gripper(hi - lo, cell.config.gripper_max_opening):
             out["graspable"] += 1
             out["graspable_ok"] += int(ok)
+    return out
+
+
+#: An object counts as in plain view when at least this share of it is seen (not hidden behind another).
+PLAIN_VIEW = 0.8
+
+
+def visible_fractions(cell, gt_ids: np.ndarray) -> dict[int, float]:
+    """body -> the share of the object's pixels that the camera sees with every other object present
+    (renders each object alone: moves the others away and back)."""
+    p = cell.p
+    poses = {o.body: p.getBasePositionAndOrientation(o.body) for o in cell.objects}
+    out = {}
+    try:
+        for o in cell.objects:
+            for other, (pos, orn) in poses.items():
+                p.resetBasePositionAndOrientation(other, pos if other == o.body else (pos[0], pos[1], pos[2] - 5.0), orn)
+            _, _, alone = cell.render()
+            n = int(np.count_nonzero(alone == o.body))
+            out[o.body] = int(np.count_nonzero(gt_ids == o.body)) / n if n else 0.0
+    finally:
+        for body, (pos, orn) in poses.items():
+            p.resetBasePositionAndOrientation(body, pos, orn)
+    return out
+
+
+def score_varied_layout(layout, segmenter) -> dict:
+    """Segment one :func:`~nvp_hri.sim.layouts.varied_layout` and score every object in it.
+
+    Returns {"seg_ms", "objects": [{"size" (largest horizontal extent, m), "visible" (share seen),
+    "in_view" (every pixel inside the image), "graspable" (truth), "flag" (Γ's graspable, None if
+    unmatched), "centre_mm" (None if unmatched)}]}.
+    """
+    from ..perception.frame import RGBDFrame
+    from ..perception.scene_builder import build_scene
+    from ..perception.scoring import score_segmentation
+    from ..scene import fits_gripper
+    from ..sim.cell import SimCell
+
+    cfg = layout.config
+    with SimCell(cfg, layout.seed) as cell:
+        rgb, depth, gt = cell.render()
+        seen = visible_fractions(cell, gt)
+        frame = RGBDFrame(rgb, depth, cfg.intrinsics, cfg.T_base_cam)
+        t0 = time.perf_counter()
+        masks = segmenter.segment(frame)
+        seg_ms = (time.perf_counter() - t0) * 1000
+        scene = build_scene(frame, masks, cfg.gripper_max_opening, segmenter.table_height)
+        score = score_segmentation([o.mask for o in scene.objects], gt, {o.body: o.name for o in cell.objects})
+        rows = []
+        for body, r in score["objects"].items():
+            lo, hi = cell.aabb(body)
+            ids = gt == body
+            edge = ids[0].any() or ids[-1].any() or ids[:, 0].any() or ids[:, -1].any()
+            row = {"name": r["name"], "size": float(max(hi[0] - lo[0], hi[1] - lo[1])), "visible": seen[body],
+                   "in_view": not edge, "pixels": r["gt_pixels"],
+                   "graspable": fits_gripper(hi - lo, cfg.gripper_max_opening), "flag": None, "centre_mm": None}
+            if r["mask"] is not None:
+                obj = scene.objects[r["mask"]]
+                row["flag"] = obj.graspable
+                row["width"] = float(min(obj.size[:2]))
+                row["true_width"] = float(min(hi[:2] - lo[:2]))
+                row["depth"] = float(np.linalg.norm(obj.box_center - cfg.T_base_cam[:3, 3]))
+                row["centre_mm"] = float(np.linalg.norm(obj.box_center - (lo + hi) / 2)) * 1000
+            rows.append(row)
+    return {"seg_ms": seg_ms, "objects": rows}
+
+
+def summarise_varied(results: list[dict]) -> dict:
+    """The issue's figures over scored layouts: graspable objects within 1 cm (all, and those in plain
+    view), objects >= 4 cm missed, graspable flags agreeing, segmentation time."""
+    rows = [r for res in results for r in res["objects"] if r["in_view"] and r["pixels"] > 0]
+    grasp = [r for r in rows if r["graspable"]]
+    plain = [r for r in grasp if r["visible"] >= PLAIN_VIEW]
+
+    def within(rs):
+        return round(sum(1 for r in rs if r["centre_mm"] is not None and r["centre_mm"] <= 10) / len(rs), 4) if rs else None
+
+    matched = [r for r in rows if r["flag"] is not None]
+    return {
+        "layouts": len(results), "objects": len(rows), "graspable": len(grasp), "graspable_in_plain_view": len(plain),
+        "graspable_within_1cm": within(grasp), "plain_view_graspable_within_1cm": within(plain),
+        "missed_4cm_or_more": sum(1 for r in rows if r["flag"] is None and r["size"] >= 0.04),
+        "missed_in_plain_view": sum(1 for r in rows if r["flag"] is None and r["visible"] >= PLAIN_VIEW),
+        "flags_agree": round(sum(1 for r in matched if r["flag"] == r["graspable"]) / len(matched), 4) if matched else None,
+        "seg_ms_median": round(statistics.median(res["seg_ms"] for res in results), 1) if results else None,
+    }
+
+
+def varied(segmenters: dict, tuning, held_out) -> dict:
+    """Score every segmenter on the tuning and the held-out varied layouts, reported apart."""
+    from ..sim.layouts import varied_layout
+
+    out: dict = {}
+    for part, seeds in (("tuning", tuning), ("held_out", held_out)):
+        layouts = [varied_layout(seed) for seed in seeds]
+        for name, seg in segmenters.items():
+            results = []
+            for layout in layouts:
+                try:
+                    results.append(score_varied_layout(layout, seg))
+                except Exception as exc:  # a frame a backend cannot segment is a failure, counted
+                    print(f"  varied layout {layout.seed} {name}: {exc}", file=sys.stderr)
+            out.setdefault(name, {})[part] = summarise_varied(results) | {"failed_frames": len(layouts) - len(results)}
     return out
 
 
@@ -276,6 +388,19 @@ def run(args) -> dict:
         moto = {"error": f"{type(exc).__name__}: {exc}"}
     print(f"\nmotorcycle (skimage.data.stereo_motorcycle, geometric): {moto}")
     out = {"segmenters": results, "motorcycle": moto}
+    n_layouts = max(0, getattr(args, "perception_layouts", 30))
+    if n_layouts:
+        from ..sim.layouts import HELD_OUT_SEEDS, TUNING_SEEDS
+
+        print(f"perception: scoring {n_layouts} tuning + {n_layouts} held-out varied layouts ...", file=sys.stderr)
+        out["varied_layouts"] = varied(segmenters, TUNING_SEEDS[:n_layouts], HELD_OUT_SEEDS[:n_layouts])
+        print(f"\nvaried layouts (camera 0.8-1.6 m, 25-65 deg down; objects 4-20 cm):\n"
+              f"{'segmenter':<11} {'part':<9} {'grasp<=1cm':>10} {'plain view':>10} {'missed>=4cm':>11} "
+              f"{'flags agree':>11} {'ms':>6}")
+        for name, parts in out["varied_layouts"].items():
+            for part, r in parts.items():
+                print(f"{name:<11} {part:<9} {r['graspable_within_1cm']!s:>10} {r['plain_view_graspable_within_1cm']!s:>10} "
+                      f"{r['missed_4cm_or_more']:>11} {r['flags_agree']!s:>11} {r['seg_ms_median']!s:>6}")
     if getattr(args, "sam_timing", None) is not None:
         out["sam_untrained_timing"] = sam_timings(args.sam_timing or ["vit_b", "vit_l"], args.sam_points)
     return out

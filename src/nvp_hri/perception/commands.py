@@ -1,6 +1,9 @@
-"""``nvp-hri record`` and ``nvp-hri calibrate``: the perception stage's commands.
+"""``nvp-hri scene``, ``nvp-hri record`` and ``nvp-hri calibrate``: the perception stage's commands.
 
 Examples::
+
+    nvp-hri scene --recording frames/ --frame 2 --png scene.png > scene.json   # Γ of one recorded frame
+    nvp-hri scene --camera sim --seed 4 --config cell.toml                    # ... of the simulated cell
 
     nvp-hri record frames/ --camera sim --frames 5 --seed 3       # a recording folder (camera.json + PNGs)
     nvp-hri record frames/ --camera realsense --T-base-cam T.json --frames 30
@@ -17,15 +20,30 @@ from __future__ import annotations
 import json
 import sys
 
+from ..argtypes import int_in
+
 
 def register(subparsers) -> None:
+    sc = subparsers.add_parser("scene", help="one RGB-D frame -> Γ (JSON that target, plan and check read) "
+                                             "and the annotated picture")
+    sc.add_argument("--recording", default=None, metavar="DIR", help="a recording folder (nvp-hri record)")
+    sc.add_argument("--frame", type=int_in(0, 10**9), default=0, help="which frame of the recording (from 0)")
+    sc.add_argument("--camera", default=None, choices=["recording", "sim"],
+                    help="recording (default with --recording) or sim: the simulated cell of --seed")
+    sc.add_argument("--seed", type=int_in(0, 2**31 - 1), default=0, help="sim: the cell's layout")
+    sc.add_argument("--segmenter", default=None, help="segmenter backend (default: the cell file's, or geometric)")
+    sc.add_argument("--config", default=None, metavar="TOML",
+                    help="cell file: its segmenter, [segmenter.options] and gripper width")
+    sc.add_argument("--png", default=None, metavar="FILE", help="write the annotated picture here")
+    sc.set_defaults(func=cmd_scene)
+
     rec = subparsers.add_parser("record", help="record RGB-D frames into a folder (camera.json + PNGs)")
     rec.add_argument("out", help="the folder to create (must not exist); written atomically")
     rec.add_argument("--camera", default="sim", choices=["sim", "realsense", "recording"])
     rec.add_argument("--frames", type=int, default=1)
     rec.add_argument("--seed", type=int, default=0, help="sim: the cell's layout")
     rec.add_argument("--source", default=None, help="recording: the folder to copy from")
-    rec.add_argument("--bag", default=None, help="realsense: play this .bag instead of a live camera")
+    rec.add_argument("--bag", default=None, help="realsense: play this recording (.db3 or .bag) instead of a live camera")
     rec.add_argument("--T-base-cam", dest="T_base_cam", default=None,
                      help="realsense: the 4x4 camera->base JSON matrix (from nvp-hri calibrate)")
     rec.set_defaults(func=cmd_record)
@@ -53,6 +71,59 @@ def _board(text: str):
         return BoardSpec(sx, sy, float(square), float(marker), dictionary.strip())
     except ValueError:
         raise ConfigError(f"--board: expected 'NxM,square,marker,DICT', got {text!r}") from None
+
+
+def cmd_scene(args) -> int:
+    import time
+
+    from ..errors import ConfigError
+    from ..files import check_output_file
+    from ..registry import build_with_options, resolve_backend
+    from .cameras import build_camera
+    from .scene_builder import build_scene
+    from .segmentation import SEGMENTERS, SegmenterConfig
+
+    camera_name = args.camera or ("recording" if args.recording else None)
+    if camera_name is None:
+        raise ConfigError("nothing to look at: give --recording DIR (or --camera sim)")
+    if camera_name == "recording" and not args.recording:
+        raise ConfigError("--recording: the recording folder to read (with --camera recording)")
+    if camera_name == "sim" and args.recording:
+        raise ConfigError("--recording and --camera sim: choose one")
+    if args.png:
+        check_output_file(args.png, "--png")
+    gripper, options, name, source = 0.085, {}, "geometric", "--segmenter"
+    if args.config:
+        from ..config import load_cell
+
+        cell = load_cell(args.config)
+        gripper, options = cell.envelope.gripper_max_width, cell.options.get("segmenter", {})
+        name, source = cell.backends.segmenter, f"{cell.source}: segmenter.options"
+    segmenter = build_with_options(resolve_backend(SEGMENTERS, "segmenter", args.segmenter or name), options,
+                                   source, SegmenterConfig)
+    camera = build_camera("sim", seed=args.seed) if camera_name == "sim" else build_camera("recording",
+                                                                                            folder=args.recording)
+    with camera:
+        if camera_name == "recording" and args.frame >= len(camera):
+            raise ConfigError(f"--frame {args.frame}: {args.recording} has {len(camera)} frames (0..{len(camera) - 1})")
+        for _ in range(args.frame + 1):
+            frame = camera.read()
+    t0 = time.perf_counter()
+    masks = segmenter.segment(frame)
+    seg_ms = (time.perf_counter() - t0) * 1000
+    scene = build_scene(frame, masks, gripper, getattr(segmenter, "table_height", None))
+    out = scene.to_dict() | {"segmenter": args.segmenter or name, "segmentation_ms": round(seg_ms, 1)}
+    if args.png:
+        from ..feedback.draw import draw_interaction
+
+        draw_interaction(frame, scene).save(args.png)
+        out["picture"] = str(args.png)
+    print(json.dumps(out, indent=2))
+    n = len(scene.objects)
+    grasp = sum(o.graspable for o in scene.objects)
+    print(f"{n} object{'s' * (n != 1)} ({grasp} graspable, {n - grasp} obstacle{'s' * (n - grasp != 1)}) "
+          f"in {seg_ms:.0f} ms", file=sys.stderr)
+    return 0
 
 
 def cmd_record(args) -> int:
