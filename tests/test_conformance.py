@@ -95,14 +95,18 @@ def _recording_camera(tmp_path):
 
 
 def _realsense_camera(tmp_path):
+    """A recording the SDK's own recorder made from simulated frames, played through the SDK (a
+    live camera is the one thing not tested here); without pyrealsense2, the camera open() says
+    what to install."""
     try:
-        import pyrealsense2 as rs
+        import pyrealsense2  # noqa: F401
     except ImportError:
-        pass  # open() says what to install
-    else:
-        if len(rs.context().query_devices()) == 0:
-            pytest.skip("realsense: no RealSense camera connected")
-    return build_camera("realsense", T_base_cam=T_CAM)
+        return build_camera("realsense", T_base_cam=T_CAM)
+    from nvp_hri.perception.cameras.realsense import write_recording
+
+    with build_camera("sim", seed=0) as sim:
+        frames = [sim.read() for _ in range(3)]
+    return build_camera("realsense", T_base_cam=T_CAM, bag=write_recording(tmp_path / "rs.db3", frames))
 
 
 CAMERA_FACTORIES = {
