@@ -165,3 +165,21 @@ def test_scene_command_bad_input_is_one_clear_line(tmp_path, capsys, argv, messa
     code = main(["scene", *[str(rec) if a == "REC" else a for a in argv]])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and message in err, err
+
+
+def test_rim_fragments_on_an_objects_side_of_the_edge_rejoin_it_and_specks_behind_do_not():
+    seg = build_segmenter("geometric")
+    labels = np.zeros((20, 30), dtype=np.int32)
+    depth = np.full(labels.shape, 1.0, dtype=np.float32)
+    labels[5:15, 5:15] = 1  # the object, 1.00 m
+    labels[8:11, 15:17] = 2  # a rim fragment beside it, a little nearer
+    depth[8:11, 15:17] = 0.99
+    labels[2:4, 8:11] = 3  # a speck of a surface behind, touching the object's top edge
+    labels[4, 8:11] = 3
+    depth[2:5, 8:11] = 1.2
+    labels[16:18, 25:28] = 4  # a speck touching nothing
+    keep = np.array([False, True, False, False, False])
+    out = seg._rejoin_fragments(labels, depth, keep)
+    assert np.all(out[8:11, 15:17] == 1)
+    assert np.all(out[2:5, 8:11] == 3) and np.all(out[16:18, 25:28] == 4)
+    assert np.array_equal(seg._rejoin_fragments(labels, depth, np.array([False] * 5)), labels)

@@ -179,6 +179,7 @@ class GeometricSegmenter(Segmenter):
 
         keep = self._not_specks(labels, depth, K)
         keep[0] = False
+        labels = self._rejoin_fragments(labels, depth, keep)
         free = ~keep[labels]  # background and specks: what hole filling may hand to a component
         masks = []
         for lab, sl in enumerate(ndimage.find_objects(labels), start=1):
@@ -408,6 +409,45 @@ class GeometricSegmenter(Segmenter):
         roots = np.array([root(i) for i in range(n + 1)])
         _, relabel = np.unique(roots, return_inverse=True)  # root 0 (background) stays 0
         return relabel.astype(labels.dtype)[labels]
+
+    def _rejoin_fragments(self, labels: np.ndarray, depth: np.ndarray, keep: np.ndarray) -> np.ndarray:
+        """Give each speck that touches exactly one kept component, on that component's side of the
+        depth edge between them, to that component.
+
+        A few pixels at an object's rim split off at a depth jump are part of its outline: dropping
+        them moves its box. A speck is on the component's side when its median depth is no farther
+        than the component's pixels along their shared border plus the edge threshold (a speck of
+        the surface behind lies beyond it). labels: (h, w) components; depth: (h, w) metres; keep:
+        (max label + 1,) the components above the speck floor. Returns the relabelled components.
+        """
+        specks = np.flatnonzero(~keep)
+        specks = specks[specks > 0]
+        if specks.size == 0 or not keep.any():
+            return labels
+        k = self.config.depth_edge_threshold
+        slices = ndimage.find_objects(labels)
+        out = labels
+        for sp in specks.tolist():
+            sl = slices[sp - 1]
+            if sl is None:
+                continue
+            # The speck's bounding box grown by one pixel: its 4-neighbours are inside.
+            win = tuple(slice(max(s.start - 1, 0), s.stop + 1) for s in sl)
+            mine = labels[win] == sp
+            ring = ndimage.binary_dilation(mine, structure=ndimage.generate_binary_structure(2, 1)) & ~mine
+            neighbours = np.unique(labels[win][ring])
+            neighbours = neighbours[(neighbours > 0) & keep[neighbours]]
+            if neighbours.size != 1:
+                continue
+            host = int(neighbours[0])
+            border = ring & (labels[win] == host)
+            z_speck = float(np.median(depth[win][mine]))
+            z_host = float(np.median(depth[win][border]))
+            if z_speck <= z_host * (1 + k):
+                if out is labels:
+                    out = labels.copy()
+                out[win][mine] = host
+        return out
 
     def _enclosed_table_level(self, comp: np.ndarray, P: np.ndarray, free: np.ndarray) -> np.ndarray:
         """Pixels enclosed by ``comp`` in the image that belong to it although it did not get them.
