@@ -183,3 +183,26 @@ def test_rim_fragments_on_an_objects_side_of_the_edge_rejoin_it_and_specks_behin
     assert np.all(out[8:11, 15:17] == 1)
     assert np.all(out[2:5, 8:11] == 3) and np.all(out[16:18, 25:28] == 4)
     assert np.array_equal(seg._rejoin_fragments(labels, depth, np.array([False] * 5)), labels)
+
+
+def test_the_true_box_of_a_turned_body_is_tight_where_pybullets_aabb_is_not():
+    from nvp_hri.sim import objects as obj
+    from nvp_hri.sim.cell import CellConfig, SimCell
+
+    specs = (obj.ObjectSpec("can", obj.UNKNOWN, (0.2, 0.5, 0.8, 1.0), shape="cylinder", dims=(0.035, 0.10),
+                            yaw_choices=(30.0,)),
+             obj.ObjectSpec("brick", obj.UNKNOWN, (0.8, 0.3, 0.2, 1.0), shape="box", dims=(0.12, 0.05, 0.04),
+                            yaw_choices=(30.0,)))
+    with SimCell(CellConfig(object_specs=specs), 0) as cell:
+        can, brick = cell.objects
+        lo, hi = cell.aabb(can.body)
+        tlo, thi = cell.true_box(can.body)
+        assert min((hi - lo)[:2]) > 0.08  # the loose AABB of a 7 cm can turned 20-40 deg
+        # (the renderer's cylinder comes out ~1 mm wider a side than its 3.5 cm radius)
+        assert np.allclose((thi - tlo)[:2], 0.071, atol=0.0015) and np.isclose(thi[2] - tlo[2], 0.10, atol=0.002)
+        blo, bhi = cell.true_box(brick.body)
+        pos, orn = cell.p.getBasePositionAndOrientation(brick.body)
+        yaw = cell.p.getEulerFromQuaternion(orn)[2]
+        c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
+        assert np.allclose((bhi - blo)[:2], [0.12 * c + 0.05 * s, 0.12 * s + 0.05 * c], atol=0.001)
+        assert np.allclose((blo + bhi)[:2] / 2, pos[:2], atol=0.0015)

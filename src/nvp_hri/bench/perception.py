@@ -64,6 +64,8 @@ def split_merge(masks, gt_ids: np.ndarray, bodies) -> dict:
 
 
 def score_scene(cell, frame, gt_ids, segmenter) -> dict:
+    """Segment one frame of ``cell`` and score Γ against the truth: each object's exact box
+    (:meth:`~nvp_hri.sim.cell.SimCell.true_box`; PyBullet's AABB of a turned body is loose)."""
     from ..perception.scene_builder import build_scene
     from ..perception.scoring import score_segmentation
     from ..scene import fits_gripper
@@ -78,9 +80,9 @@ def score_scene(cell, frame, gt_ids, segmenter) -> dict:
            "missed": len(score["misses"]), "objects": len(bodies)}
     out.update(split_merge([o.mask for o in scene.objects], gt_ids, bodies))
     for body, r in score["objects"].items():
-        lo, hi = cell.aabb(body)
         if r["gt_pixels"] == 0:
             continue
+        lo, hi = cell.true_box(body)
         out["iou"].append(r["iou"])
         ok = False
         if r["mask"] is not None:
@@ -143,7 +145,7 @@ def score_varied_layout(layout, segmenter) -> dict:
         score = score_segmentation([o.mask for o in scene.objects], gt, {o.body: o.name for o in cell.objects})
         rows = []
         for body, r in score["objects"].items():
-            lo, hi = cell.aabb(body)
+            lo, hi = cell.true_box(body)
             ids = gt == body
             edge = ids[0].any() or ids[-1].any() or ids[:, 0].any() or ids[:, -1].any()
             row = {"name": r["name"], "size": float(max(hi[0] - lo[0], hi[1] - lo[1])), "visible": seen[body],

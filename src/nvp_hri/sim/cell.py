@@ -264,24 +264,71 @@ class SimCell:
 
         Depth gets stereo-like noise (sigma = depth_noise_m * z^2) drawn from the cell's RNG.
         """
-        cfg, p = self.config, self.p
+        cfg = self.config
         K = cfg.intrinsics
+        return self._render_view(cfg.T_base_cam, K.width, K.height, cfg.vertical_fov_deg, cfg.near, cfg.far,
+                                 noise=cfg.depth_noise_m > 0)
+
+    def _render_view(self, T_base_cam, width: int, height: int, vertical_fov_deg: float, near: float, far: float,
+                     noise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rgb, depth, body ids) of an optical-frame camera at ``T_base_cam`` (see :meth:`render`)."""
+        p = self.p
         # OpenGL camera looks along -z with +y up; the optical frame looks along +z with +y down.
         T_cam_gl = np.diag([1.0, -1.0, -1.0, 1.0])
-        view = invert_transform(cfg.T_base_cam @ T_cam_gl)
-        proj = p.computeProjectionMatrixFOV(cfg.vertical_fov_deg, K.width / K.height, cfg.near, cfg.far)
-        _, _, rgba, zbuf, seg = p.getCameraImage(
-            K.width, K.height, view.T.ravel().tolist(), proj, renderer=p.ER_TINY_RENDERER)
-        rgb = np.asarray(rgba, dtype=np.uint8).reshape(K.height, K.width, 4)[:, :, :3].copy()
-        zbuf = np.asarray(zbuf, dtype=np.float64).reshape(K.height, K.width)
-        depth = cfg.far * cfg.near / (cfg.far - (cfg.far - cfg.near) * zbuf)
+        view = invert_transform(T_base_cam @ T_cam_gl)
+        proj = p.computeProjectionMatrixFOV(vertical_fov_deg, width / height, near, far)
+        _, _, rgba, zbuf, seg = p.getCameraImage(width, height, view.T.ravel().tolist(), proj,
+                                                 renderer=p.ER_TINY_RENDERER)
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+        zbuf = np.asarray(zbuf, dtype=np.float64).reshape(height, width)
+        depth = far * near / (far - (far - near) * zbuf)
         depth[zbuf >= 1.0 - 1e-7] = 0.0
-        if cfg.depth_noise_m > 0:
-            depth = depth + self.rng.normal(0.0, 1.0, depth.shape) * cfg.depth_noise_m * depth**2
+        if noise:
+            depth = depth + self.rng.normal(0.0, 1.0, depth.shape) * self.config.depth_noise_m * depth**2
             depth[zbuf >= 1.0 - 1e-7] = 0.0
-        seg = np.asarray(seg, dtype=np.int64).reshape(K.height, K.width)
+        seg = np.asarray(seg, dtype=np.int64).reshape(height, width)
         body_ids = np.where(seg >= 0, seg & ((1 << 24) - 1), -1).astype(np.int32)
         return rgb, depth.astype(np.float32), body_ids
+
+    def true_box(self, body: int, resolution: float = 0.0005, eye_z: float = 0.45) -> tuple[np.ndarray, np.ndarray]:
+        """The body's exact axis-aligned box (min, max corners, base frame, metres), for scoring only.
+
+        PyBullet's AABB of a rotated body bounds its *local* AABB, so it is loose (a cylinder turned
+        30 deg about its axis gets a box 37 % too wide, a mug's grows with its yaw). This renders the
+        body alone from straight above (a camera at ``eye_z``, below the folded arm, ``resolution``
+        metres per pixel at the table) and takes its footprint from its deprojected pixels; its
+        heights are the AABB's (exact for a body turned about z only). The other bodies are moved
+        away for the render and put back.
+        """
+        from ..geometry import deproject, transform_points
+
+        p = self.p
+        lo, hi = self.aabb(body)
+        centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0])
+        half = float(max(hi[0] - lo[0], hi[1] - lo[1])) / 2 + 0.01
+        size = int(np.ceil(2 * half / resolution * eye_z / max(eye_z - hi[2], 0.05)))
+        fov = float(np.degrees(2 * np.arctan(half / max(eye_z - hi[2], 0.05))))  # the top fits in view too
+        T = look_at(centre + [0.0, 0.0, eye_z], centre, up=(1.0, 0.0, 0.0))
+        others = [o.body for o in self.objects if o.body != body]
+        poses = {b: p.getBasePositionAndOrientation(b) for b in others}
+        try:
+            for b, (pos, orn) in poses.items():
+                p.resetBasePositionAndOrientation(b, (pos[0], pos[1], pos[2] - 5.0), orn)
+            _, depth, ids = self._render_view(T, size, size, fov, 0.01, eye_z + 0.2, noise=False)
+        finally:
+            for b, (pos, orn) in poses.items():
+                p.resetBasePositionAndOrientation(b, pos, orn)
+        mine = ids == body
+        if not mine.any():
+            return lo, hi
+        v, u = np.nonzero(mine)
+        K = CameraIntrinsics.from_fov(size, size, fov)
+        cam = deproject(depth, K, np.column_stack([u, v]))
+        pts = transform_points(T, cam)
+        # A silhouette pixel's centre lies on average half a pixel inside the outline.
+        pad = 0.5 * float(np.median(cam[:, 2])) / K.fx
+        return (np.array([pts[:, 0].min() - pad, pts[:, 1].min() - pad, lo[2]]),
+                np.array([pts[:, 0].max() + pad, pts[:, 1].max() + pad, hi[2]]))
 
     def close(self) -> None:
         if self.client is not None:
