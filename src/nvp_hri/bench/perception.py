@@ -267,7 +267,7 @@ def _draw_masks(rgb: np.ndarray, masks, path: str) -> None:
         img[m] = 0.45 * img[m] + 0.55 * colour
         edge = m & ~ndimage.binary_erosion(m, iterations=2)
         img[edge] = colour
-    Image.fromarray(img.clip(0, 255).astype(np.uint8)).save(path)
+    Image.fromarray(img.clip(0, 255).astype(np.uint8)).save(path, format="PNG")
 
 
 def _time_backends(segmenters: dict, sizes, repeat: int) -> dict:

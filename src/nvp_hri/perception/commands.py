@@ -116,7 +116,7 @@ def cmd_scene(args) -> int:
     if args.png:
         from ..feedback.draw import draw_interaction
 
-        draw_interaction(frame, scene).save(args.png)
+        draw_interaction(frame, scene).save(args.png, format="PNG")  # whatever the name ends in
         out["picture"] = str(args.png)
     print(json.dumps(out, indent=2))
     n = len(scene.objects)
