@@ -319,3 +319,14 @@ def test_seeds_outside_their_range_are_one_line(capsys, argv, message):
     with pytest.raises(SystemExit) as caught:
         main(argv)
     assert caught.value.code == 2 and message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("speed", [["slow"], {"a": 1}, 3, "warp"])
+def test_an_intent_speed_that_is_not_a_known_name_is_one_line(tmp_path, capsys, speed):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(SCENE))
+    intent = tmp_path / "intent.json"
+    intent.write_text(json.dumps({"steps": [{"action": "pick", "target": 0}], "metrics": {"speed": speed},
+                                  "complete": True}))
+    code, _, err = run(capsys, "plan", "--scene", str(scene), "--intent", str(intent))
+    assert code == 2 and "intent.metrics.speed" in err and len(err.strip().splitlines()) == 1

@@ -103,7 +103,7 @@ class Intent:
         if angle is not None and not 0 < angle <= 180:
             raise InputFileError(f"intent.metrics.angle_deg: {angle} is outside (0, 180] degrees")
         speed = m.get("speed")
-        if speed is not None and speed not in SPEEDS:
+        if speed is not None and (not isinstance(speed, str) or speed not in SPEEDS):
             raise InputFileError(f"intent.metrics.speed: unknown speed {speed!r} (one of {sorted(SPEEDS)})")
         distance = _number(m.get("distance_m"), "intent.metrics.distance_m")
         if distance is not None and distance <= 0:
