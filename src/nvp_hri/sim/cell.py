@@ -297,8 +297,8 @@ class SimCell:
         30 deg about its axis gets a box 37 % too wide, a mug's grows with its yaw). This renders the
         body alone from straight above (a camera at ``eye_z``, below the folded arm, ``resolution``
         metres per pixel at the table) and takes its footprint from its deprojected pixels; its
-        heights are the AABB's (exact for a body turned about z only). The other bodies are moved
-        away for the render and put back.
+        heights are the AABB's (exact for a body turned about z only). The other objects and the
+        arm (whose folded links can hang between) are moved away for the render and put back.
         """
         from ..geometry import deproject, transform_points
 
@@ -309,7 +309,7 @@ class SimCell:
         size = int(np.ceil(2 * half / resolution * eye_z / max(eye_z - hi[2], 0.05)))
         fov = float(np.degrees(2 * np.arctan(half / max(eye_z - hi[2], 0.05))))  # the top fits in view too
         T = look_at(centre + [0.0, 0.0, eye_z], centre, up=(1.0, 0.0, 0.0))
-        others = [o.body for o in self.objects if o.body != body]
+        others = [o.body for o in self.objects if o.body != body] + [self.robot]
         poses = {b: p.getBasePositionAndOrientation(b) for b in others}
         try:
             for b, (pos, orn) in poses.items():
