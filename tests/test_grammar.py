@@ -135,8 +135,26 @@ def test_approval_and_cancel_phrases_win_over_single_words():
 
 
 def test_lone_one_is_a_pronoun_not_an_angle():
-    assert kinds("pour it into the blue one") == [("action", "pour"), ("deictic", "it")]
+    # "the blue one" is an answer to "which one?" (the fuser ignores it when nothing was asked)
+    assert kinds("pour it into the blue one") == [("action", "pour"), ("deictic", "it"), ("choice", "blue")]
+    assert kinds("pour it into one") == [("action", "pour"), ("deictic", "it")]
     assert kinds("pour one degree")[1] == ("metric", 1.0)
+
+
+@pytest.mark.parametrize("text, value", [
+    ("the left one", "left"), ("the right one", "right"), ("the nearer one", "nearer"), ("the closer one", "nearer"),
+    ("the farther one", "farther"), ("the further one", "farther"), ("the back one", "farther"),
+    ("the red one", "red"), ("the grey one please", "grey"), ("number two", ("number", 2)),
+    ("number twelve", ("number", 12)), ("number 3", ("number", 3)),
+])
+def test_answers_to_which_one(text, value):
+    assert kinds(text) == [("choice", value)]
+
+
+def test_a_choice_word_before_a_unit_stays_a_move():
+    assert kinds("move left one metre") == [("action", "move"), ("direction", (0.0, -1.0, 0.0)), ("metric", 1.0)]
+    assert kinds("move back one centimetre")[1:] == [("direction", (1.0, 0.0, 0.0)), ("metric", 0.01)]
+    assert kinds("number") == [] and kinds("number one point") == [("choice", ("number", 1))]
 
 
 def test_speed_words():

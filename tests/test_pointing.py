@@ -11,6 +11,7 @@ from nvp_hri.posture.pointing import (
     TrackerConfig,
     active_arm,
     pointing_ray,
+    resolve_choice,
     select_target,
 )
 from nvp_hri.posture.skeleton import Skeleton
@@ -184,6 +185,56 @@ def test_two_objects_too_close_to_call_are_asked_about_not_guessed():
     # Without ambiguity handling the same frames give a guess.
     assert isinstance(TargetTracker(pair, TrackerConfig(ambiguity_margin=None)).select(
         pointing_ray(full_body(between), "eye_index"), "pick").target, int)
+
+
+@pytest.mark.parametrize("answer, expected", [
+    ("the left one", 0), ("the right one", 1), ("the red one", 1), ("the blue one", 0), ("number one", 1),
+    ("number zero", 0)])
+def test_which_one_answered_by_voice_binds_the_step_at_the_approvals_time(answer, expected):
+    """The operator (at +x, facing the robot) has object 0 on their left (-y) and object 1 on their right."""
+    pair = Scene((obj(0, [0.45, -0.05, 0.045]), obj(1, [0.45, 0.02, 0.045])), 0.085)
+    tracker = TargetTracker(pair, TrackerConfig(ambiguity_margin=2.0))
+    for k in range(30):
+        tracker.update(full_body([0.45, -0.015, 0.045], t=k / 30))
+    fuser = IntentFuser(tracker.target_at)
+    fuser.choose = lambda question, choice, action: resolve_choice(question, pair, choice, action,
+                                                                 {0: "blue", 1: "red"})
+    fuser.feed_utterance(Utterance("pick this", 0.2, 0.5))
+    (asked,) = fuser.feed_utterance(Utterance("confirm", 0.8, 1.0))
+    assert asked.ambiguous and "Say which" in asked.prompt
+    (update,) = fuser.feed_utterance(Utterance(answer, 2.0, 2.4))
+    assert update.state == "awaiting_finish" and update.prompt is None
+    step = fuser.current().steps[0]
+    assert (step.target, step.approved_at) == (expected, 0.8)
+
+
+def test_an_answer_that_picks_out_nothing_asks_again_and_pointing_still_works():
+    pair = Scene((obj(0, [0.45, -0.05, 0.045]), obj(1, [0.45, 0.02, 0.045]), obj(2, [0.6, 0.3, 0.05], graspable=False)),
+                 0.085)
+    tracker = TargetTracker(pair, TrackerConfig(ambiguity_margin=2.0))
+    for k in range(30):
+        tracker.update(full_body([0.45, -0.015, 0.045], t=k / 30))
+    question = tracker.target_at(0.8, "pick")
+    colours = {0: "red", 1: "red", 2: "green"}
+    assert resolve_choice(question, pair, "red", "pick", colours) is None  # both are red
+    assert resolve_choice(question, pair, "green", "pick", colours) is None  # neither is green
+    assert resolve_choice(question, pair, ("number", 2), "pick") is None  # too wide to pick
+    assert resolve_choice(question, pair, ("number", 2), "place") == 2  # a place to put it, though
+    assert resolve_choice(question, pair, ("number", 9), "place") is None
+    assert resolve_choice(question, pair, "nearer", "pick") in (0, 1)
+    fuser = IntentFuser(tracker.target_at)
+    fuser.choose = lambda q, c, a: resolve_choice(q, pair, c, a, colours)
+    assert fuser.feed_utterance(Utterance("the red one", 0.1, 0.3))[0].prompt is None  # nothing asked: ignored
+    fuser.feed_utterance(Utterance("pick this", 0.2, 0.5))
+    fuser.feed_utterance(Utterance("confirm", 0.8, 1.0))
+    (again,) = fuser.feed_utterance(Utterance("the red one", 1.5, 1.8))
+    assert again.state == "awaiting_target" and "could not tell which one from 'red one'" in again.prompt
+    for k in range(30, 60):
+        tracker.update(full_body([0.45, 0.02, 0.045], t=k / 30))
+    fuser.feed_utterance(Utterance("confirm", 1.8, 2.0))
+    assert fuser.current().steps[0].target == 1
+    (late,) = fuser.feed_utterance(Utterance("the left one", 2.5, 2.8))  # the question was answered by pointing
+    assert late.prompt is None and fuser.current().steps[0].target == 1
 
 
 def test_filtered_lock_weights_the_frames_around_the_word():

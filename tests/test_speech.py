@@ -42,7 +42,7 @@ def _fsg():
 def test_grammar_is_generated_from_the_vocabulary():
     text = build_jsgf()
     phrases = spoken_phrases()
-    for kind in ("action", "approval", "finish", "cancel", "stop", "speed", "direction", "unit", "turn"):
+    for kind in ("action", "approval", "finish", "cancel", "stop", "speed", "direction", "unit", "turn", "choice"):
         for form in phrases[kind]:
             assert form in text or form in UNHEARD, (kind, form)
     assert "°" not in text and " cm " not in text  # written-only forms are not spoken
@@ -158,6 +158,23 @@ def test_endpointing_emits_each_utterance_when_the_speaker_stops(ps):
         assert abs(r.t_start - (50.0 + s.t_start)) < 0.2 and abs(r.t_end - (50.0 + s.t_end)) < 0.2
         assert r.t_endpoint >= r.t_end and r.t_endpoint - r.t_end < 0.6  # decided soon after silence began
     assert all(r.backend == "pocketsphinx" and r.decode_s < 1.0 for r in recs)
+
+
+@needs_espeak
+def test_answers_to_which_one_are_heard(ps):
+    """The answers of "which one?" as espeak-ng says them, through the default recogniser."""
+    said = {"the left one": "left", "the right one": "right", "the red one": "red", "the blue one": "blue",
+            "number two": ("number", 2), "number three": ("number", 3), "the farther one": "farther",
+            "the nearer one": "nearer", "the green one": "green"}
+    samples, truth = make_stream(list(said), np.random.default_rng(2), gap_s=1.2)
+    right = 0
+    for r in build_recognizer("pocketsphinx").recognize(chunks(samples)):
+        if r.early or not r.events:
+            continue  # an answer not heard is asked again; one heard wrong would pick the wrong object
+        segment = min(truth, key=lambda s: abs(s.t_start - r.t_start))
+        assert [(e.kind, e.value) for e in r.events] == [("choice", said[segment.text])], (segment.text, r.text)
+        right += 1
+    assert right >= 7  # 8 of 9 when measured
 
 
 @needs_espeak

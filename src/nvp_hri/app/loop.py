@@ -46,7 +46,7 @@ from ..intent import IntentFuser
 from ..language.grammar import Utterance, parse_utterance
 from ..perception.scene_builder import build_scene
 from ..planning import PlanRequest, plan_and_check
-from ..posture.pointing import TargetTracker, TrackerConfig
+from ..posture.pointing import TargetTracker, TrackerConfig, resolve_choice
 from ..robots.base import body_reach, pose_of
 from ..safety.crosscheck import CrossCheckConfig, shared_arm
 from ..safety.envelope import Envelope
@@ -378,6 +378,19 @@ class InteractionLoop:
             return fuser.in_hand(carried_index)
 
         fuser.target_at = lambda when, action: tracker.target_at(when, action, taken())
+        colours: dict = {}
+        scene_frame = frame  # the frame Γ's masks were cut from
+
+        def choose(question, choice, action):
+            """ "The left one", "the red one", "number two": the answer to "which one?"."""
+            if not colours:
+                from ..feedback.tts import object_colours
+
+                colours.update(object_colours(scene, scene_frame))
+            chosen = resolve_choice(question, scene, choice, action, colours)
+            return None if chosen in taken() else chosen
+
+        fuser.choose = choose
 
         def awaited_action() -> str | None:
             return next((s.action for s in fuser.current().steps if s.needs_target and s.approved_at is None), None)

@@ -122,14 +122,16 @@ def colour_name(rgb) -> str:
     return next(name for limit, name in _HUES if hue < limit)
 
 
+def object_colours(scene, frame) -> dict[int, str | None]:
+    """{Γ index: the colour word of its mask's mean colour (None without a mask)}: what the spoken
+    feedback calls each object, and what "the red one" is matched against."""
+    return {o.index: colour_name(frame.rgb[o.mask].mean(axis=0)) if o.mask is not None and o.mask.any() else None
+            for o in scene.objects}
+
+
 def describe_objects(scene, frame) -> dict[int, str]:
     """{Γ index: "the red object" / "the red object on the left"} from the masks' mean colours."""
-    colours = {}
-    for o in scene.objects:
-        if o.mask is not None and o.mask.any():
-            colours[o.index] = colour_name(frame.rgb[o.mask].mean(axis=0))
-        else:
-            colours[o.index] = None
+    colours = object_colours(scene, frame)
     out = {}
     for o in scene.objects:
         c = colours[o.index]

@@ -199,6 +199,12 @@ class IntentFuser:
     close to call (:class:`nvp_hri.posture.pointing.AmbiguousTarget`): the approval then binds
     nothing and the question is the prompt; ``target_at=None`` means no camera: approvals bind slots by time only and
     their targets stay None. ``holding`` (settable) says the robot already holds an object.
+
+    ``choose(question, choice, action)`` (settable) answers "which one?" by voice: given the
+    pending :class:`~nvp_hri.posture.pointing.AmbiguousTarget`, a choice event's value ("left",
+    "right", "nearer", "farther", a colour word, ("number", N)) and the step's action, it returns the
+    object meant, or None when the answer does not pick one out. The answer binds the step as the
+    approval would have, at the approval's time; pointing again and confirming still works.
     """
 
     def __init__(
@@ -221,6 +227,7 @@ class IntentFuser:
         self.default_pour_angle_deg = float(default_pour_angle_deg)
         self.default_move_distance_m = float(default_move_distance_m)
         self.max_steps = max_steps
+        self.choose: Callable[[Any, Any, str], int | None] | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -228,6 +235,7 @@ class IntentFuser:
         self._steps: list[_Step] = []
         self._metrics = _Metrics()
         self._stopped = False
+        self._asked: tuple[int, Any, float] | None = None  # (step, question, approval time) awaiting "which one"
 
     # -- requirements -------------------------------------------------------------------------
     def _held_before(self, k: int) -> bool:
@@ -330,6 +338,8 @@ class IntentFuser:
             return self._metric(event)
         if kind == "finish":
             return self._finish(event)
+        if kind == "choice":
+            return self._choice(event)
         return self._update()  # connectors: steps chain on action words anyway
 
     def feed_utterance(self, utt: Utterance) -> list[FusionUpdate]:
@@ -359,9 +369,27 @@ class IntentFuser:
             if target is None:
                 return self._update(_NOT_SEEN)
             if not isinstance(target, numbers.Integral):  # two candidates too close to call: ask
+                self._asked = (waiting[0], target, event.t)
                 return self._update(target.question, ambiguous=tuple(target.candidates))
             step.target = int(target)
         step.approved_at = event.t
+        self._asked = None
+        return self._update()
+
+    def _choice(self, event: CommandEvent) -> FusionUpdate:
+        """ "The left one", "the red one", "number two": the answer to a pending "which one?"."""
+        if self._asked is None:  # "pour it into the blue one": nothing was asked, nothing to answer
+            return self._update()
+        k, question, t = self._asked
+        if k >= len(self._steps) or self.choose is None:
+            self._asked = None
+            return self._update()
+        step = self._steps[k]
+        chosen = self.choose(question, event.value, step.action)
+        if chosen is None:
+            return self._update(f"I could not tell which one from '{event.words}'. {question.question}")
+        step.target, step.approved_at = int(chosen), t
+        self._asked = None
         return self._update()
 
     def _direction(self, event: CommandEvent) -> FusionUpdate:

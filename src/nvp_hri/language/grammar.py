@@ -10,7 +10,7 @@ from ..errors import ConfigError
 from .vocabulary import DIRECTION_VECTORS, NUMBER_WORDS, UNIT_SCALE, phrase_table
 
 EVENT_KINDS = (
-    "action", "deictic", "approval", "metric", "direction", "finish", "cancel", "stop", "connector",
+    "action", "deictic", "approval", "metric", "direction", "finish", "cancel", "stop", "connector", "choice",
 )
 
 
@@ -39,7 +39,8 @@ class CommandEvent:
     """One meaningful piece of an utterance.
 
     ``value``: action canonical name, deictic word, metric value (degrees, metres, or a speed name),
-    direction unit vector in the base frame, or None. ``unit``: "deg" | "m" | "speed" for metrics,
+    direction unit vector in the base frame, a choice ("left", "right", "nearer", "farther", a colour
+    word, or ("number", N)), or None. ``unit``: "deg" | "m" | "speed" for metrics,
     else None. ``t``: seconds, when the first of ``words`` was said.
     """
 
@@ -65,8 +66,8 @@ def tokenize(text: str) -> list[str]:
     return _TOKEN.findall(text)
 
 
-def _match_phrase(tokens: list[str], i: int) -> tuple[str, object, int] | None:
-    for length in range(min(_MAX_PHRASE, len(tokens) - i), 0, -1):
+def _match_phrase(tokens: list[str], i: int, longest: int = _MAX_PHRASE) -> tuple[str, object, int] | None:
+    for length in range(min(longest, len(tokens) - i), 0, -1):
         hit = _PHRASES.get(tuple(tokens[i : i + length]))
         if hit is not None:
             return hit[0], hit[1], i + length
@@ -115,6 +116,19 @@ def parse_utterance(utt: Utterance) -> list[CommandEvent]:
     i = 0
     while i < len(tokens):
         hit = _match_phrase(tokens, i)
+        if hit is not None and hit[0] == "choice" and hit[1] != "number" and hit[2] < len(tokens):
+            after = _match_phrase(tokens, hit[2])
+            if after is not None and after[0] == "unit":  # "move left one metre": not "the left one"
+                hit = _match_phrase(tokens, i, hit[2] - i - 1)
+        if hit is not None and hit[0] == "choice" and hit[1] == "number":
+            number = _read_number(tokens, hit[2]) if hit[2] < len(tokens) else None
+            if number is not None and number[0] == int(number[0]):
+                events.append(CommandEvent("choice", ("number", int(number[0])), None,
+                                           " ".join(tokens[i:number[1]]), when(i)))
+                i = number[1]
+            else:
+                i = hit[2]  # "number" with no number after it says nothing
+            continue
         if hit is not None:
             kind, canonical, j = hit
             words, t = " ".join(tokens[i:j]), when(i)
@@ -131,6 +145,8 @@ def parse_utterance(utt: Utterance) -> list[CommandEvent]:
                 events.append(CommandEvent("metric", canonical, "speed", words, t))
             elif kind == "turn":
                 events.append(CommandEvent("metric", float(canonical), "deg", words, t))
+            elif kind == "choice":
+                events.append(CommandEvent("choice", canonical, None, words, t))
             elif kind != "unit":  # a unit with no number before it carries nothing
                 events.append(CommandEvent(kind, None, None, words, t))
             i = j

@@ -100,6 +100,23 @@ UNIT_SCALE: dict[str, tuple[str, float]] = {
     "m": ("m", 1.0),
 }
 
+#: The colour words the spoken feedback names objects by (:func:`nvp_hri.feedback.tts.colour_name`).
+COLOUR_WORDS: tuple[str, ...] = ("black", "blue", "brown", "cyan", "green", "grey", "orange", "pink", "purple",
+                                 "red", "white", "yellow")
+
+#: Answers to "which one?": the operator's left or right one, the nearer or the farther one (seen
+#: along their pointing), the one of a colour, or "number N" (the index the view shows: the parser
+#: reads the number after "number"). "back one" and "left one" are choices only when no unit follows
+#: ("move back one metre" stays a move).
+CHOICES: dict[str, tuple[str, ...]] = {
+    "left": ("left one",),
+    "right": ("right one",),
+    "nearer": ("nearer one", "near one", "closer one", "front one"),
+    "farther": ("farther one", "further one", "far one", "back one"),
+    "number": ("number",),
+    **{c: (f"{c} one",) for c in COLOUR_WORDS},
+}
+
 CONNECTORS: dict[str, tuple[str, ...]] = {
     "and": ("and",),
     "then": ("then", "and then"),
@@ -129,6 +146,7 @@ WORD_CLASSES: dict[str, dict] = {
     "turn": TURNS,
     "unit": UNITS,
     "connector": CONNECTORS,
+    "choice": CHOICES,
     "number": NUMBER_WORDS,
 }
 

@@ -164,11 +164,13 @@ class TargetEstimate:
 
 @dataclass(frozen=True)
 class AmbiguousTarget:
-    """Two candidates too close to call; ``question`` is what to ask the user."""
+    """Two candidates too close to call; ``question`` is what to ask the user; ``ray``: the pointing
+    ray the question was asked about (base frame), what "the left one" is said against."""
 
     candidates: tuple[int, int]
     question: str
     margin: float
+    ray: PointingRay | None = None
 
 
 def select_target(ray: PointingRay, scene: Scene, action: str | None = None, max_distance: float = 0.25,
@@ -209,18 +211,56 @@ def select_target(ray: PointingRay, scene: Scene, action: str | None = None, max
     return TargetEstimate(cands[0], distances, timestamp, angles, runner, margin, ambiguous)
 
 
+def _user_axes(ray: PointingRay | None) -> tuple[np.ndarray, np.ndarray]:
+    """(forward, right): horizontal unit vectors of a user facing along ``ray`` (base frame). Without
+    a ray, the operator faces the robot (along base -x), as the vocabulary's directions assume."""
+    fwd = np.array([-1.0, 0.0, 0.0]) if ray is None else np.array([ray.direction[0], ray.direction[1], 0.0])
+    if np.linalg.norm(fwd) < 1e-6:
+        fwd = np.array([-1.0, 0.0, 0.0])
+    fwd = fwd / np.linalg.norm(fwd)
+    return fwd, np.cross(fwd, [0.0, 0.0, 1.0])  # the user's right, facing along the ray
+
+
 def describe_pair(ray: PointingRay, scene: Scene, a: int, b: int) -> str:
     """Ask which of two objects is meant, in the user's terms (their left/right, nearer/farther)."""
     pa, pb = scene.get(a).box_center, scene.get(b).box_center
-    fwd = np.array([ray.direction[0], ray.direction[1], 0.0])
-    if np.linalg.norm(fwd) < 1e-6:
-        fwd = np.array([1.0, 0.0, 0.0])
-    fwd /= np.linalg.norm(fwd)
-    right = np.cross(fwd, [0.0, 0.0, 1.0])  # the user's right, facing along the ray
+    fwd, right = _user_axes(ray)
     lateral, depth = (pb - pa) @ right, (pb - pa) @ fwd
     if abs(lateral) >= abs(depth):
-        return "Which one: the left one or the right one? Point again and say 'confirm'."
-    return "Which one: the nearer one or the farther one? Point again and say 'confirm'."
+        return "Which one: the left one or the right one? Say which, or point again and say 'confirm'."
+    return "Which one: the nearer one or the farther one? Say which, or point again and say 'confirm'."
+
+
+def resolve_choice(question: AmbiguousTarget, scene: Scene, choice, action: str | None = None,
+                   colours: dict[int, str | None] | None = None) -> int | None:
+    """The object an answer to "which one?" picks out, or None when it picks out none.
+
+    choice: "left" / "right" / "nearer" / "farther" (between the two candidates, seen by the user
+    facing along ``question.ray``), a colour word (the one candidate of that colour, by ``colours``:
+    Γ index -> the colour the spoken feedback names it by), or ("number", N): object N of Γ (the
+    index the view shows) when it is there and ``action`` may take it (picking: graspable).
+    """
+    if isinstance(choice, tuple) and len(choice) == 2 and choice[0] == "number":
+        n = choice[1]
+        if n not in scene:
+            return None
+        return n if action not in PICKING_ACTIONS or scene.get(n).graspable else None
+    candidates = [c for c in question.candidates if c in scene]
+    if len(candidates) < 2:
+        return candidates[0] if candidates else None
+    fwd, right = _user_axes(question.ray)
+    origin = np.zeros(3) if question.ray is None else np.asarray(question.ray.origin)
+    centre = {c: scene.get(c).box_center - origin for c in candidates}
+    if choice in ("left", "right"):
+        side = {c: float(centre[c] @ right) for c in candidates}
+        return (min if choice == "left" else max)(candidates, key=side.get)
+    if choice in ("nearer", "farther"):
+        depth = {c: float(centre[c] @ fwd) for c in candidates}
+        return (min if choice == "nearer" else max)(candidates, key=depth.get)
+    if isinstance(choice, str) and colours:
+        named = [c for c in candidates if colours.get(c) == choice]
+        return named[0] if len(named) == 1 else None
+    return None
 
 
 def mean_ray(rays: list[PointingRay], weights) -> PointingRay:
@@ -377,5 +417,6 @@ class TargetTracker:
         if est.ambiguous:
             frames = self.window(t)
             return AmbiguousTarget((est.target, est.runner_up),
-                                   describe_pair(frames[-1][1], self.scene, est.target, est.runner_up), est.margin)
+                                   describe_pair(frames[-1][1], self.scene, est.target, est.runner_up), est.margin,
+                                   frames[-1][1])
         return est.target

@@ -86,7 +86,7 @@ def build_jsgf(garbage: tuple[str, ...] = (), garbage_weight: float = 1.0) -> st
 
     An utterance is one of: a command (one or two action clauses joined by a connector, each clause
     shaped per action by ``CLAUSES``); an approval; a finish; a cancel; a stop ("stop", "no stop");
-    a metric or a speed said on its own. Each is said as its own utterance, the way the paper's
+    a metric or a speed said on its own; an answer to "which one?" ("the left one", "number two"). Each is said as its own utterance, the way the paper's
     users speak.
 
     ``garbage``: words (one per phone, say) whose loop is offered beside the commands, weighted
@@ -101,7 +101,7 @@ def build_jsgf(garbage: tuple[str, ...] = (), garbage_weight: float = 1.0) -> st
     actions = sorted(ACTIONS)
     rules = {
         "utterance": "<said>",
-        "said": "<command> | <approval> | <finish> | <cancel> | [no] <stop> | <measure>",
+        "said": "<command> | <approval> | <finish> | <cancel> | [no] <stop> | <measure> | <choice>",
         "command": "[<connector>] [<lead>] <clause>",
         "clause": " | ".join(f"<do_{a}>" for a in actions),
         "object": "<pointed> | the <thing>",
@@ -120,6 +120,9 @@ def build_jsgf(garbage: tuple[str, ...] = (), garbage_weight: float = 1.0) -> st
         rules[f"do_{a}"] = f"({_alternatives(verbs)}) {CLAUSES.get(a, GENERIC_CLAUSE)}".strip()
     for kind in ("approval", "finish", "cancel", "stop", "speed", "direction", "connector", "turn"):
         rules[kind] = _alternatives(p[kind])
+    # The answer to "which one?": "the left one", "the red one", "number two".
+    one = NUMBER_WORDS[1][0]
+    rules["choice"] = f"[the] ({_alternatives(set(p['choice']) - {'number'})}) | number ({one} | <count>)"
     deg_one, deg_many = _unit_forms(p, "deg")
     rules["angle"] = f"{NUMBER_WORDS[1][0]} ({_alternatives(deg_one)}) | <angle_number> ({_alternatives(deg_many)})"
     one_length, many_length = [], []
