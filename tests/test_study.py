@@ -381,3 +381,17 @@ def test_wrong_types_in_run_start_are_one_line_naming_file_and_line(tmp_path, ca
     assert main(["study", "analyze", str(path), "--out", str(tmp_path / "never")]) == 2
     _one_line_error(capsys.readouterr().err, f"r.jsonl:{n}: {field}: expected")
     assert not (tmp_path / "never").exists()
+
+
+def test_a_number_no_float_can_hold_is_one_line_naming_the_field(tmp_path, capsys):
+    path = tmp_path / "demo.jsonl"
+    _anonymous_records(path)
+    lines = path.read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if '"run_end"' in line)
+    d = json.loads(lines[k])
+    d["interaction_s"] = 10**400  # JSON holds it; a float cannot
+    lines[k] = json.dumps(d)
+    path.write_text("\n".join(lines) + "\n")
+    assert main(["study", "analyze", str(path), "--out", str(tmp_path / "report")]) == 2
+    _one_line_error(capsys.readouterr().err, "run_end.interaction_s", "seconds >= 0")
+    assert not (tmp_path / "report").exists()

@@ -222,7 +222,13 @@ def _numbered_lines(path: str | Path, notes: list[str] | None = None) -> list[tu
 
 
 def _number(value) -> bool:
-    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+    """A finite number a float can hold (an integer of 400 digits is not: float() overflows)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
 
 
 def _check_types(path, n: int, d: dict, fields: dict) -> None:
