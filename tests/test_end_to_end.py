@@ -96,3 +96,36 @@ def test_a_question_is_answered_by_pointing_again_and_the_sequence_goes_on(margi
     else:
         assert not completed and len(asked) == config.operator.max_corrections + 1
         assert not any(e.kind == "execution_start" for e in events)
+
+
+def test_which_one_answered_by_voice_locks_the_named_object_through_the_loop():
+    """The same question as above, answered with "number N" (the index the view shows) the moment it
+    is asked: the answer locks object N with no second 'confirm', for either candidate; one of the
+    two answers is what the operator meant, and only that run picks the right objects."""
+    from nvp_hri.app.demo import DemoConfig
+    from nvp_hri.posture.pointing import TrackerConfig
+
+    def run(pick: int):
+        events, holder = [], {}
+
+        def answer(event):
+            events.append(event)
+            if event.kind == "ambiguous" and not any(e.kind == "ambiguous" for e in events[:-1]):
+                holder["session"].command(f"number {event.data['candidates'][pick]}")
+
+        holder["session"] = DemoSession(DemoConfig(tracker=TrackerConfig(ambiguity_margin=3.0)), observers=[answer])
+        return holder["session"].run(load_scenarios()["S2"], 1), events
+
+    outcomes = []
+    for pick in (0, 1):
+        rec, events = run(pick)
+        k = next(i for i, e in enumerate(events) if e.kind == "ambiguous")
+        named = events[k].data["candidates"][pick]
+        following = events[k + 1:]
+        heard = next(j for j, e in enumerate(following) if e.kind == "utterance" and e.data["text"].startswith("number"))
+        assert following[heard].data["source"] == "button"
+        approval = next(e for e in following[heard:] if e.kind == "approval")
+        assert approval.data["target"] == named
+        assert not any(e.kind == "utterance" and e.data["text"] == "confirm" for e in following[:heard])
+        outcomes.append(rec.target_correct)
+    assert sorted(outcomes) == [False, True]
