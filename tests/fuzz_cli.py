@@ -347,6 +347,7 @@ def argv_target(data, box):
     argv += maybe(data, "--action", st.sampled_from(["pick", "give", "drop", "move", "home", "fly"]))
     argv += maybe(data, "--ray", st.sampled_from(["forearm", "eye_index", "shoulder_wrist"]))
     argv += maybe(data, "--arm", st.sampled_from(["right", "left", "auto"]))
+    argv += maybe(data, "--eye", st.sampled_from(["right", "left", "mid", "nose"]))
     argv += maybe(data, "--metric", st.sampled_from(["line", "angle"]))
     argv += maybe(data, "--margin", number_text)
     if data.draw(st.booleans(), label="camera frame"):

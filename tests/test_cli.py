@@ -330,3 +330,31 @@ def test_an_intent_speed_that_is_not_a_known_name_is_one_line(tmp_path, capsys, 
                                   "complete": True}))
     code, _, err = run(capsys, "plan", "--scene", str(scene), "--intent", str(intent))
     assert code == 2 and "intent.metrics.speed" in err and len(err.strip().splitlines()) == 1
+
+
+def test_target_eye_picks_the_sighting_eye(tmp_path, capsys):
+    """Eyes 6 cm apart, the fingertip on the line from the left eye to object 0: --eye left finds it;
+    the right eye's line through the same fingertip ends on object 1, 7 cm further to the side."""
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps({"frame": "base", "gripper_max_opening": 0.085, "objects": [
+        {"index": 0, "centroid": [0.45, -0.10, 0.045], "size": [0.05, 0.05, 0.09], "graspable": True},
+        {"index": 1, "centroid": [0.45, -0.173, 0.045], "size": [0.05, 0.05, 0.09], "graspable": True}]}))
+    import numpy as np
+
+    left_eye, right_eye = np.array([1.10, -0.03, 0.55]), np.array([1.10, 0.03, 0.55])
+    cup = np.array([0.45, -0.10, 0.045])
+    tip = left_eye + 0.45 * (cup - left_eye)
+    joints = {"left_eye": left_eye, "right_eye": right_eye, "right_shoulder": [1.05, 0.15, 0.40],
+              "right_elbow": [0.95, 0.10, 0.35], "right_wrist": (tip + [0.05, 0.0, 0.02]), "right_index": tip}
+    skel = tmp_path / "skel.json"
+    skel.write_text(json.dumps({"frame": "base", "joints": {k: [float(x) for x in v] for k, v in joints.items()}}))
+    targets = {}
+    for eye in ("left", "right"):
+        code, out, _ = run(capsys, "target", "--scene", str(scene), "--skeleton", str(skel), "--ray", "eye_index",
+                           "--metric", "angle", "--eye", eye)
+        assert code == 0
+        targets[eye] = out["target"]
+    assert targets == {"left": 0, "right": 1}
+    with pytest.raises(SystemExit) as exc:
+        main(["target", "--scene", str(scene), "--skeleton", str(skel), "--eye", "nose"])
+    assert exc.value.code == 2 and "--eye" in capsys.readouterr().err

@@ -77,7 +77,7 @@ def cmd_target(args) -> int:
     if skel.frame == "camera":
         T = rigid_transform_from_json(args.T_base_cam) if args.T_base_cam else CellConfig().T_base_cam
         skel = skel.to_base(T)
-    ray = pointing_ray(skel, args.ray, args.arm)
+    ray = pointing_ray(skel, args.ray, args.arm, args.eye)
     est = select_target(ray, scene, args.action, metric=args.metric, ambiguity_margin=args.margin)
     out = est.to_dict()
     out["ray"] = {"origin": [round(float(v), 4) for v in ray.origin], "direction": [round(float(v), 4) for v in ray.direction],
@@ -207,6 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray", default="forearm", choices=["forearm", "eye_index", "shoulder_wrist"],
                    help="elbow→wrist (the paper's), eye→index fingertip, or shoulder→wrist")
     p.add_argument("--arm", default="right", choices=["right", "left", "auto"], help="auto: the extended arm")
+    p.add_argument("--eye", default="right", choices=["right", "left", "mid"],
+                   help="the sighting eye of the eye_index ray (mid: between the eyes; default right)")
     p.add_argument("--metric", default="line", choices=["line", "angle"],
                    help="point-to-line distance (m, the paper's) or angle at the proximal joint (degrees)")
     p.add_argument("--margin", type=_margin, default=None,
