@@ -112,6 +112,11 @@ def test_bad_recordings_and_settings_are_clear_errors(recording, tmp_path):
         build_camera("realsense", T_base_cam=CFG.T_base_cam, bag=junk).open()
     with pytest.raises(ConfigError, match="unknown.*known: spatial"):
         build_camera("realsense", T_base_cam=CFG.T_base_cam, bag=recording, filters=["blur"])
+    for bad in (5, "spatial", [3]):
+        with pytest.raises(ConfigError, match="filters"):
+            build_camera("realsense", T_base_cam=CFG.T_base_cam, bag=recording, filters=bad)
+    with pytest.raises(ConfigError, match="timeout_s"):
+        build_camera("realsense", T_base_cam=CFG.T_base_cam, bag=recording, timeout_s="1")
     with pytest.raises(ConfigError, match="realtime"):
         build_camera("realsense", T_base_cam=CFG.T_base_cam, bag=recording, realtime="yes")
     with pytest.raises(ConfigError, match=".db3"):

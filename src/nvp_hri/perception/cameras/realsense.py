@@ -158,7 +158,7 @@ class RealSenseCamera(Camera):
         T = np.asarray(T_base_cam, dtype=float)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise ConfigError("RealSenseCamera.T_base_cam: expected a finite 4x4 matrix (run nvp-hri calibrate)")
-        if not timeout_s > 0:
+        if isinstance(timeout_s, bool) or not isinstance(timeout_s, (int, float)) or not 0 < timeout_s < 3600:
             raise ConfigError(f"RealSenseCamera.timeout_s: expected positive seconds, got {timeout_s!r}")
         self.T_base_cam = T
         self.serial = serial
@@ -173,7 +173,7 @@ class RealSenseCamera(Camera):
         if not isinstance(realtime, bool):
             raise ConfigError(f"RealSenseCamera.realtime: expected true or false, got {realtime!r}")
         self.realtime = realtime
-        if isinstance(filters, str) or not all(isinstance(f, str) for f in filters):
+        if not isinstance(filters, (list, tuple)) or not all(isinstance(f, str) for f in filters):
             raise ConfigError(f"RealSenseCamera.filters: expected a list of names from {list(FILTERS)}, got {filters!r}")
         unknown = [f for f in filters if f not in FILTERS]
         if unknown:
