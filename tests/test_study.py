@@ -395,3 +395,19 @@ def test_a_number_no_float_can_hold_is_one_line_naming_the_field(tmp_path, capsy
     assert main(["study", "analyze", str(path), "--out", str(tmp_path / "report")]) == 2
     _one_line_error(capsys.readouterr().err, "run_end.interaction_s", "seconds >= 0")
     assert not (tmp_path / "report").exists()
+
+
+def test_simulated_participants_aim_in_both_styles_drawn_apart_from_their_other_traits():
+    from nvp_hri.app.participants import participants
+    from nvp_hri.sim.operator import AIM_LINES
+
+    people = participants(24, seed=3)
+    styles = [p["aim_line"] for _, p in people]
+    assert set(styles) == set(AIM_LINES) and 6 <= styles.count("forearm") <= 18
+    assert [p["aim_line"] for _, p in participants(24, seed=3)] == styles  # reproducible
+    # The aiming draw has its own stream: the other traits are those of the same seed without it.
+    import numpy as np
+
+    rng = np.random.default_rng([3, 7])
+    first_sigma = people[0][1]["sigma_deg"]
+    assert first_sigma == pytest.approx(4.5 * np.exp(rng.normal(0.0, 0.08)))

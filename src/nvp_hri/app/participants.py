@@ -10,6 +10,11 @@ operators point with a larger aim error and tremor, react and re-aim more slowly
 slowly (every cue's time and length is divided by the speaking rate). Each participant draws their
 own values around their group's (log-normal spread), so participants differ within a group too.
 The simulation has no order effect by construction, so the ANOVA should find none.
+
+How each participant aims is drawn too: through the eye (the fingertip on the line of sight) or
+along the forearm, half and half (``AIM_SHARE``), from a stream of its own, so that the other draws
+stay as they were. People do both (see :mod:`nvp_hri.sim.operator`); a study of one aiming style
+would measure the tracker on the operator it was tuned for.
 """
 
 from __future__ import annotations
@@ -40,15 +45,20 @@ AGE_PROFILES = {
     "O": AgeProfile(sigma_deg=5.5, tremor_deg=0.9, reaction_s=0.35, reaim_s=0.60, speech_rate=0.88),
 }
 SPREAD = 0.08  # log-normal sd of a participant's own values around the group's
+#: Share of participants who aim through the eye; the others aim along the forearm.
+AIM_SHARE = 0.5
 METHOD_ORDERS = 4  # NVP-HRI, gesture, NLP, VLM in the paper
 
 
 def participants(n: int, seed: int = 0) -> list[tuple[Participant, dict]]:
     """``n`` participants, age groups in turn (Y, M, O, Y, ...), method order balanced within each
-    group; with each one's own operator parameters and speaking rate."""
+    group; with each one's own operator parameters (aiming style included) and speaking rate."""
     if n < 1:
         raise ConfigError("participants: n must be >= 1")
+    from ..sim.operator import AIM_LINES
+
     rng = np.random.default_rng([seed, 7])
+    aim_rng = np.random.default_rng([seed, 11])
     groups = list(AGE_GROUPS)
     out = []
     seen = dict.fromkeys(groups, 0)
@@ -59,7 +69,8 @@ def participants(n: int, seed: int = 0) -> list[tuple[Participant, dict]]:
         prof = AGE_PROFILES[g]
         f = lambda v: float(v * math.exp(rng.normal(0.0, SPREAD)))  # noqa: E731
         params = {"sigma_deg": f(prof.sigma_deg), "tremor_deg": f(prof.tremor_deg),
-                  "reaction_s": f(prof.reaction_s), "reaim_s": f(prof.reaim_s), "speech_rate": f(prof.speech_rate)}
+                  "reaction_s": f(prof.reaction_s), "reaim_s": f(prof.reaim_s), "speech_rate": f(prof.speech_rate),
+                  "aim_line": AIM_LINES[0] if aim_rng.uniform() < AIM_SHARE else AIM_LINES[1]}
         out.append((Participant(f"P{i + 1:02d}", g, "NVP-HRI", order), params))
     return out
 
@@ -109,7 +120,8 @@ def simulate_study(record_path, n_participants: int = 12, scenarios=("S1", "S2",
                     raise NvpHriError(f"{person.id} {name}: ten layouts in a row could not be set up")
                 runs += 1
                 if progress:
-                    progress(f"[{runs:>3}/{total}] {person.id} ({person.age_group}, order {person.method_order}) "
+                    progress(f"[{runs:>3}/{total}] {person.id} ({person.age_group}, order {person.method_order}, "
+                         f"aims {'through the eye' if params['aim_line'] == 'eye_index' else 'along the forearm'}) "
                              f"{name} seed {run_seed}: {'ok' if rec.success else 'FAIL'}, "
                              f"{rec.interaction_s:.2f} s, targets {'right' if rec.target_correct else 'WRONG'}")
     return runs
