@@ -389,12 +389,13 @@ def test_a_number_no_float_can_hold_is_one_line_naming_the_field(tmp_path, capsy
     lines = path.read_text().splitlines()
     k = next(i for i, line in enumerate(lines) if '"run_end"' in line)
     d = json.loads(lines[k])
-    d["interaction_s"] = 10**400  # JSON holds it; a float cannot
-    lines[k] = json.dumps(d)
-    path.write_text("\n".join(lines) + "\n")
-    assert main(["study", "analyze", str(path), "--out", str(tmp_path / "report")]) == 2
-    _one_line_error(capsys.readouterr().err, "run_end.interaction_s", "seconds >= 0")
-    assert not (tmp_path / "report").exists()
+    for bad in (10**400, 1e300):  # JSON holds the first, a float cannot; the second overflowed the plots
+        d["interaction_s"] = bad
+        lines[k] = json.dumps(d)
+        path.write_text("\n".join(lines) + "\n")
+        assert main(["study", "analyze", str(path), "--out", str(tmp_path / "report")]) == 2
+        _one_line_error(capsys.readouterr().err, "run_end.interaction_s", "seconds in 0..")
+        assert not (tmp_path / "report").exists()
 
 
 def test_simulated_participants_aim_in_both_styles_drawn_apart_from_their_other_traits():

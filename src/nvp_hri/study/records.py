@@ -247,10 +247,14 @@ _PARTICIPANT_FIELDS = {
     "age_group": (lambda v: isinstance(v, str) and v in AGE_GROUPS, "one of " + ", ".join(AGE_GROUPS)),
     "method": (lambda v: isinstance(v, str), "a string"),
     "method_order": (lambda v: not isinstance(v, bool) and isinstance(v, int) and v >= 1, "an integer >= 1")}
-_END_FIELDS = {"interaction_s": (lambda v: _number(v) and v >= 0, "seconds >= 0"),
+#: A trial lasts less than this (s); the session clock stays within this of its start (s). Larger
+#: values are damaged records, and would overflow the plots.
+MAX_TRIAL_S, MAX_CLOCK_S = 1e6, 1e9
+_END_FIELDS = {"interaction_s": (lambda v: _number(v) and 0 <= v <= MAX_TRIAL_S, f"seconds in 0..{MAX_TRIAL_S:g}"),
                "target_correct": (lambda v: isinstance(v, bool), "true or false"),
                "success": (lambda v: isinstance(v, bool), "true or false")}
-_TIME_FIELDS = {"t": (_number, "seconds"), "t_start": (_number, "seconds")}
+_TIME_FIELDS = {"t": (lambda v: _number(v) and abs(v) <= MAX_CLOCK_S, f"seconds within ±{MAX_CLOCK_S:g}"),
+                "t_start": (lambda v: _number(v) and abs(v) <= MAX_CLOCK_S, f"seconds within ±{MAX_CLOCK_S:g}")}
 
 
 def _duration_from_utterances(lines: list[tuple[int, dict]]) -> float | None:
