@@ -73,3 +73,15 @@ def test_a_run_is_confirmed_aloud_in_order():
     assert stop.phrase(Event("stop", 0.0)) == "stopping"
     assert stop.phrase(Event("plan", 0.0, {"ok": False})).startswith("I cannot do that safely")
     stop.close()
+
+
+def test_every_colour_the_feedback_names_is_a_word_an_answer_can_use():
+    """'The red one' answers "which one?": the vocabulary's colour words are the ones colour_name gives."""
+    import colorsys
+
+    from nvp_hri.feedback.tts import colour_name
+    from nvp_hri.language.vocabulary import COLOUR_WORDS
+
+    named = {colour_name([255 * c for c in colorsys.hsv_to_rgb(h / 360, s, v)])
+             for h in range(0, 360, 2) for s in (0.0, 0.1, 0.5, 1.0) for v in (0.1, 0.5, 0.9, 1.0)}
+    assert named == set(COLOUR_WORDS)

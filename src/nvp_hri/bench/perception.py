@@ -103,20 +103,13 @@ PLAIN_VIEW = 0.8
 
 def visible_fractions(cell, gt_ids: np.ndarray) -> dict[int, float]:
     """body -> the share of the object's pixels that the camera sees with every other object present
-    (renders each object alone: moves the others away and back)."""
-    p = cell.p
-    poses = {o.body: p.getBasePositionAndOrientation(o.body) for o in cell.objects}
+    (renders each object alone, :meth:`~nvp_hri.sim.cell.SimCell.alone`)."""
     out = {}
-    try:
-        for o in cell.objects:
-            for other, (pos, orn) in poses.items():
-                p.resetBasePositionAndOrientation(other, pos if other == o.body else (pos[0], pos[1], pos[2] - 5.0), orn)
+    for o in cell.objects:
+        with cell.alone(o.body):
             _, _, alone = cell.render()
-            n = int(np.count_nonzero(alone == o.body))
-            out[o.body] = int(np.count_nonzero(gt_ids == o.body)) / n if n else 0.0
-    finally:
-        for body, (pos, orn) in poses.items():
-            p.resetBasePositionAndOrientation(body, pos, orn)
+        n = int(np.count_nonzero(alone == o.body))
+        out[o.body] = int(np.count_nonzero(gt_ids == o.body)) / n if n else 0.0
     return out
 
 
@@ -154,9 +147,6 @@ def score_varied_layout(layout, segmenter) -> dict:
             if r["mask"] is not None:
                 obj = scene.objects[r["mask"]]
                 row["flag"] = obj.graspable
-                row["width"] = float(min(obj.size[:2]))
-                row["true_width"] = float(min(hi[:2] - lo[:2]))
-                row["depth"] = float(np.linalg.norm(obj.box_center - cfg.T_base_cam[:3, 3]))
                 row["centre_mm"] = float(np.linalg.norm(obj.box_center - (lo + hi) / 2)) * 1000
             rows.append(row)
     return {"seg_ms": seg_ms, "objects": rows}

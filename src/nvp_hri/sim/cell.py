@@ -290,6 +290,21 @@ class SimCell:
         body_ids = np.where(seg >= 0, seg & ((1 << 24) - 1), -1).astype(np.int32)
         return rgb, depth.astype(np.float32), body_ids
 
+    @contextlib.contextmanager
+    def alone(self, body: int, without_arm: bool = False):
+        """Within the block, every other object (and with ``without_arm`` the arm) is moved 5 m below
+        the table, out of every view; all are put back as they were afterwards. For scoring only."""
+        p = self.p
+        others = [o.body for o in self.objects if o.body != body] + ([self.robot] if without_arm else [])
+        poses = {b: p.getBasePositionAndOrientation(b) for b in others}
+        try:
+            for b, (pos, orn) in poses.items():
+                p.resetBasePositionAndOrientation(b, (pos[0], pos[1], pos[2] - 5.0), orn)
+            yield
+        finally:
+            for b, (pos, orn) in poses.items():
+                p.resetBasePositionAndOrientation(b, pos, orn)
+
     def true_box(self, body: int, resolution: float = 0.0005, eye_z: float = 0.45) -> tuple[np.ndarray, np.ndarray]:
         """The body's exact axis-aligned box (min, max corners, base frame, metres), for scoring only.
 
@@ -302,22 +317,14 @@ class SimCell:
         """
         from ..geometry import deproject, transform_points
 
-        p = self.p
         lo, hi = self.aabb(body)
         centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0])
         half = float(max(hi[0] - lo[0], hi[1] - lo[1])) / 2 + 0.01
         size = int(np.ceil(2 * half / resolution * eye_z / max(eye_z - hi[2], 0.05)))
         fov = float(np.degrees(2 * np.arctan(half / max(eye_z - hi[2], 0.05))))  # the top fits in view too
         T = look_at(centre + [0.0, 0.0, eye_z], centre, up=(1.0, 0.0, 0.0))
-        others = [o.body for o in self.objects if o.body != body] + [self.robot]
-        poses = {b: p.getBasePositionAndOrientation(b) for b in others}
-        try:
-            for b, (pos, orn) in poses.items():
-                p.resetBasePositionAndOrientation(b, (pos[0], pos[1], pos[2] - 5.0), orn)
+        with self.alone(body, without_arm=True):
             _, depth, ids = self._render_view(T, size, size, fov, 0.01, eye_z + 0.2, noise=False)
-        finally:
-            for b, (pos, orn) in poses.items():
-                p.resetBasePositionAndOrientation(b, pos, orn)
         mine = ids == body
         if not mine.any():
             return lo, hi

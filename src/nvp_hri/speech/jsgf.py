@@ -86,8 +86,8 @@ def build_jsgf(garbage: tuple[str, ...] = (), garbage_weight: float = 1.0) -> st
 
     An utterance is one of: a command (one or two action clauses joined by a connector, each clause
     shaped per action by ``CLAUSES``); an approval; a finish; a cancel; a stop ("stop", "no stop");
-    a metric or a speed said on its own; an answer to "which one?" ("the left one", "number two"). Each is said as its own utterance, the way the paper's
-    users speak.
+    a metric or a speed said on its own; an answer to "which one?" ("the left one", "number two").
+    Each is said as its own utterance, the way the paper's users speak.
 
     ``garbage``: words (one per phone, say) whose loop is offered beside the commands, weighted
     ``garbage_weight`` against them, so that out-of-grammar speech has somewhere to go.
