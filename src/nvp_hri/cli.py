@@ -37,6 +37,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "nvp_hri.perception.commands",
     "nvp_hri.speech.cli",
     "nvp_hri.speech.adapt_cli",
+    "nvp_hri.sim.ros_cli",
 )
 
 

@@ -240,7 +240,8 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
             raise cam.error("T_base_cam", problem)
         T = np.asarray(cam.get("T_base_cam"), dtype=float)
     # A recording carries its own calibration (camera.json); the cell's, when given, replaces its T_base_cam.
-    if backends.camera not in ("sim", "recording") and (intrinsics is None or T is None):
+    # A ROS camera's intrinsics come with its CameraInfo, and T_base_cam from here or from TF.
+    if backends.camera not in ("sim", "recording", "ros", "rosbag") and (intrinsics is None or T is None):
         raise cam.error("intrinsics" if intrinsics is None else "T_base_cam",
                         f"camera {backends.camera!r} needs its calibration: camera.intrinsics and camera.T_base_cam")
     options = {"camera": _options(cam)}

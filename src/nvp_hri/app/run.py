@@ -37,6 +37,8 @@ def register(subparsers) -> None:
     p.add_argument("--robot-host", default=None, help="the UR's address (overrides robot.host)")
     p.add_argument("--robot", default=None, help="robot backend (overrides backends.robot): sim, ur, dry-run")
     p.add_argument("--json", default=None, help="also write the run's report to this file")
+    p.add_argument("--start-roscore", action="store_true",
+                   help="ROS backends: start a roscore of this run's own (on ROS_MASTER_URI's port) and stop it after")
     from ..feedback.options import add_feedback_arguments
 
     add_feedback_arguments(p, speak_default=True)
@@ -66,6 +68,20 @@ def _choose_speech_output(args, cell):
     return replace(cell, backends=replace(cell.backends, tts=tts if tts in ("print", "none") else "none"))
 
 
+def uses_ros(cell) -> bool:
+    """Whether any stage of ``cell`` runs on ROS (then the loop also publishes for RViz)."""
+    b = cell.backends
+    return "ros" in (b.camera, b.pose, b.asr, b.robot) or b.camera == "rosbag"
+
+
+def _start_roscore():
+    from urllib.parse import urlparse
+
+    from ..ros.runtime import Roscore, master_uri
+
+    return Roscore(urlparse(master_uri()).port or 11311).start()
+
+
 def cmd_run(args) -> int:
     from ..config import load_cell, parse_cell
     from ..files import check_output_file, read_toml
@@ -83,13 +99,25 @@ def cmd_run(args) -> int:
     from ..feedback.options import open_feedback
 
     cell = _choose_speech_output(args, cell)
+    core = _start_roscore() if getattr(args, "start_roscore", False) else None
     feedback = open_feedback(args)
+    ros_view = None
     try:
-        loop = build_loop(cell, observers=feedback.observers)
+        observers = list(feedback.observers)
+        if uses_ros(cell):  # what the paper showed in RViz: markers, the picture, events, TF
+            from ..feedback.ros_markers import RosFeedback
+
+            ros_view = RosFeedback()
+            observers.append(ros_view)
+        loop = build_loop(cell, observers=observers)
         feedback.connect(loop.command)
         report = loop.run()
     finally:
         feedback.close()
+        if ros_view is not None:
+            ros_view.close()
+        if core is not None:
+            core.stop()
     out = report.to_dict()
     print(json.dumps(out, indent=2))
     if args.json:

@@ -30,6 +30,7 @@ from .skeleton import Skeleton
 POSE_ESTIMATORS: dict[str, str] = {
     "mediapipe": "nvp_hri.posture.mediapipe_pose:MediaPipePose",
     "skeleton": "nvp_hri.posture.pose:SkeletonSource",
+    "ros": "nvp_hri.posture.ros_skeleton:RosSkeletonSource",
 }
 
 

@@ -248,6 +248,7 @@ def pose_of(state: RobotState) -> ToolPose:
 
 
 ROBOTS: dict[str, str] = {"sim": "nvp_hri.robots.sim:SimRobot", "ur": "nvp_hri.robots.ur:URRobot",
+                          "ros": "nvp_hri.robots.ros:RosRobot",
                           "dry-run": "nvp_hri.robots.dryrun:DryRunRobot"}
 
 

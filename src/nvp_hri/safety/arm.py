@@ -208,6 +208,16 @@ class ArmModel:
         for j in self.finger_joints:
             self.p.resetJointState(self.robot, j, opening / 2.0)
 
+    def link_boxes(self, q, pad: float = 0.02) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Axis-aligned boxes (base frame, m) around every collision link of the arm and gripper at
+        joints ``q`` (rad), padded by ``pad``: what perception leaves out of the camera's view."""
+        self._set(q)
+        boxes = []
+        for link in self.collision_links:
+            lo, hi = (np.asarray(v, dtype=float) for v in self._get_aabb(self.robot, link))
+            boxes.append((lo - pad, hi + pad))
+        return boxes
+
     def _link_pose(self, name: str) -> np.ndarray:
         from scipy.spatial.transform import Rotation
 

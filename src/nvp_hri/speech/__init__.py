@@ -14,6 +14,7 @@ RECOGNIZERS: dict[str, str] = {
     "vosk": "nvp_hri.speech.vosk_asr:VoskRecognizer",
     "whisper": "nvp_hri.speech.whisper_asr:WhisperRecognizer",
     "text": "nvp_hri.speech.text:TextRecognizer",
+    "ros": "nvp_hri.speech.ros_topic:RosTopicRecognizer",
 }
 
 DEFAULT_RECOGNIZER = "pocketsphinx"

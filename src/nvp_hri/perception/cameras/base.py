@@ -87,6 +87,8 @@ CAMERAS: dict[str, str] = {
     "sim": "nvp_hri.perception.cameras.sim:SimCamera",
     "recording": "nvp_hri.perception.cameras.recording:RecordingCamera",
     "realsense": "nvp_hri.perception.cameras.realsense:RealSenseCamera",
+    "ros": "nvp_hri.perception.cameras.ros:RosCamera",
+    "rosbag": "nvp_hri.perception.cameras.rosbag:RosbagCamera",
 }
 
 
