@@ -569,6 +569,17 @@ def argv_run(data, box):
     return argv + _feedback_flags(data, box)
 
 
+def argv_sim_node(data, box):
+    """sim-node on a master that is not there (ROS_MASTER_URI points at a closed port): a bad cell
+    or flag is one line; a good one waits for the master, then says there is none."""
+    argv = ["sim-node", "--config", box.place(data, "cell.toml", lambda: toml_bytes(data, CELLS))]
+    argv += maybe(data, "--report", st.sampled_from(["sim.json", "nowhere/sim.json", "a_folder"]))
+    argv += maybe(data, "--camera-rate", number_text)
+    if data.draw(st.booleans(), label="no operator"):
+        argv.append("--no-operator")
+    return argv
+
+
 def argv_demo(data, box):
     argv = ["demo", "--out", data.draw(st.sampled_from(["", "imgs", "nowhere/x/y"]), label="out")]
     argv += maybe(data, "--scenario", st.lists(st.sampled_from(["S1", "home", "S9", "", "s1"]), min_size=1, max_size=2))
@@ -724,6 +735,7 @@ COMMANDS = {c.name: c for c in [
     Command("scene", argv_scene, slow=True),
     Command("calibrate", argv_calibrate, slow=True),
     Command("run", argv_run, slow=True),
+    Command("sim-node", argv_sim_node, slow=True, env=(("ROS_MASTER_URI", "http://127.0.0.1:9"),)),
     Command("demo", argv_demo, slow=True),
     Command("bench", argv_bench, slow=True),
 ]}

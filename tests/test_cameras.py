@@ -125,8 +125,8 @@ def test_a_stale_frame_is_an_error_not_a_reuse():
 
 
 def test_sim_camera_and_registry():
-    assert set(CAMERAS) == {"sim", "recording", "realsense"}
-    with pytest.raises(ConfigError, match="known: realsense, recording, sim"):
+    assert set(CAMERAS) == {"sim", "recording", "realsense", "ros", "rosbag"}
+    with pytest.raises(ConfigError, match="known: realsense, recording, ros, rosbag, sim"):
         build_camera("kinect")
     with build_camera("sim", seed=2) as cam:
         a, b = cam.read(), cam.read()

@@ -32,7 +32,7 @@ def test_ur_example_is_valid_or_names_the_missing_backend():
 
 
 @pytest.mark.parametrize("data, field", [
-    ({"backends": {"robot": "kuka"}}, "backends.robot: unknown robot backend 'kuka'; known: dry-run, sim, ur"),
+    ({"backends": {"robot": "kuka"}}, "backends.robot: unknown robot backend 'kuka'; known: dry-run, ros, sim, ur"),
     ({"backends": {"planner": "gpt"}}, "backends.planner: unknown planner backend 'gpt'; known:"),
     ({"backends": {"camera": "webcam"}}, "backends.camera: unknown camera backend"),
     ({"backends": {"robot": "ur"}}, "robot.host"),

@@ -58,6 +58,15 @@ K = CameraIntrinsics(640, 480, 525.0, 525.0, 320.0, 240.0)
 T_CAM = camera_pose()
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _release_ros_sim_node():
+    """The simulated cell that the ROS backends' tests share runs only while this module's do."""
+    yield
+    from ros_fixture import release_sim_node
+
+    release_sim_node()
+
+
 def factory(table: dict, stage: str, name: str):
     if name not in table:
         pytest.fail(f"add a conformance factory for {stage} {name} (the FACTORIES tables in tests/test_conformance.py)",
@@ -109,8 +118,28 @@ def _realsense_camera(tmp_path):
     return build_camera("realsense", T_base_cam=T_CAM, bag=write_recording(tmp_path / "rs.db3", frames))
 
 
+def _ros_camera(tmp_path):
+    """The simulated cell's camera topics (``nvp-hri sim-node`` in this process) on a roscore the
+    tests start; T_base_cam from the TF it publishes."""
+    from ros_fixture import shared_sim_node
+
+    shared_sim_node()
+    return build_camera("ros", timeout_s=3.0)
+
+
+def _rosbag_camera(tmp_path):
+    pytest.importorskip("rosbags", reason="camera 'rosbag' reads bags with rosbags: pip install 'nvp-hri[ros]'")
+    from test_rosbag_camera import events, write_bag
+
+    with build_camera("sim", seed=0) as sim:  # a bag rosbag wrote from simulated frames, TF included
+        frames = [sim.read() for _ in range(3)]
+    return build_camera("rosbag", bag=write_bag(tmp_path / "cam.bag", events(frames)))
+
+
 CAMERA_FACTORIES = {
     "sim": lambda tmp_path: build_camera("sim", seed=0),
+    "ros": _ros_camera,
+    "rosbag": _rosbag_camera,
     "recording": _recording_camera,
     "realsense": _realsense_camera,
 }
@@ -261,8 +290,24 @@ def _skeleton_files(tmp_path):
 
 
 #: name -> tmp_path -> (estimator, a frame with a person, estimator, a frame with nobody)
+def _ros_skeleton(tmp_path):
+    """The simulated operator's skeleton on its topic, and a topic nobody publishes on."""
+    import time
+
+    from ros_fixture import shared_sim_node, wait_for
+
+    shared_sim_node()
+    est = build_pose_estimator("ros")
+    blank = _frame(np.zeros((48, 64, 3), np.uint8))
+    assert wait_for(lambda: est.estimate(blank), 5.0), "no skeleton on /nvp_hri/skeleton"
+    empty = build_pose_estimator("ros", topic="/nvp_hri/nobody_publishes_here")
+    time.sleep(0.2)
+    return est, blank, empty, blank
+
+
 POSE_FACTORIES = {
     "mediapipe": _mediapipe,
+    "ros": _ros_skeleton,
     "skeleton": _skeleton_files,
 }
 
@@ -327,6 +372,7 @@ def _user_model(name, env, flag, url_hint, tmp_path):
 #: name -> tmp_path -> (recogniser, "text" | "audio")
 RECOGNIZER_FACTORIES = {
     "text": lambda tmp_path: (build_recognizer("text"), "text"),
+    "ros": lambda tmp_path: (build_recognizer("ros"), "text"),  # text from a topic, heard as written
     "pocketsphinx": lambda tmp_path: (built(build_recognizer, "pocketsphinx"), "audio"),
     "vosk": lambda tmp_path: _user_model("vosk", "NVP_HRI_VOSK_MODEL", "--vosk-model", "alphacephei", tmp_path),
     "whisper": lambda tmp_path: _user_model("whisper", "NVP_HRI_WHISPER_MODEL", "--whisper-model", "huggingface",

@@ -79,7 +79,7 @@ def test_mediapipe_refuses_models_it_would_download():
 
 
 def test_unknown_pose_backend_lists_the_known():
-    with pytest.raises(ConfigError, match="mediapipe, skeleton"):
+    with pytest.raises(ConfigError, match="mediapipe, ros, skeleton"):
         build_pose_estimator("openpose")
 
 

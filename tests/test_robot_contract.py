@@ -17,6 +17,15 @@ from nvp_hri.scene import Scene
 SCENE = Scene((), 0.085)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _release_ros_sim_node():
+    """The simulated cell that the ROS backends' tests share runs only while this module's do."""
+    yield
+    from ros_fixture import release_sim_node
+
+    release_sim_node()
+
+
 @pytest.fixture(params=sorted(ROBOTS))
 def robot(request, monkeypatch):
     name = request.param
@@ -28,6 +37,13 @@ def robot(request, monkeypatch):
         yield r.__enter__()
         r.disconnect()
         cell.close()
+        return
+    if name == "ros":  # the simulated cell's trajectory controller and joint states on a real roscore
+        from ros_fixture import shared_sim_node
+
+        shared_sim_node()
+        with build_robot("ros") as r:
+            yield r
         return
     if name == "ur":
         install(monkeypatch, FakeArm(to_controller_pose((0.22, 0.0, 0.48), 0.0, 0.0, 180.0), time_scale=50))

@@ -98,8 +98,8 @@ def test_word_times_from_a_recogniser_time_the_events():
 
 # -- registry and optional backends -------------------------------------------------------------
 def test_registry_names_and_unknown_backend():
-    assert set(RECOGNIZERS) == {"pocketsphinx", "vosk", "whisper", "text"}
-    with pytest.raises(ConfigError, match="known: pocketsphinx, text, vosk, whisper"):
+    assert set(RECOGNIZERS) == {"pocketsphinx", "vosk", "whisper", "text", "ros"}
+    with pytest.raises(ConfigError, match="known: pocketsphinx, ros, text, vosk, whisper"):
         build_recognizer("sphinx4")
 
 

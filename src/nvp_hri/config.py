@@ -9,7 +9,7 @@ pose = "skeleton"       # nvp_hri.posture.pose.POSE_ESTIMATORS ("skeleton": the 
 asr = "text"            # nvp_hri.speech.RECOGNIZERS ("text": the scenario's timed utterances)
 segmenter = "geometric" # nvp_hri.perception.segmentation.SEGMENTERS
 planner = "grammar"     # nvp_hri.planning.PLANNERS
-robot = "sim"           # nvp_hri.robots.base.ROBOTS: sim, ur, dry-run
+robot = "sim"           # nvp_hri.robots.base.ROBOTS: sim, ur, ros, dry-run
 tts = "print"           # nvp_hri.feedback.tts.SPEAKERS: espeak, print, none
 
 [camera]                # for a real camera: its calibration (the simulated one and a recording know their own)

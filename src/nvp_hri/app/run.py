@@ -35,7 +35,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("run", help=DESCRIPTION, description=__doc__.split("\n\n")[0])
     p.add_argument("--config", required=True, help="the cell file (TOML), e.g. examples/cell-sim.toml")
     p.add_argument("--robot-host", default=None, help="the UR's address (overrides robot.host)")
-    p.add_argument("--robot", default=None, help="robot backend (overrides backends.robot): sim, ur, dry-run")
+    p.add_argument("--robot", default=None, help="robot backend (overrides backends.robot): sim, ur, ros, dry-run")
     p.add_argument("--json", default=None, help="also write the run's report to this file")
     p.add_argument("--start-roscore", action="store_true",
                    help="ROS backends: start a roscore of this run's own (on ROS_MASTER_URI's port) and stop it after")

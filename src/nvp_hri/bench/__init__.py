@@ -15,6 +15,8 @@ pointing   the pointing loop on a real photo; the pointing accuracy study over r
 speech     each recogniser on a synthetic corpus, real recordings, noise and babble
 planner    the paper's planning experiment on synthetic Γ layouts
 safety     the cross-check judged by the simulated arm; its cost; scaling with obstacles
+ros        camera topic → frame, markers per frame, finish → first trajectory and stop → standstill
+           on ROS 1 with ``nvp-hri sim-node`` (skipped without ROS)
 ========== =====================================================================================
 
 Each module defines ``SECTION``, optionally ``add_arguments(parser)`` and ``markdown(figures)``,
@@ -34,7 +36,8 @@ from ..errors import InputFileError
 from ..files import check_output_file
 from .report import markdown, stamp
 
-SECTIONS: tuple[str, ...] = ("core", "robot", "feedback", "perception", "pointing", "speech", "planner", "safety")
+SECTIONS: tuple[str, ...] = ("core", "robot", "feedback", "perception", "pointing", "speech", "planner", "safety",
+                             "ros")
 
 
 def section_module(name: str):

@@ -18,7 +18,8 @@ from the thread that calls :meth:`stop`, and waits for the joint states to stand
 **Faults** (raised as :class:`~nvp_hri.errors.RobotFault`; the arm is stopped first and nothing
 is sent afterwards until a new connection): joint states older than ``state_timeout_s`` (0.5 s),
 the ROS master gone (checked every ``master_check_s``), nobody subscribed to the command topic, a
-motion that does not arrive within twice its duration plus 2 s.
+motion that does not arrive within twice its duration plus 2 s. A motion has arrived when the time
+is up, every joint is within ``arrive_tolerance_rad`` of the last point and the joints stand still.
 
 **Gripper:** ``std_msgs/Float64`` of the opening in metres on ``gripper_topic`` — 0 to close on
 the object (a force-limited grip stops at its width), the full opening to release — then a wait of
@@ -75,7 +76,7 @@ class RosRobot(Robot):
                  gripper_topic: str = "/gripper/command", joint_names=UR_JOINTS, max_speed: float = 0.25,
                  wrist_speed_deg: float = 60.0, gripper_max_opening: float = 0.085, gripper_time_s: float = 0.5,
                  state_timeout_s: float = 0.5, master_check_s: float = 0.1, connect_timeout_s: float = 5.0,
-                 arrive_tolerance_rad: float = 0.01, step_m: float = 0.005, step_deg: float = 2.0,
+                 arrive_tolerance_rad: float = 0.002, step_m: float = 0.005, step_deg: float = 2.0,
                  home_tcp=(0.22, 0.0, 0.48), envelope: Envelope | None = None):
         if envelope is None:
             envelope = Envelope(EnvelopeConfig(gripper_max_width=gripper_max_opening))
@@ -312,6 +313,7 @@ class RosRobot(Robot):
                                      "nothing more is sent")
                 next_master = time.perf_counter() + self.master_check_s
             if now - t0 >= times[-1] and np.max(np.abs(q - goal)) <= self.arrive_tolerance_rad:
+                self._wait_standstill()  # at rest, as a movel ends, before the gripper acts or the next motion
                 break
             if now > deadline:
                 self._send_stop()

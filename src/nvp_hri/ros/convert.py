@@ -18,7 +18,8 @@ from ..errors import CameraError
 from ..geometry import CameraIntrinsics
 
 COLOUR_ENCODINGS = {"rgb8": (3, (0, 1, 2)), "bgr8": (3, (2, 1, 0)), "rgba8": (4, (0, 1, 2)), "bgra8": (4, (2, 1, 0))}
-DEPTH_ENCODINGS = {"16UC1": (np.uint16, 0.001), "mono16": (np.uint16, 0.001), "32FC1": (np.float32, 1.0)}
+#: REP 118: 16UC1 is millimetres, 32FC1 metres.
+DEPTH_ENCODINGS = {"16UC1": (np.uint16, 0.001), "32FC1": (np.float32, 1.0)}
 #: Distortion models whose first coefficients are OpenCV's (k1, k2, p1, p2[, k3[, k4, k5, k6]]).
 BROWN_CONRADY = ("plumb_bob", "rational_polynomial", "")
 
@@ -67,17 +68,17 @@ def image_to_depth(msg, topic: str = "depth image") -> np.ndarray:
     return depth
 
 
-def _field(msg, *names):
+def _field(msg, topic: str, *names):
     for n in names:
         if hasattr(msg, n):
             return getattr(msg, n)
-    raise CameraError(f"camera info: no field {names[0]!r}")
+    raise CameraError(f"{topic}: no field {names[0]!r}")
 
 
 def camera_info_to_intrinsics(msg, topic: str = "camera info") -> tuple[CameraIntrinsics, tuple[float, ...] | None]:
     """(intrinsics, distortion or None) from a ``sensor_msgs/CameraInfo``: K's fx, fy, cx, cy and D
     for plumb_bob / rational_polynomial (OpenCV's order)."""
-    K = np.asarray(_field(msg, "K", "k"), dtype=float).reshape(-1)
+    K = np.asarray(_field(msg, topic, "K", "k"), dtype=float).reshape(-1)
     if K.size != 9 or not np.all(np.isfinite(K)) or K[0] <= 0 or K[4] <= 0:
         raise CameraError(f"{topic}: K = {K.tolist()} has no positive focal lengths (an uncalibrated camera "
                           "publishes zeros; calibrate it or name the intrinsics)")
@@ -85,7 +86,7 @@ def camera_info_to_intrinsics(msg, topic: str = "camera info") -> tuple[CameraIn
     if w <= 0 or h <= 0:
         raise CameraError(f"{topic}: image size {w}x{h}")
     model = str(msg.distortion_model)
-    D = tuple(float(v) for v in np.asarray(_field(msg, "D", "d"), dtype=float).reshape(-1))
+    D = tuple(float(v) for v in np.asarray(_field(msg, topic, "D", "d"), dtype=float).reshape(-1))
     if model not in BROWN_CONRADY:
         if any(D):
             raise CameraError(f"{topic}: distortion model {model!r} is not one the pipeline undistorts "
@@ -146,9 +147,10 @@ def camera_info_message(intr: CameraIntrinsics, stamp, frame_id: str, distortion
     msg = CameraInfo()
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
     msg.width, msg.height = int(intr.width), int(intr.height)
-    msg.distortion_model = "plumb_bob"
-    d = list(distortion or ())[:5]
-    msg.D = d + [0.0] * (5 - len(d))
+    d = [float(v) for v in (distortion or ())][:8]
+    n = 8 if len(d) > 5 else 5  # k4..k6 need the rational model's eight coefficients
+    msg.distortion_model = "rational_polynomial" if n == 8 else "plumb_bob"
+    msg.D = d + [0.0] * (n - len(d))
     msg.K = [intr.fx, 0.0, intr.cx, 0.0, intr.fy, intr.cy, 0.0, 0.0, 1.0]
     msg.R = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
     msg.P = [intr.fx, 0.0, intr.cx, 0.0, 0.0, intr.fy, intr.cy, 0.0, 0.0, 0.0, 1.0, 0.0]

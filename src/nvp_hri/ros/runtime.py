@@ -32,6 +32,7 @@ APT_LINE = ("apt-get install ros-core python3-rospy python3-rosbag python3-tf2-r
 
 _lock = threading.Lock()
 _node_name: str | None = None
+_node_master: str | None = None  # the master this process's node registered with
 
 
 def import_rospy():
@@ -71,8 +72,9 @@ def master_uri() -> str:
     return os.environ.get("ROS_MASTER_URI", "http://localhost:11311")
 
 
-def master_alive(timeout_s: float = 0.5) -> bool:
-    """Whether the ROS master at ``ROS_MASTER_URI`` answers within ``timeout_s``."""
+def master_alive(timeout_s: float = 0.5, uri: str | None = None) -> bool:
+    """Whether the ROS master at ``uri`` answers within ``timeout_s`` (default: the one this
+    process's node registered with, else ``ROS_MASTER_URI``)."""
     import xmlrpc.client
 
     class _Transport(xmlrpc.client.Transport):
@@ -82,7 +84,7 @@ def master_alive(timeout_s: float = 0.5) -> bool:
             return conn
 
     try:
-        code, _, _ = xmlrpc.client.ServerProxy(master_uri(), transport=_Transport()).getPid("/nvp_hri_probe")
+        code, _, _ = xmlrpc.client.ServerProxy(uri or _node_master or master_uri(), transport=_Transport()).getPid("/nvp_hri_probe")
         return code == 1
     except (OSError, xmlrpc.client.Error):
         return False
@@ -91,52 +93,86 @@ def master_alive(timeout_s: float = 0.5) -> bool:
 def init_node(name: str, anonymous: bool = True, wait_s: float = 5.0):
     """Start this process's ROS node once (later calls return the same rospy); DeviceNotConnected
     when no master answers at ``ROS_MASTER_URI`` within ``wait_s`` seconds."""
-    global _node_name
+    global _node_name, _node_master
     rospy = import_rospy()
     with _lock:
         if _node_name is not None:
             return rospy
         deadline = time.monotonic() + wait_s
-        while not master_alive():
+        while not master_alive(uri=master_uri()):
             if time.monotonic() > deadline:
                 raise DeviceNotConnected(f"no ROS master at {master_uri()} (start roscore, set ROS_MASTER_URI, "
                                          "or pass --start-roscore)")
             time.sleep(0.1)
         rospy.init_node(name, anonymous=anonymous, disable_signals=True, log_level=rospy.WARN)
-        _node_name = rospy.get_name()
+        _node_name, _node_master = rospy.get_name(), master_uri()
     return rospy
 
 
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A free TCP port of 127.0.0.1 below Linux's ephemeral range (32768-60999), so that no node's
+    own XML-RPC server (which binds an ephemeral port) takes it between now and the master's start."""
+    import random
+
+    for _ in range(200):
+        port = random.randrange(20000, 32000)
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    raise DeviceNotConnected("no free port between 20000 and 32000 on 127.0.0.1 for a roscore")
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (from /proc), deepest first."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry.name))
+    out: list[int] = []
+
+    def walk(p: int) -> None:
+        for c in children.get(p, ()):
+            walk(c)
+            out.append(c)
+
+    walk(pid)
+    return out
 
 
 class Roscore:
     """A roscore of our own on ``port`` (a free one by default), on 127.0.0.1; sets
     ``ROS_MASTER_URI`` for this process while it runs. ``with Roscore() as core:``."""
 
-    def __init__(self, port: int | None = None, log_dir: str | None = None):
+    def __init__(self, port: int | None = None, log_dir: str | None = None, export: bool = True):
         if shutil.which("roscore") is None:
             raise DependencyMissing(f"roscore is not installed: {APT_LINE}")
         self.port = port or free_port()
         self.uri = f"http://127.0.0.1:{self.port}"
         self.log_dir = log_dir
+        self.export = export
+        self.env = dict(os.environ, ROS_MASTER_URI=self.uri, ROS_IP="127.0.0.1")
         self.process: subprocess.Popen | None = None
         self._previous = None
 
     def start(self, wait_s: float = 20.0) -> Roscore:
-        env = dict(os.environ, ROS_MASTER_URI=self.uri, ROS_IP="127.0.0.1")
+        env = self.env
         env.pop("ROS_HOSTNAME", None)
         if self.log_dir:
             env["ROS_LOG_DIR"] = self.log_dir
         self.process = subprocess.Popen(["roscore", "-p", str(self.port)], env=env, stdin=subprocess.DEVNULL,
                                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-        self._previous = {k: os.environ.get(k) for k in ("ROS_MASTER_URI", "ROS_IP")}
-        os.environ["ROS_MASTER_URI"], os.environ["ROS_IP"] = self.uri, "127.0.0.1"
+        if self.export:
+            self._previous = {k: os.environ.get(k) for k in ("ROS_MASTER_URI", "ROS_IP")}
+            os.environ["ROS_MASTER_URI"], os.environ["ROS_IP"] = self.uri, "127.0.0.1"
         deadline = time.monotonic() + wait_s
-        while not master_alive():
+        while not master_alive(uri=self.uri):
             if self.process.poll() is not None or time.monotonic() > deadline:
                 self.stop()
                 raise DeviceNotConnected(f"roscore on port {self.port} did not come up within {wait_s:.0f} s")
@@ -152,11 +188,7 @@ class Roscore:
                 os.killpg(self.process.pid, signal.SIGINT)
                 self.process.wait(timeout=10)
             except (ProcessLookupError, subprocess.TimeoutExpired):
-                try:
-                    os.killpg(self.process.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-                self.process.wait()
+                self.kill()
         if self._previous is not None:
             for k, v in self._previous.items():
                 if v is None:
@@ -164,6 +196,20 @@ class Roscore:
                 else:
                     os.environ[k] = v
             self._previous = None
+
+    def kill(self) -> None:
+        """Kill the master at once (SIGKILL to roscore and every process under it: roslaunch starts
+        rosmaster in a session of its own), as a crashed or unplugged master host would go."""
+        import signal
+
+        if self.process is None:
+            return
+        for pid in [*_descendants(self.process.pid), self.process.pid]:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        self.process.wait()
 
     def __enter__(self) -> Roscore:
         return self.start()

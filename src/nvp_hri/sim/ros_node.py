@@ -92,6 +92,10 @@ class SimNode:
         self.protective_stop: str | None = None
         self.trajectories = self.stops = 0
         self.stop_to_standstill_ms: list[float] = []
+        #: (wall time, points) of every trajectory message received (0 points: a stop).
+        self.trajectory_log: list[tuple[float, int]] = []
+        #: False holds back the joint states (a test of a controller whose state stream stalls).
+        self.publish_joint_states = True
         self.error: BaseException | None = None
         self._t0 = time.monotonic()
         self._steps = 0  # a counter standing in for plan steps in the arm's event records
@@ -145,7 +149,7 @@ class SimNode:
         ok, criteria = judge_run(w.scenario, w.cell, w.arm, w.roles, self.robot_events, PlannerConfig())
         return {"scenario": w.scenario.name, "seed": w.seed, "success": bool(ok), "criteria": criteria,
                 "trajectories": self.trajectories, "stops": self.stops, "protective_stop": self.protective_stop,
-                "stop_to_standstill_ms": self.stop_to_standstill_ms,
+                "stop_to_standstill_ms": self.stop_to_standstill_ms, "trajectory_log": self.trajectory_log,
                 "error": None if self.error is None else f"{type(self.error).__name__}: {self.error}",
                 "segments_played": w.script.segment + 1, "corrections": w.script.corrections,
                 "robot_events": self.robot_events}
@@ -191,6 +195,7 @@ class SimNode:
                 self._on_event(msg.data)
 
     def _on_trajectory(self, msg, received: float) -> None:
+        self.trajectory_log.append((time.time() - (time.perf_counter() - received), len(msg.points)))
         q_now = self.arm._joints()
         if not msg.points:
             if self._player is not None:
@@ -275,7 +280,6 @@ class SimNode:
             arm.realtime = pace
 
     def _on_event(self, text: str) -> None:
-        from ..app.events import Event
         from ..scene import Scene
 
         try:
@@ -292,7 +296,7 @@ class SimNode:
                 objects["scene"] = Scene.from_dict(data["scene"], "/nvp_hri/events scene")
             except ValueError:
                 return
-        script.observe(Event(kind, t, data, objects))
+        script.observe(SimpleNamespace(kind=kind, t=t, data=data, objects=objects))  # an event, as the loop's
         if kind == "scene":
             script.listen(self.now())  # the loop listens right after it publishes the scene
 
@@ -309,6 +313,8 @@ class SimNode:
     def _publish_joints(self) -> None:
         from sensor_msgs.msg import JointState
 
+        if not self.publish_joint_states:
+            return
         q = self.arm._joints()
         msg = JointState()
         msg.header.stamp = self._rospy.Time.now()

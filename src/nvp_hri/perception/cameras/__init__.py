@@ -1,4 +1,4 @@
-"""RGB-D cameras behind one interface: ``build_camera("sim" | "recording" | "realsense", ...)``."""
+"""RGB-D cameras behind one interface: ``build_camera("sim" | "recording" | "realsense" | "ros" | "rosbag", ...)``."""
 
 from .base import CAMERAS, Camera, build_camera
 
