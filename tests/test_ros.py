@@ -297,6 +297,8 @@ def test_s1_over_ros_picks_the_object_and_rviz_sees_gamma(roscore, tmp_path):
     labels = [mk for t, arr in seen if t == "/nvp_hri/markers" for mk in arr.markers if mk.ns == "labels" and mk.action == 0]
     assert {mk.text for mk in labels} >= {str(o["index"]) for o in gamma}
     kinds = {mk.ns for t, arr in seen if t == "/nvp_hri/markers" for mk in arr.markers if mk.action == 0}
+    # RViz 1 takes DELETEALL as "every namespace": one would wipe Γ with each frame's ray.
+    assert not any(mk.action == 3 for t, arr in seen if t == "/nvp_hri/markers" for mk in arr.markers)
     assert {"ray", "highlight", "locked", "path", "swept"} <= kinds, kinds
     pictures = [m for t, m in seen if t == "/nvp_hri/view"]
     assert pictures and pictures[0].encoding == "rgb8" and pictures[0].width == 640

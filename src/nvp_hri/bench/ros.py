@@ -110,7 +110,7 @@ def _frames(tmp, core, n: int) -> dict:
     from ..ros.runtime import import_rospy
 
     sim = _sim_node(_cell(tmp, "S1", 0), core.env, camera_rate=30.0)
-    ages, convert, markers, intervals = [], [], [], []
+    ages, transport, convert, markers, intervals = [], [], [], [], []
     try:
         cam = RosCamera(timeout_s=20.0).open()
         try:
@@ -119,7 +119,8 @@ def _frames(tmp, core, n: int) -> dict:
             last = None
             for _ in range(n):
                 cam.read()
-                ages.append(cam.last_transport_ms)
+                ages.append(cam.last_latency_ms)
+                transport.append(cam.last_transport_ms)
                 now = time.perf_counter()
                 if last is not None:
                     intervals.append((now - last) * 1000)
@@ -147,7 +148,7 @@ def _frames(tmp, core, n: int) -> dict:
             cam.close()
     finally:
         _stop(sim)
-    return {"topic_to_frame_ms": ages, "convert_ms": convert, "markers_per_frame_ms": markers,
+    return {"topic_to_frame_ms": ages, "topic_to_pairing_ms": transport, "convert_ms": convert, "markers_per_frame_ms": markers,
             "frame_interval_ms": intervals, "frames": n}
 
 
@@ -161,6 +162,7 @@ def _loop(tmp, core, runs: int) -> dict:
     from ..feedback.ros_markers import RosFeedback
     from ..robots.ros import RosRobot
     from ..safety.crosscheck import Verdict, approve
+    from ..safety.motion import ToolPose
     from ..scene import Scene
 
     firsts, stops, ok = [], [], 0
@@ -182,14 +184,17 @@ def _loop(tmp, core, runs: int) -> dict:
                 view.close()
             ok += int(report.ok)
             firsts += times
-            # Stops: the arm sent sideways and stopped part way, three times.
+            # Then stops: the arm sent sideways from where the run left it, stopped part way, three times.
             with RosRobot(connect_timeout_s=10.0) as robot:
                 import random
 
                 for _ in range(3):
-                    here = robot.state().tcp
-                    plan = Plan((Move((here[0], here[1] + (0.12 if here[1] < 0 else -0.12), here[2])),), 0.2)
-                    run = robot.start(approve(plan, Verdict(True), Scene((), 0.085), here))
+                    st = robot.state()
+                    here = st.tcp
+                    goal = (here[0], here[1] + (0.12 if here[1] < 0 else -0.12), here[2])
+                    plan = Plan((Move(goal, st.yaw_deg, st.tilt_deg),), 0.2)
+                    start = ToolPose(here, st.yaw_deg, st.tilt_deg, st.quat)
+                    run = robot.start(approve(plan, Verdict(True, start=start, held=st.held), Scene((), 0.085)))
                     end = time.monotonic() + 5
                     while math.dist(robot.state().tcp, here) < 0.02 and time.monotonic() < end:
                         time.sleep(0.005)
@@ -221,8 +226,9 @@ def markdown(figures: dict) -> str:
         return f"ROS: skipped ({figures['skipped']}).\n"
     f, lp, goals = figures["frames"], figures["loop"], figures.get("goals_ms", {})
     rows = [_row("camera topic → frame (640×480 RGB-D)", f["topic_to_frame_ms"], goals.get("topic_to_frame")),
-            _row("of which our conversion", f["convert_ms"]),
-            _row("frame interval at 30 FPS published", f["frame_interval_ms"]),
+            _row("of which: topic → paired by the synchroniser", f["topic_to_pairing_ms"]),
+            _row("of which: our conversion (timed alone)", f["convert_ms"]),
+            _row("frame interval (sim-node asked for 30 FPS)", f["frame_interval_ms"]),
             _row("markers per frame (build + publish)", f["markers_per_frame_ms"]),
             _row("finish → first trajectory, cold", lp["finish_to_first_trajectory_cold_ms"],
                  goals.get("finish_to_first_trajectory_cold")),

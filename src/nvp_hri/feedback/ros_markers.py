@@ -69,6 +69,7 @@ class RosFeedback:
         self._highlight: int | None = None
         self._tf = None
         self._tf_sent = None
+        self._ids: dict[str, set[int]] = {}  # marker ids published per namespace
         self.published = 0
         self._pictures = pictures
         self._picture_job = None
@@ -97,6 +98,9 @@ class RosFeedback:
                 self._highlight = data.get("target")
         elif event.kind == "target":
             self._picture()
+        elif event.kind == "intent":  # the command is finished: no ray, no highlight; the locked targets stay
+            self._highlight = None
+            self.markers.publish(self.frame_markers(None, None))
         elif event.kind == "approval" and data.get("target") is not None:
             self._intent_targets.append(int(data["target"]))
             self.markers.publish(self.frame_markers(None, self._highlight))
@@ -125,11 +129,17 @@ class RosFeedback:
         m.color.r, m.color.g, m.color.b, m.color.a = colour
         return m
 
-    def _clear(self, ns: str):
+    def _replace(self, arr, ns: str, markers: list) -> None:
+        """``markers`` become namespace ``ns``'s: added to ``arr``, with a DELETE for every id of ``ns``
+        published before and not among them. (RViz 1's DELETEALL clears every namespace, so it is
+        never sent.)"""
         from visualization_msgs.msg import Marker
 
-        m = self._marker(ns, 0, Marker.CUBE, (0, 0, 0, 0), action=3)  # DELETEALL of the namespace
-        return m
+        ids = {m.id for m in markers}
+        for old in sorted(self._ids.get(ns, set()) - ids):
+            arr.markers.append(self._marker(ns, old, Marker.CUBE, (0, 0, 0, 0), action=Marker.DELETE))
+        arr.markers.extend(markers)
+        self._ids[ns] = ids
 
     def _box(self, ns: str, mid: int, lo, hi, colour):
         from visualization_msgs.msg import Marker
@@ -145,15 +155,18 @@ class RosFeedback:
         from visualization_msgs.msg import Marker, MarkerArray
 
         arr = MarkerArray()
-        arr.markers += [self._clear("gamma"), self._clear("labels"), self._clear("path"), self._clear("swept"),
-                        self._clear("collisions")]
+        boxes, labels = [], []
         for o in scene.objects:
-            arr.markers.append(self._box("gamma", o.index, o.box_min, o.box_max, GRASPABLE if o.graspable else OBSTACLE))
+            boxes.append(self._box("gamma", o.index, o.box_min, o.box_max, GRASPABLE if o.graspable else OBSTACLE))
             t = self._marker("labels", o.index, Marker.TEXT_VIEW_FACING, (1, 1, 1, 1))
             t.pose.position.x, t.pose.position.y = float(o.box_center[0]), float(o.box_center[1])
             t.pose.position.z = float(o.box_max[2]) + 0.04
             t.scale.z, t.text = 0.04, str(o.index)
-            arr.markers.append(t)
+            labels.append(t)
+        self._replace(arr, "gamma", boxes)
+        self._replace(arr, "labels", labels)
+        for ns in ("path", "swept", "collisions", "highlight", "locked"):  # a new scene: no plan, no targets yet
+            self._replace(arr, ns, [])
         return arr
 
     def frame_markers(self, ray, highlight):
@@ -162,24 +175,26 @@ class RosFeedback:
         from visualization_msgs.msg import Marker, MarkerArray
 
         arr = MarkerArray()
+        rays = []
         if ray is not None:
             m = self._marker("ray", 0, Marker.ARROW, RAY)
             a, b = np.asarray(ray.origin, float), np.asarray(ray.origin, float) + np.asarray(ray.direction, float)
             m.points = [Point(*map(float, a)), Point(*map(float, b))]
             m.scale.x, m.scale.y, m.scale.z = 0.01, 0.02, 0.04
-            arr.markers.append(m)
-        else:
-            arr.markers.append(self._clear("ray"))
-        arr.markers.append(self._clear("highlight"))
+            rays.append(m)
+        self._replace(arr, "ray", rays)
         scene = self._scene
+        shown = []
         if scene is not None and highlight is not None and highlight in scene:
             o = scene.get(highlight)
-            arr.markers.append(self._box("highlight", 0, o.box_min - 0.01, o.box_max + 0.01, HIGHLIGHT))
-        arr.markers.append(self._clear("locked"))
+            shown.append(self._box("highlight", 0, o.box_min - 0.01, o.box_max + 0.01, HIGHLIGHT))
+        self._replace(arr, "highlight", shown)
+        locked = []
         for k, idx in enumerate(self._intent_targets):
             if scene is not None and idx in scene:
                 o = scene.get(idx)
-                arr.markers.append(self._box("locked", k, o.box_min - 0.015, o.box_max + 0.015, LOCKED))
+                locked.append(self._box("locked", k, o.box_min - 0.015, o.box_max + 0.015, LOCKED))
+        self._replace(arr, "locked", locked)
         return arr
 
     def plan_markers(self, verdict, data=None):
@@ -189,7 +204,7 @@ class RosFeedback:
         from visualization_msgs.msg import Marker, MarkerArray
 
         arr = MarkerArray()
-        arr.markers += [self._clear("path"), self._clear("swept"), self._clear("collisions")]
+        path, swept, hit_markers = [], [], []
         points = []
         if verdict is not None:
             for motion in verdict.motions:
@@ -199,11 +214,11 @@ class RosFeedback:
             if points:
                 m = self._marker("path", 0, Marker.LINE_STRIP, PATH)
                 m.points, m.scale.x = points, 0.006
-                arr.markers.append(m)
+                path.append(m)
             for k, seg in enumerate(verdict.segments):
                 a, b = np.asarray(seg.start), np.asarray(seg.end)
                 lo, hi = np.minimum(a, b) + np.asarray(seg.rel_min), np.maximum(a, b) + np.asarray(seg.rel_max)
-                arr.markers.append(self._box("swept", k, lo, hi, SWEPT))
+                swept.append(self._box("swept", k, lo, hi, SWEPT))
             hits = [c.point for c in verdict.collisions]
         else:
             attempts = (data or {}).get("attempts") or []
@@ -214,7 +229,10 @@ class RosFeedback:
             m = self._marker("collisions", 0, Marker.SPHERE_LIST, COLLISION)
             m.points = [Point(*map(float, p)) for p in hits if p is not None and len(p) == 3]
             m.scale.x = m.scale.y = m.scale.z = 0.03
-            arr.markers.append(m)
+            hit_markers.append(m)
+        self._replace(arr, "path", path)
+        self._replace(arr, "swept", swept)
+        self._replace(arr, "collisions", hit_markers)
         return arr
 
     # -- TF and the picture -----------------------------------------------------------------------

@@ -48,6 +48,8 @@ def image_to_rgb(msg, topic: str = "colour image") -> np.ndarray:
     rows = _buffer(msg, topic, 1, channels)
     w = int(msg.width)
     pixels = rows[:, : w * channels].reshape(int(msg.height), w, channels)
+    if enc == "rgb8":  # the common case: the message's own buffer, not copied (read-only)
+        return pixels
     return np.ascontiguousarray(pixels[:, :, list(order)])
 
 
@@ -61,9 +63,13 @@ def image_to_depth(msg, topic: str = "depth image") -> np.ndarray:
     dt = np.dtype(dtype).newbyteorder(">" if int(msg.is_bigendian) else "<")
     rows = _buffer(msg, topic, dt.itemsize, 1)
     w = int(msg.width)
-    depth = rows[:, : w * dt.itemsize].copy().view(dt).reshape(int(msg.height), w).astype(np.float32)
-    if scale != 1.0:
-        depth *= np.float32(scale)
+    raw = rows[:, : w * dt.itemsize]
+    if not raw.flags.c_contiguous or raw.ctypes.data % dt.itemsize:
+        raw = np.ascontiguousarray(raw)  # rows padded past the pixels, or an odd buffer address
+    values = raw.view(dt).reshape(int(msg.height), w)
+    if dtype is np.uint16:  # millimetres: finite and >= 0 by construction; one pass to float metres
+        return np.multiply(values, np.float32(scale), dtype=np.float32)
+    depth = values.astype(np.float32)
     depth[~np.isfinite(depth) | (depth < 0)] = 0.0
     return depth
 

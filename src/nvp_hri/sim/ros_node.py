@@ -9,7 +9,8 @@ publishes                                       what
 ``/joint_states`` (``sensor_msgs/JointState``)  the UR5's six joints, at ``joint_rate_hz`` (100 Hz)
 ``/camera/color/image_raw`` (rgb8)              the cell's camera, at ``camera_rate_hz``; a 160×120
 ``/camera/aligned_depth_to_color/image_raw``    frame while the arm moves (PyBullet's renderer holds
-(16UC1 mm), ``/camera/color/camera_info``       the interpreter for ~0.2 s per 640×480 frame)
+(16UC1 mm), ``/camera/color/camera_info``,      the interpreter for ~0.2 s per 640×480 frame)
+``/camera/aligned_depth_to_color/camera_info``
 ``/tf_static``                                  ``base_link`` → ``camera_color_optical_frame``
 ``/nvp_hri/skeleton`` (JSON String)             the simulated operator's skeleton (camera frame), 30 Hz
 ``/nvp_hri/utterance`` (JSON String)            the scenario's utterances, each when its end is reached
@@ -119,6 +120,8 @@ class SimNode:
             "color": rospy.Publisher("/camera/color/image_raw", Image, queue_size=2),
             "depth": rospy.Publisher("/camera/aligned_depth_to_color/image_raw", Image, queue_size=2),
             "info": rospy.Publisher("/camera/color/camera_info", CameraInfo, queue_size=2),
+            # realsense2_camera also gives the aligned depth its own camera info (RViz's DepthCloud reads it)
+            "depth_info": rospy.Publisher("/camera/aligned_depth_to_color/camera_info", CameraInfo, queue_size=2),
             "skeleton": rospy.Publisher("/nvp_hri/skeleton", String, queue_size=5),
             "utterance": rospy.Publisher("/nvp_hri/utterance", String, queue_size=20),
         }
@@ -173,7 +176,8 @@ class SimNode:
                 if tick >= next_camera:
                     self._publish_camera()
                     period = self.moving_camera_period if self._player is not None else self.camera_period
-                    next_camera = time.perf_counter() + period
+                    # At a fixed rate (not period-after-publishing); a late frame does not bunch the next ones.
+                    next_camera = max(next_camera + period, time.perf_counter() + 0.5 * period)
                 left = self.joint_period - (time.perf_counter() - tick)
                 if left > 0:
                     self._stop.wait(left)
@@ -340,17 +344,19 @@ class SimNode:
             cached = getattr(self, "_render_cache", None)
             if moving or cached is None or cached[0] != key:
                 rgb, depth, _ = cell.render()
-                if not moving:
-                    self._render_cache = (key, rgb, depth)
+                stamp = self._rospy.Time.now()
+                msgs = (rgb_message(rgb, stamp, OPTICAL_FRAME), depth_message(depth, stamp, OPTICAL_FRAME),
+                        camera_info_message(cell.config.intrinsics, stamp, OPTICAL_FRAME))
+                if not moving:  # a still cell: the same images, stamped anew for every frame
+                    self._render_cache = (key, msgs)
             else:
-                _, rgb, depth = cached
-            intr = cell.config.intrinsics
+                msgs = cached[1]
         finally:
             cell.config = full
         stamp = self._rospy.Time.now()
-        self._pub["color"].publish(rgb_message(rgb, stamp, OPTICAL_FRAME))
-        self._pub["depth"].publish(depth_message(depth, stamp, OPTICAL_FRAME))
-        self._pub["info"].publish(camera_info_message(intr, stamp, OPTICAL_FRAME))
+        for name, msg in zip(("color", "depth", "info", "depth_info"), (*msgs, msgs[2])):
+            msg.header.stamp = stamp
+            self._pub[name].publish(msg)
 
     def _publish_tf(self) -> None:
         import tf2_ros

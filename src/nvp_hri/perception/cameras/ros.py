@@ -63,8 +63,10 @@ class RosCamera(Camera):
         self._sync = None
         self._tf = None
         self.frames_received = 0
-        #: ms from a triple's header stamp to its arrival here, the last one (a bench probe).
+        #: ms from the last triple's header stamp to its arrival here, and to its RGBDFrame being
+        #: ready (conversion included): bench probes.
         self.last_transport_ms: float | None = None
+        self.last_latency_ms: float | None = None
 
     @classmethod
     def from_cell(cls, cell_file, context=None) -> RosCamera:
@@ -162,4 +164,5 @@ class RosCamera(Camera):
             frame = RGBDFrame(rgb, dep, intr, T, t, distortion)
         except (ValueError, RuntimeError) as exc:
             raise CameraError(f"camera 'ros': {exc}") from None
+        self.last_latency_ms = max(0.0, (rospy.get_time() - stamp.to_sec()) * 1000)
         return frame, (stamp.secs, stamp.nsecs)
