@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import time
 
@@ -341,3 +342,26 @@ def test_killing_roscore_mid_plan_stops_the_arm_and_nothing_more_is_sent(roscore
     log = json.loads((tmp_path / "sim.json").read_text())["trajectory_log"]
     assert any(n == 0 and t >= killed_at for t, n in log), log  # the stop reached the controller
     assert not any(n > 0 and t > killed_at + 0.5 for t, n in log), log  # no motion after the fault
+
+
+def test_sim_node_starts_its_own_roscore_and_takes_it_down_on_ctrl_c(tmp_path):
+    from nvp_hri.ros.runtime import free_port, master_alive
+
+    uri = f"http://127.0.0.1:{free_port()}"
+    env = dict(os.environ, ROS_MASTER_URI=uri, ROS_IP="127.0.0.1", ROS_LOG_DIR=str(tmp_path / "log"))
+    sim = nvp_hri("sim-node", "--config", cell_file(tmp_path, "S1", 0), "--start-roscore", "--no-operator",
+                  "--report", tmp_path / "sim.json", env=env, stdout=subprocess.DEVNULL,
+                  stderr=open(tmp_path / "sim.err", "w"))
+    try:
+        assert wait_for(lambda: master_alive(uri=uri), 30.0), (tmp_path / "sim.err").read_text()
+
+        def topics():
+            out = subprocess.run(["rostopic", "list"], env=env, capture_output=True, text=True, timeout=20)
+            return set(out.stdout.split())
+
+        assert wait_for(lambda: {"/joint_states", "/camera/color/image_raw", "/tf_static"} <= topics(), 30.0, every=0.5)
+        assert "/nvp_hri/skeleton" not in topics()  # --no-operator: another node plays the person
+    finally:
+        rc = interrupt(sim)
+    assert rc == 0 and not master_alive(uri=uri)
+    assert json.loads((tmp_path / "sim.json").read_text())["trajectories"] == 0

@@ -122,9 +122,10 @@ class SimNode:
             "info": rospy.Publisher("/camera/color/camera_info", CameraInfo, queue_size=2),
             # realsense2_camera also gives the aligned depth its own camera info (RViz's DepthCloud reads it)
             "depth_info": rospy.Publisher("/camera/aligned_depth_to_color/camera_info", CameraInfo, queue_size=2),
-            "skeleton": rospy.Publisher("/nvp_hri/skeleton", String, queue_size=5),
-            "utterance": rospy.Publisher("/nvp_hri/utterance", String, queue_size=20),
         }
+        if self.play_operator:  # otherwise another node plays the person on these topics
+            self._pub["skeleton"] = rospy.Publisher("/nvp_hri/skeleton", String, queue_size=5)
+            self._pub["utterance"] = rospy.Publisher("/nvp_hri/utterance", String, queue_size=20)
         self._subs = [rospy.Subscriber(self.topics["command"], JointTrajectory, lambda m: self._inbox.put(("traj", m, time.perf_counter())), queue_size=10),
                       rospy.Subscriber(self.topics["gripper"], Float64, lambda m: self._inbox.put(("grip", m, time.perf_counter())), queue_size=10),
                       rospy.Subscriber("/nvp_hri/events", String, lambda m: self._inbox.put(("event", m, time.perf_counter())), queue_size=200)]
