@@ -38,7 +38,7 @@ import time
 import numpy as np
 
 from ..actions import RobotState
-from ..errors import ConfigError, DeviceNotConnected, ExecutionError, RobotFault
+from ..errors import ConfigError, ExecutionError, RobotFault
 from ..safety.crosscheck import CheckedPlan, shared_arm
 from ..safety.envelope import Envelope, EnvelopeConfig
 from ..safety.motion import GripperAction, Motion, pose_from_rotation, trajectory
@@ -191,12 +191,12 @@ class RosRobot(Robot):
                              self.home_tcp, self.held, st.joints)
 
     def self_filter_boxes(self, pad: float = 0.02) -> list:
-        """Boxes (base frame, m) around the arm's and gripper's links at the joints now."""
-        try:
-            q = self.joints()
-        except (RobotFault, DeviceNotConnected):
-            return []
-        return self.arm.link_boxes(q, pad)
+        """Boxes (base frame, m) around the arm's and gripper's links at the newest joints, however
+        old: the scene is taken with the arm at rest, and an arm left in view would become an
+        obstacle (a tall one, which no plan clears). None received yet: no boxes."""
+        with self._lock:
+            q = None if self._q is None else self._q.copy()
+        return [] if q is None else self.arm.link_boxes(q, pad)
 
     # -- stop -------------------------------------------------------------------------------------
     def stop(self) -> None:

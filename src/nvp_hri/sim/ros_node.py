@@ -16,6 +16,9 @@ publishes                                       what
 ``/nvp_hri/utterance`` (JSON String)            the scenario's utterances, each when its end is reached
 ==============================================  ======================================================
 
+Between the motions of a plan (until the arm has been still for ``settle_s``, 1 s) no frame is
+published: a full render would hold up the joint states the robot backend watches.
+
 It subscribes to the trajectory controller's command topic (``trajectory_msgs/JointTrajectory``:
 linear interpolation in joint space between the points, as ros_control's controller does with
 positions only; a new trajectory replaces the running one; one without points stops the arm where
@@ -99,6 +102,11 @@ class SimNode:
         self.publish_joint_states = True
         self.error: BaseException | None = None
         self._t0 = time.monotonic()
+        #: After the arm last moved or gripped, no camera frame for this long (s): then a full one.
+        #: A full 640×480 render holds the interpreter ~0.2 s (more on a busy machine), and between
+        #: the motions of a plan that would starve the joint states the robot backend watches.
+        self.settle_s = 1.0
+        self._last_motion_wall = -1e9
         self._steps = 0  # a counter standing in for plan steps in the arm's event records
 
     # -- lifecycle --------------------------------------------------------------------------------
@@ -174,7 +182,8 @@ class SimNode:
                 if self.play_operator and tick >= next_skeleton:
                     self._operator()
                     next_skeleton = tick + 1 / 30
-                if tick >= next_camera:
+                settling = self._player is None and tick - self._last_motion_wall < self.settle_s
+                if tick >= next_camera and not settling:
                     self._publish_camera()
                     period = self.moving_camera_period if self._player is not None else self.camera_period
                     # At a fixed rate (not period-after-publishing); a late frame does not bunch the next ones.
@@ -235,6 +244,7 @@ class SimNode:
         player = self._player
         if player is None:
             return
+        self._last_motion_wall = time.perf_counter()
         t = time.perf_counter() - self._player_t0
         goal = player.at(t)
         q = self.arm._joints()
@@ -272,6 +282,7 @@ class SimNode:
 
         arm = self.arm
         self._steps += 1
+        self._last_motion_wall = time.perf_counter()
         result = SimpleNamespace(events=self.robot_events, duration_s=0.0, stopped=False)
         pace, arm.realtime = arm.realtime, 0.0  # the robot backend waits the fingers' travel time itself
         try:
