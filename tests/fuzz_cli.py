@@ -566,6 +566,9 @@ def argv_run(data, box):
     argv += maybe(data, "--robot", st.sampled_from(["sim", "dry-run", "ur", "nope"]))
     argv += maybe(data, "--robot-host", st.sampled_from(["127.0.0.1", "", "256.1.1.1"]))
     argv += maybe(data, "--json", st.sampled_from(["out.json", "nowhere/out.json", "a_folder"]))
+    if data.draw(st.booleans(), label="aim profile"):  # an operator's profile, damaged or not
+        argv += ["--aim-profile", box.place(data, "aim.json", lambda: json_bytes(data, {"counts": {
+            "eye_index": 2.5, "forearm": 0.5, "shoulder_wrist": 1.0}, "confirmed": 3}))]
     return argv + _feedback_flags(data, box)
 
 

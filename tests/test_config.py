@@ -94,7 +94,7 @@ def test_the_pointing_table_sets_the_live_loops_tracker():
     assert cell.pointing.ray == "forearm" and cell.pointing.ambiguity_margin == 2.0 and not cell.pointing.filtered
     assert cell.live.plan_attempts == 2
     assert parse_cell({"pointing": {"ambiguity_margin": False}}, "c.toml").pointing.ambiguity_margin is None
-    assert parse_cell({}, "c.toml").pointing.ray == "eye_index"
+    assert parse_cell({}, "c.toml").pointing.ray == "mixture"
     for bad, text in (({"ray": "nose"}, "pointing: ray: unknown ray 'nose'"), ({"preset": "x"}, "pointing.preset"),
                       ({"filtered": 1}, "pointing.filtered"), ({"gaze": 1}, "pointing.gaze: unknown field")):
         with pytest.raises(ConfigError, match=text):

@@ -76,12 +76,13 @@ def test_a_question_is_answered_by_pointing_again_and_the_sequence_goes_on(margi
     ambiguity margin the approval gets "which one?"; each question is answered by pointing again
     (away from the other candidate) and saying 'confirm' again, and nothing is locked in between.
     At 3° the second answer settles it and the run succeeds; at 4° no pointing settles it and the
-    operator gives up after ``max_corrections`` questions, with nothing moved."""
+    operator gives up after ``max_corrections`` questions, with nothing moved. (The eye → fingertip
+    ray alone, the ray these margins were found on.)"""
     from nvp_hri.app.demo import DemoConfig
     from nvp_hri.posture.pointing import TrackerConfig
 
     events = []
-    config = DemoConfig(tracker=TrackerConfig(ambiguity_margin=margin))
+    config = DemoConfig(tracker=TrackerConfig(ray="eye_index", ambiguity_margin=margin))
     rec = DemoSession(config, observers=[events.append]).run(load_scenarios()["S2"], 1)
     asked = [k for k, e in enumerate(events) if e.kind == "ambiguous"]
     assert asked and rec.corrections >= len(asked)

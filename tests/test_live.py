@@ -139,3 +139,33 @@ def test_run_cli_without_ur_rtde_names_the_install_line(tmp_path, capsys, monkey
     code = main(["run", "--config", str(path), "--robot", "ur", "--robot-host", "10.1.2.3"])
     err = capsys.readouterr().err
     assert code == 1 and "DependencyMissing" in err and "pip install ur_rtde" in err
+
+
+def test_run_keeps_the_operators_aim_profile_across_sessions(tmp_path, capsys):
+    """[pointing] ray = "mixture" with --aim-profile: a target the arm picked is evidence of how the
+    operator aims; the profile is written back and read by the next session; a damaged one is one line."""
+    path = tmp_path / "cell.toml"
+    path.write_text("""
+[backends]
+camera = "sim"
+robot = "sim"
+tts = "none"
+[pointing]
+ray = "mixture"
+[sim]
+seed = 0
+scenario = "S1"
+realtime = 20.0
+""")
+    profile = tmp_path / "operator-aim.json"
+    for session in (1, 2):
+        code = main(["run", "--config", str(path), "--quiet", "--aim-profile", str(profile)])
+        out = capsys.readouterr()
+        assert code == 0, out.err
+        saved = json.loads(profile.read_text())
+        assert saved["confirmed"] == session  # one picked target per session, added to the last one's
+    # The simulated operator aims through the eye: the evidence goes to that ray.
+    assert saved["weights"]["eye_index"] > saved["weights"]["forearm"]
+    profile.write_text('{"counts": {"eye_index": "lots"}}')
+    assert main(["run", "--config", str(path), "--quiet", "--aim-profile", str(profile)]) == 2
+    assert "counts" in capsys.readouterr().err

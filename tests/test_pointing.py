@@ -136,18 +136,20 @@ def test_auto_arm_takes_the_extended_one_and_rays_start_at_the_hand():
 
 
 def test_bad_skeletons_give_no_target_and_a_status_not_a_crash():
-    tracker = TargetTracker(SCENE)
     nan = full_body([0.45, -0.20, 0.045])
     nan.joints["right_index"] = np.array([np.nan, 0.0, 0.0])  # e.g. a depth hole at the hand
-    est = tracker.update(nan)
+    one_ray = TargetTracker(SCENE, ray="eye_index")
+    est = one_ray.update(nan)
     assert est.target is None and "right_index" in est.status
+    assert TargetTracker(SCENE).update(nan).target == 0  # the mixture: the arm's own rays point without it
+    tracker = one_ray
     gone = full_body([0.45, -0.20, 0.045], t=0.1)
     for n in ("right_elbow", "right_wrist", "right_index", "left_elbow", "left_wrist"):
         del gone.joints[n]  # both arms out of the frame
     assert tracker.update(gone).target is None and "out of the frame" in tracker.status
     assert tracker.update(None, 0.2).target is None and tracker.status == "nobody in view"
     assert tracker.target_at(0.1, "pick") is None
-    with pytest.raises(ConfigError, match="known: forearm, eye_index, shoulder_wrist"):
+    with pytest.raises(ConfigError, match="known: forearm, eye_index, shoulder_wrist, mixture"):
         TrackerConfig(ray="nose")
 
 
@@ -246,3 +248,59 @@ def test_filtered_lock_weights_the_frames_around_the_word():
     assert tracker.target_at(0.8, "pick") == 0
     assert tracker.target_at(1.5, "pick") == 1
     assert tracker.target_at(5.0, "pick") is None
+
+
+def _two_ray_scene(aim_line):
+    """A scene where the operator's own ray (σ = 0) points at object 0 and the other style's ray at
+    object 1: (tracker-ready scene, skeletons of one 1 s gesture, camera pose)."""
+    from nvp_hri.posture.pointing import RAYS
+
+    T = look_at([1.2, -0.62, 0.72], [0.5, 0.0, 0.0])
+    meant = np.array([0.30, 0.0, 0.045])  # far from the operator, where the two rays have parted most
+    op = SimulatedOperator(T, np.random.default_rng(0), OperatorConfig(
+        sigma_deg=0.0, joint_noise_m=0.0, tremor_deg=0.0, aim_line=aim_line))
+    skels = [op.skeleton(k / 30.0, meant, new_gesture=k == 0).to_base(T) for k in range(30)]
+    other = "forearm" if aim_line == "eye_index" else "eye_index"
+    assert other in RAYS
+    ray = pointing_ray(skels[-1], other, "auto")
+    beside = ray.origin + ((meant - ray.origin) @ ray.direction) * ray.direction  # on the other ray, as far out
+    assert 0.04 < np.linalg.norm(beside - meant) < 0.25, beside  # the two rays part by a few centimetres there
+    small = (0.03, 0.03, 0.04)
+    return Scene((obj(0, meant, small), obj(1, beside, small)), 0.085), skels
+
+
+@pytest.mark.parametrize("aim_line", ["forearm", "eye_index"])
+def test_the_mixture_asks_a_new_operator_then_learns_how_they_aim(aim_line):
+    """No aiming style assumed: where the eye and the forearm rays point at two different objects, a
+    new operator is asked ("which one?"); each confirmed target moves weight to the ray this person
+    aims with, until the object meant is answered without asking — for either style."""
+    from nvp_hri.posture.pointing import AimProfile, TargetTracker, TrackerConfig
+
+    scene, skels = _two_ray_scene(aim_line)
+    profile = AimProfile()
+
+    def gesture():
+        tr = TargetTracker(scene, TrackerConfig(ray="mixture"), profile=profile)
+        for sk in skels:
+            tr.update(sk)
+        return tr, tr.estimate_at(0.8, "pick")
+
+    tr, first = gesture()
+    assert first.ambiguous and {first.target, first.runner_up} == {0, 1}  # asked, not guessed
+    for _ in range(6):
+        tr.confirm(0.8, 0)  # the person answered "this one" and the arm picked it
+        tr, est = gesture()
+    assert max(profile.weights(), key=profile.weights().get) == aim_line
+    assert est.target == 0 and not est.ambiguous
+    # A single-style tracker of the other style gets this person wrong every time.
+    other = "forearm" if aim_line == "eye_index" else "eye_index"
+    single = TargetTracker(scene, TrackerConfig(ray=other))
+    for sk in skels:
+        single.update(sk)
+    assert single.estimate_at(0.8, "pick").target == 1
+    # The profile is the operator's to keep: it round-trips, and a damaged one is one clear error.
+    assert AimProfile.from_dict(profile.to_dict()).weights() == pytest.approx(profile.weights(), abs=1e-3)
+    with pytest.raises(ConfigError, match="counts"):
+        AimProfile.from_dict({"counts": {"eye_index": -1}})
+    with pytest.raises(ConfigError, match="confirmed"):
+        AimProfile.from_dict({"counts": {"eye_index": 1.0}, "confirmed": "many"})

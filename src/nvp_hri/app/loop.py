@@ -46,7 +46,7 @@ from ..intent import IntentFuser
 from ..language.grammar import Utterance, parse_utterance
 from ..perception.scene_builder import build_scene
 from ..planning import PlanRequest, plan_and_check
-from ..posture.pointing import TargetTracker, TrackerConfig, resolve_choice
+from ..posture.pointing import AimProfile, TargetTracker, TrackerConfig, resolve_choice
 from ..robots.base import body_reach, pose_of
 from ..safety.crosscheck import CrossCheckConfig, shared_arm
 from ..safety.envelope import Envelope
@@ -215,6 +215,10 @@ class InteractionLoop:
         self._status = None
         self._sequence = -1  # the command sequence being listened to (0, 1, ...)
         self._listened_s = 0.0  # seconds of command sequences (pointing and speaking) that finished
+        #: How this operator aims (ray "mixture"): kept over the session, sharpened by every target
+        #: the arm acted on without a fault; save it with the operator's profile (nvp-hri run --aim-profile).
+        self.aim_profile = AimProfile()
+        self._tracker: TargetTracker | None = None
         # The whole-arm model of the cross-check (~0.25 s to build) is made now, not on the
         # operator's first command.
         shared_arm(self.config.gripper_max_width)
@@ -284,6 +288,8 @@ class InteractionLoop:
                     state = replace(state, held=carried_index)
                 checked = self._plan(intent, scene, state, rec)
                 result = self._execute(checked, rec, t_finish_wall) if checked is not None else None
+                if result is not None and result.ok:
+                    self._confirmed(intent)
                 if result is None or not result.ok:
                     if cfg.end_on_failure:
                         self._end(rec.refused or f"execution failed: {result.failure}", failure=True)
@@ -311,6 +317,14 @@ class InteractionLoop:
             finally:
                 st.close()
         return self.report
+
+    def _confirmed(self, intent) -> None:
+        """The arm did what the operator asked: each target they locked is evidence of how they aim."""
+        if self._tracker is None:
+            return
+        for step in intent.steps:
+            if step.target is not None and step.approved_at is not None:
+                self._tracker.confirm(step.approved_at, step.target)
 
     def _end(self, why: str, failure: bool = False) -> None:
         self.report.ended = why
@@ -371,7 +385,7 @@ class InteractionLoop:
         """Watch and listen until a command sequence finishes: (intent, wall time of the finish) or
         None when the listener says the sequence is over without one."""
         st, clock, tick = self.stages, self.clock, self.config.tick_s
-        tracker = TargetTracker(scene, self.config.pointing)
+        tracker = self._tracker = TargetTracker(scene, self.config.pointing, profile=self.aim_profile)
         fuser = IntentFuser(None, holding=carried_index is not None)
 
         def taken() -> frozenset:

@@ -37,6 +37,9 @@ def register(subparsers) -> None:
     p.add_argument("--robot-host", default=None, help="the UR's address (overrides robot.host)")
     p.add_argument("--robot", default=None, help="robot backend (overrides backends.robot): sim, ur, ros, dry-run")
     p.add_argument("--json", default=None, help="also write the run's report to this file")
+    p.add_argument("--aim-profile", default=None, metavar="FILE",
+                   help="how this operator aims ([pointing] ray = \"mixture\"): read from FILE if it exists, "
+                        "sharpened by the session, written back at the end (JSON)")
     p.add_argument("--start-roscore", action="store_true",
                    help="ROS backends: start a roscore of this run's own (on ROS_MASTER_URI's port) and stop it after")
     from ..feedback.options import add_feedback_arguments
@@ -68,6 +71,28 @@ def _choose_speech_output(args, cell):
     return replace(cell, backends=replace(cell.backends, tts=tts if tts in ("print", "none") else "none"))
 
 
+def _read_aim_profile(path):
+    """The operator's AimProfile from ``path``, or a fresh one when the file does not exist yet."""
+    from pathlib import Path
+
+    from ..posture.pointing import AimProfile
+    from ..scene import read_json
+
+    return AimProfile.from_dict(read_json(path), str(path)) if Path(path).exists() else AimProfile()
+
+
+def _write_aim_profile(path, profile) -> None:
+    import os
+    import tempfile
+    from pathlib import Path
+
+    folder = Path(path).resolve().parent
+    fd, tmp = tempfile.mkstemp(prefix=".aim-", dir=folder)
+    with os.fdopen(fd, "w") as fh:
+        json.dump(profile.to_dict(), fh, indent=2)
+    os.replace(tmp, path)  # whole or not at all
+
+
 def uses_ros(cell) -> bool:
     """Whether any stage of ``cell`` runs on ROS (then the loop also publishes for RViz)."""
     b = cell.backends
@@ -88,6 +113,9 @@ def cmd_run(args) -> int:
 
     if args.json:  # before anything moves, so the run's report is never lost to a bad path
         check_output_file(args.json, "--json")
+    if args.aim_profile:
+        check_output_file(args.aim_profile, "--aim-profile")
+        _read_aim_profile(args.aim_profile)  # a damaged profile is one line now, not after the session
     cell = load_cell(args.config)
     if args.robot or args.robot_host:
         data = read_toml(args.config)
@@ -110,8 +138,14 @@ def cmd_run(args) -> int:
             ros_view = RosFeedback()
             observers.append(ros_view)
         loop = build_loop(cell, observers=observers)
+        if args.aim_profile:
+            loop.aim_profile = _read_aim_profile(args.aim_profile)
         feedback.connect(loop.command)
-        report = loop.run()
+        try:
+            report = loop.run()
+        finally:
+            if args.aim_profile:
+                _write_aim_profile(args.aim_profile, loop.aim_profile)
     finally:
         feedback.close()
         if ros_view is not None:

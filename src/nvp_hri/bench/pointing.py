@@ -27,7 +27,7 @@ SECTION = "pointing"
 SIGMAS = (3.0, 5.0, 8.0)
 SCENARIOS = {"S1": ("unknown", "pick"), "S2": ("plate", "place"), "S3": ("bowl", "pour")}
 CONDITIONS = ("single", "filtered", "filtered+ask")
-RAY_KINDS = ("forearm", "eye_index", "shoulder_wrist")
+RAY_KINDS = ("forearm", "eye_index", "shoulder_wrist", "mixture")
 AIM_LINES = ("eye_index", "forearm")
 PAPER = {"S1": 100.0, "S2": 95.0, "S3": 91.0}  # the paper's interaction accuracy, %, for comparison
 MARGINS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
@@ -71,6 +71,8 @@ def run(args) -> dict:
     out = {"loop": _bench_loop(getattr(args, "pointing_frames", 150))}
     out["accuracy"] = accuracy_study(getattr(args, "pointing_scenes", 200), getattr(args, "pointing_seed0", 2000),
                                      getattr(args, "pointing_margin", None))
+    out["adaptation"] = adaptation_study(getattr(args, "pointing_scenes", 200), getattr(args, "pointing_seed0", 2000),
+                                         getattr(args, "pointing_margin", None))
     return out
 
 
@@ -204,6 +206,7 @@ def accuracy_study(n_scenes: int, seed0: int = 1000, margin: float | None = None
         n_layouts += 1
         trackers = {kind: TargetTracker(scene, TrackerConfig(ray=kind, arm="auto", metric="angle",
                                                              ambiguity_margin=None)) for kind in RAY_KINDS}
+        # The mixture as a new operator meets it: even weights (adaptation is measured by adaptation_study).
         for aim_line in AIM_LINES:
             for sigma in SIGMAS:
                 for name, (intended, point, action, exclude) in targets.items():
@@ -319,4 +322,80 @@ def _report(records: dict, n_layouts: int, n_scenes: int, seed0: int, margin: fl
               f"{r['catchable_flagged']:>9}/{r['catchable_wrong']}")
     print("paper (interaction accuracy with users, visual feedback): " + ", ".join(f"{k} {v:g} %" for k, v in PAPER.items()))
     out["paper_pct"] = PAPER
+    out["mixed"] = mixed_population(records, margin)
+    return out
+
+
+def mixed_population(records: dict, margin: float | None, sigma: float = 5.0) -> dict:
+    """Half the operators aiming through the eye, half along the forearm (every layout and scenario
+    once each), σ = ``sigma``: per ray, the filtered lock that asks — correct among answered,
+    answered, and correct of all —, beside the paper's forearm rule (one frame at the word,
+    point-to-line), which never asks."""
+    out = {}
+    print(f"\nmixed population (half eye, half forearm aimers), σ={sigma:g}°, S1+S2+S3, margin {margin}°:")
+    print(f"{'ray':<15} {'answered %':>11} {'correct of answered %':>22} {'correct of all %':>17}")
+    for kind in RAY_KINDS:
+        trials = [t for a in AIM_LINES for sc in SCENARIOS for t in records.get((a, sigma, sc, kind), [])]
+        r = accuracy_rates(trials, "filtered+ask", margin)
+        out[kind] = r
+        print(f"{kind:<15} {r['answered_pct']:>11.1f} {r['correct_of_answered_pct'] or 0:>22.1f} {r['correct_pct']:>17.1f}")
+    paper = [t for a in AIM_LINES for sc in SCENARIOS for t in records.get((a, sigma, sc, "forearm"), [])]
+    r = accuracy_rates(paper, "single", margin)
+    out["paper_forearm_rule"] = r
+    print(f"{'paper forearm':<15} {r['answered_pct']:>11.1f} {r['correct_of_answered_pct'] or 0:>22.1f} {r['correct_pct']:>17.1f}")
+    return out
+
+
+def adaptation_study(n_scenes: int, seed0: int = 2000, margin: float | None = None, session: int = 12,
+                     sigma: float = 5.0) -> dict:
+    """Per-operator adaptation of the mixture: one simulated operator per session of ``session``
+    gestures (each on another layout), their :class:`~nvp_hri.posture.pointing.AimProfile` learning
+    from every confirmed target — an answer that was right, or the object meant after a question
+    (the person answers it). Accuracy by position in the session, per aiming style."""
+    from ..posture.pointing import AimProfile, TargetTracker, TrackerConfig
+    from ..sim.cell import CellConfig
+    from ..sim.operator import OperatorConfig, SimulatedOperator
+
+    T = CellConfig().T_base_cam
+    cfg = TrackerConfig(ray="mixture", arm="auto", metric="angle",
+                        **({} if margin is None else {"ambiguity_margin": margin}))
+    gestures = [(seed, scene, name, tgt) for seed, scene, targets in _layouts(n_scenes, seed0)
+                for name, tgt in sorted(targets.items())]
+    out: dict = {"session": session, "sigma_deg": sigma, "ambiguity_margin_deg": cfg.ambiguity_margin}
+    print(f"\nper-operator adaptation (ray mixture), σ={sigma:g}°, sessions of {session} gestures on "
+          f"{len(gestures)} gestures (S1+S2+S3 over the layouts):")
+    for a_i, aim_line in enumerate(AIM_LINES):
+        by_pos = [[] for _ in range(session)]
+        weights = []
+        for start in range(0, len(gestures) - session + 1, session):
+            profile = AimProfile()
+            op_rng = np.random.default_rng([start, a_i, 77])
+            for pos, (seed, scene, name, (intended, point, action, exclude)) in enumerate(gestures[start:start + session]):
+                op = SimulatedOperator(T, np.random.default_rng([seed, int(name[1]), a_i, int(op_rng.integers(1 << 30))]),
+                                       OperatorConfig(sigma_deg=sigma, aim_line=aim_line))
+                tr = TargetTracker(scene, cfg, profile=profile)
+                for k in range(30):
+                    tr.update(op.skeleton(k / 30.0, point, new_gesture=k == 0).to_base(T))
+                est = tr.estimate_at(0.8, action, exclude)
+                got = None if est is None else est.target
+                asked = est is not None and est.ambiguous
+                by_pos[pos].append((intended, got, asked))
+                if (got == intended and not asked) or (asked and intended in (est.target, est.runner_up)):
+                    tr.confirm(0.8, intended)
+            weights.append(profile.weights())
+        thirds = [(0, session // 3), (session // 3, 2 * session // 3), (2 * session // 3, session)]
+        rows = {}
+        for lo, hi in thirds:
+            trials = [t for p in by_pos[lo:hi] for t in p]
+            n = len(trials)
+            answered = [t for t in trials if t[1] is not None and not t[2]]
+            right = sum(t[1] == t[0] for t in answered)
+            rows[f"{lo + 1}-{hi}"] = {"trials": n, "answered_pct": 100.0 * len(answered) / n if n else None,
+                                      "correct_of_answered_pct": 100.0 * right / len(answered) if answered else None,
+                                      "correct_pct": 100.0 * right / n if n else None}
+        mean_w = {k: round(float(np.mean([w[k] for w in weights])), 3) for k in weights[0]} if weights else {}
+        out[aim_line] = {"by_position": rows, "final_weights": mean_w, "sessions": len(weights)}
+        print(f"  aiming along {aim_line!r}: " + "; ".join(
+            f"gestures {k}: {v['correct_of_answered_pct'] or 0:.1f} % right of {v['answered_pct'] or 0:.1f} % answered"
+            for k, v in rows.items()) + f"; final weights {mean_w}")
     return out

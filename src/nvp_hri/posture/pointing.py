@@ -10,6 +10,12 @@ Rays (``RAYS``; every one is a half-line starting at the hand, so objects behind
 
 ``arm="auto"`` takes the extended arm (raised and nearly straight) instead of always the right.
 
+``ray="mixture"`` (the default) assumes no aiming style: every frame gives all three rays, and an object's score
+is a soft minimum of its angles from them, each ray weighted by how likely it is that this person
+aims along it (:class:`AimProfile`: even at first; each confirmed target is evidence of which ray
+the person aims with, so the weights sharpen over a session and can be saved with the operator's
+profile). Two objects that different rays favour come out close, and close is asked about.
+
 Target: I_t = the candidate nearest the ray among objects in front of the hand, by ``metric``
 ``"angle"`` (angle between the ray and the direction to the object centre from the ray's proximal
 joint — the eye, elbow or shoulder —, degrees) or ``"line"``
@@ -38,6 +44,9 @@ from .skeleton import Skeleton
 PICKING_ACTIONS = frozenset({"pick", "give"})
 #: ray kind → (proximal joint, distal joint), without the side ("right_"/"left_")
 RAYS = {"forearm": ("elbow", "wrist"), "eye_index": ("eye", "index"), "shoulder_wrist": ("shoulder", "wrist")}
+#: The rays ``ray="mixture"`` weighs, in the order that breaks ties in the display ray.
+MIXTURE_RAYS = ("eye_index", "forearm", "shoulder_wrist")
+RAY_CHOICES = (*RAYS, "mixture")
 ARMS = ("right", "left", "auto")
 METRICS = ("angle", "line")
 
@@ -274,17 +283,83 @@ def mean_ray(rays: list[PointingRay], weights) -> PointingRay:
     return PointingRay(origin, d, p1, origin, rays[-1].kind, rays[-1].arm)
 
 
+#: The pseudo-counts a new operator starts with: even between the two ways people are known to aim
+#: — along the line of sight (eye → fingertip) and along the forearm —, with a small share for the
+#: shoulder → wrist line (it runs between the two, near the line of sight when the arm is raised, so
+#: an even third would tilt the prior towards the eye), and small in all, so that after a handful of
+#: confirmed targets the person's own ray dominates (docs/pointing.md).
+PROFILE_PRIOR = {"eye_index": 0.45, "forearm": 0.45, "shoulder_wrist": 0.1}
+
+
+@dataclass
+class AimProfile:
+    """How one person aims: pseudo-counts of confirmed targets per ray kind (a Dirichlet over
+    :data:`MIXTURE_RAYS`, :data:`PROFILE_PRIOR` to start with). :meth:`weights` are the mixture's weights;
+    :meth:`observe` adds one confirmed target's evidence, split over the rays by how well each one
+    pointed at it. JSON with :meth:`to_dict` / :meth:`from_dict`."""
+
+    counts: dict = field(default_factory=lambda: dict(PROFILE_PRIOR))
+    confirmed: int = 0
+
+    def weights(self) -> dict:
+        total = sum(self.counts.get(k, 0.0) for k in MIXTURE_RAYS)
+        return {k: self.counts.get(k, 0.0) / total for k in MIXTURE_RAYS}
+
+    def observe(self, angles_deg: dict, spread_deg: float) -> None:
+        """One confirmed target: ``angles_deg`` from each ray kind's (filtered) ray to it."""
+        w = self.weights()
+        like = {k: w[k] * float(np.exp(-0.5 * (angles_deg[k] / spread_deg) ** 2)) for k in MIXTURE_RAYS if k in angles_deg}
+        total = sum(like.values())
+        if not like or not total > 0:
+            return
+        for k, v in like.items():
+            self.counts[k] = self.counts.get(k, 0.0) + v / total
+        self.confirmed += 1
+
+    def to_dict(self) -> dict:
+        return {"counts": {k: round(float(v), 4) for k, v in self.counts.items()}, "confirmed": self.confirmed,
+                "weights": {k: round(v, 4) for k, v in self.weights().items()}}
+
+    @classmethod
+    def from_dict(cls, data, source: str = "aim profile") -> AimProfile:
+        counts = data.get("counts") if isinstance(data, dict) else None
+        if not isinstance(counts, dict) or set(counts) - set(MIXTURE_RAYS) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < 1e9 for v in counts.values()) \
+                or not sum(counts.values()) > 0:
+            raise ConfigError(f"{source}: counts: expected non-negative numbers for {', '.join(MIXTURE_RAYS)}")
+        confirmed = data.get("confirmed", 0)
+        if isinstance(confirmed, bool) or not isinstance(confirmed, int) or not 0 <= confirmed < 10 ** 9:
+            raise ConfigError(f"{source}: confirmed: expected a count of targets, got {confirmed!r}")
+        return cls({k: float(counts.get(k, 0.0)) for k in MIXTURE_RAYS}, confirmed)
+
+
+def mixture_angles(angles_by_kind: dict, weights: dict, spread_deg: float) -> dict:
+    """Per object, the soft minimum of its angles (deg) from the rays: the angle θ* with
+    exp(−θ*²/2s²) = Σ_k w_k exp(−θ_k²/2s²) (an object a ray does not see counts 90° for it)."""
+    objs = set().union(*(a.keys() for a in angles_by_kind.values())) if angles_by_kind else set()
+    kinds = [k for k in angles_by_kind if weights.get(k, 0.0) > 0]
+    total_w = sum(weights[k] for k in kinds)
+    out = {}
+    for o in objs:
+        like = sum(weights[k] / total_w * np.exp(-0.5 * (angles_by_kind[k].get(o, 90.0) / spread_deg) ** 2) for k in kinds)
+        out[o] = float(spread_deg * np.sqrt(max(0.0, -2.0 * np.log(max(like, 1e-300)))))
+    return out
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
     """How rays are made, compared, filtered and locked (seconds, metres, degrees).
 
-    Defaults: the eye → index fingertip ray of the extended arm, angular distance, a Gaussian of
+    ``ray="mixture"``: all of :data:`MIXTURE_RAYS`, weighed by the operator's :class:`AimProfile`
+    (angles; ``mixture_spread_deg`` is the soft minimum's width, ``mixture_evidence_deg`` how sharply
+    a confirmed target tells the rays apart). Defaults: the mixture of the extended arm's rays,
+    angular distance, a Gaussian of
     ``sigma_s`` around the approval word over [t − before, t + after], a highlight that changes
     after ``dwell_frames`` consecutive frames, and ambiguity below ``ambiguity_margin``.
     ``filtered=False`` gives the paper's behaviour: a majority over the per-frame targets.
     """
 
-    ray: str = "eye_index"
+    ray: str = "mixture"
     arm: str = "auto"
     eye: str = "right"
     metric: str = "angle"
@@ -297,10 +372,16 @@ class TrackerConfig:
     sigma_s: float = 0.15
     dwell_frames: int = 5
     history_s: float = 10.0
+    mixture_spread_deg: float = 8.0
+    mixture_evidence_deg: float = 2.5
 
     def __post_init__(self) -> None:
-        if self.ray not in RAYS:
-            raise ConfigError(f"TrackerConfig.ray: unknown ray {self.ray!r}; known: {', '.join(RAYS)}")
+        if self.ray not in RAY_CHOICES:
+            raise ConfigError(f"TrackerConfig.ray: unknown ray {self.ray!r}; known: {', '.join(RAY_CHOICES)}")
+        if self.ray == "mixture" and self.metric != "angle":
+            raise ConfigError("TrackerConfig: ray 'mixture' weighs angles: use metric 'angle'")
+        if not (0 < self.mixture_spread_deg <= 45 and 0 < self.mixture_evidence_deg <= 45):
+            raise ConfigError("TrackerConfig.mixture_spread_deg / mixture_evidence_deg: expected degrees in (0, 45]")
         if self.arm not in ARMS:
             raise ConfigError(f"TrackerConfig.arm: unknown arm {self.arm!r}; known: {', '.join(ARMS)}")
         if self.eye not in ("right", "left", "mid"):
@@ -324,12 +405,16 @@ class TrackerConfig:
 class TargetTracker:
     """Per-frame rays over the last ``history_s`` seconds; the target at a given time for an action."""
 
-    def __init__(self, scene: Scene, config: TrackerConfig | None = None, **overrides):
+    def __init__(self, scene: Scene, config: TrackerConfig | None = None, profile: AimProfile | None = None,
+                 **overrides):
         self.scene = scene
         self.config = config or TrackerConfig(**overrides)
         if config is not None and overrides:
             raise ConfigError("TargetTracker: give a TrackerConfig or keyword overrides, not both")
+        #: How this operator aims (ray "mixture"); shared with the loop, which keeps it over a session.
+        self.profile = profile if profile is not None else AimProfile()
         self._frames: deque = deque()  # (t, ray or None)
+        self._mix: deque = deque()  # (t, {kind: ray}) per frame with a pointing arm (ray "mixture")
         self.highlight: int | None = None  # the steady per-frame target, for display
         self.last_ray: PointingRay | None = None  # the ray of the latest frame (None: no pointing arm)
         self._challenger: tuple[int | None, int] = (None, 0)
@@ -344,37 +429,119 @@ class TargetTracker:
     def reset(self) -> None:
         """Forget every frame and the highlight, as a new gesture on the same Γ starts."""
         self._frames.clear()
+        self._mix.clear()
         self.highlight, self.last_ray, self._challenger = None, None, (None, 0)
         self.status = "no frame yet"
 
-    def ray_of(self, skeleton_base: Skeleton) -> PointingRay:
-        c = self.config
-        return pointing_ray(skeleton_base, c.ray, c.arm, c.eye)
+    @property
+    def mixture(self) -> bool:
+        return self.config.ray == "mixture"
 
-    def select(self, ray: PointingRay, action: str | None, timestamp: float = 0.0,
-               exclude: frozenset = frozenset()) -> TargetEstimate:
+    def display_kind(self) -> str:
+        """The ray drawn and kept per frame: the configured one, or the mixture's heaviest."""
+        if not self.mixture:
+            return self.config.ray
+        w = self.profile.weights()
+        return max(MIXTURE_RAYS, key=lambda k: (w[k], -MIXTURE_RAYS.index(k)))
+
+    def rays_of(self, skeleton_base: Skeleton) -> dict:
+        """{kind: ray} of every ray the tracker weighs (one for a single-ray config)."""
         c = self.config
+        if not self.mixture:
+            return {c.ray: pointing_ray(skeleton_base, c.ray, c.arm, c.eye)}
+        out, first_error = {}, None
+        for kind in MIXTURE_RAYS:
+            try:
+                out[kind] = pointing_ray(skeleton_base, kind, c.arm, c.eye)
+            except PerceptionError as exc:
+                first_error = first_error or exc
+        if not out:
+            raise first_error
+        return out
+
+    def ray_of(self, skeleton_base: Skeleton) -> PointingRay:
+        rays = self.rays_of(skeleton_base)
+        return rays.get(self.display_kind()) or next(iter(rays.values()))
+
+    def select(self, ray, action: str | None, timestamp: float = 0.0,
+               exclude: frozenset = frozenset()) -> TargetEstimate:
+        """The estimate from one ray, or (ray "mixture") from a {kind: ray} dict."""
+        c = self.config
+        if isinstance(ray, dict):
+            return self._select_mixture(ray, action, timestamp, exclude)
         return select_target(ray, self.scene, action, c.max_distance, timestamp, exclude, c.metric,
                              c.max_angle_deg, c.ambiguity_margin)
+
+    def _select_mixture(self, rays: dict, action, timestamp: float, exclude: frozenset) -> TargetEstimate:
+        c = self.config
+        per_kind = {k: select_target(r, self.scene, action, float("inf"), timestamp, exclude, "angle", 90.0, None)
+                    for k, r in rays.items()}
+        angles = mixture_angles({k: e.angles for k, e in per_kind.items()}, self.profile.weights(),
+                                c.mixture_spread_deg)
+        distances: dict = {}
+        for e in per_kind.values():
+            for o, d in e.distances.items():
+                distances[o] = min(d, distances.get(o, float("inf")))
+        cands = sorted((o for o in angles if angles[o] <= c.max_angle_deg and distances.get(o, 1e9) <= c.max_distance),
+                       key=angles.get)
+        if not cands:
+            return TargetEstimate(None, distances, timestamp, angles,
+                                  status="the rays pass near no candidate object in front of the hand")
+        runner = cands[1] if len(cands) > 1 else None
+        margin = angles[runner] - angles[cands[0]] if runner is not None else None
+        ambiguous = c.ambiguity_margin is not None and margin is not None and margin < c.ambiguity_margin
+        return TargetEstimate(cands[0], distances, timestamp, angles, runner, margin, ambiguous)
+
+    def confirm(self, t: float, target: int) -> None:
+        """The operator confirmed ``target`` (pointed at around ``t``): evidence of how they aim,
+        for the mixture's weights (nothing for a single-ray config)."""
+        if not self.mixture:
+            return
+        rays = self._mean_rays(t)
+        if not rays:
+            return
+        angles = {}
+        for k, r in rays.items():
+            est = select_target(r, self.scene, None, float("inf"), t, frozenset(), "angle", 90.0, None)
+            if target in est.angles:
+                angles[k] = est.angles[target]
+        self.profile.observe(angles, self.config.mixture_evidence_deg)
+
+    def _mean_rays(self, t: float) -> dict:
+        c = self.config
+        frames = [(ft, rays) for ft, rays in self._mix if t - c.window_before <= ft <= t + c.window_after]
+        out = {}
+        for kind in MIXTURE_RAYS:
+            got = [(ft, r[kind]) for ft, r in frames if kind in r]
+            if got:
+                w = [np.exp(-0.5 * ((ft - t) / c.sigma_s) ** 2) for ft, _ in got]
+                out[kind] = mean_ray([r for _, r in got], w)
+        return out
 
     def update(self, skeleton_base: Skeleton | None, timestamp: float | None = None) -> TargetEstimate:
         """Add one frame; returns this frame's estimate for a generic action, with ``target`` the steady
         highlight. A frame without a usable pointing arm gives no target and a status, not an error."""
         t = skeleton_base.timestamp if skeleton_base is not None else float(timestamp or 0.0)
+        rays = None
         try:
             if skeleton_base is None:
                 raise NoPersonInView("nobody in view")
-            ray = self.ray_of(skeleton_base)
+            rays = self.rays_of(skeleton_base)
+            ray = rays.get(self.display_kind()) or next(iter(rays.values()))
         except PerceptionError as exc:
             ray, self.status = None, str(exc)
         self._frames.append((t, ray))
+        if self.mixture and rays:
+            self._mix.append((t, rays))
         self.last_ray = ray
         while self._frames and self._frames[0][0] < t - self.config.history_s:
             self._frames.popleft()
+        while self._mix and self._mix[0][0] < t - self.config.history_s:
+            self._mix.popleft()
         if ray is None:
             self.highlight, self._challenger = None, (None, 0)
             return TargetEstimate(None, {}, t, status=self.status)
-        est = self.select(ray, None, t)
+        est = self.select(rays if self.mixture else ray, None, t)
         self.status = est.status or ("ambiguous" if est.ambiguous else "pointing")
         self._dwell(est.target)
         return TargetEstimate(self.highlight, est.distances, t, est.angles, est.runner_up, est.margin,
@@ -396,6 +563,9 @@ class TargetTracker:
 
     def estimate_at(self, t: float, action: str | None, exclude: frozenset = frozenset()) -> TargetEstimate | None:
         """The filtered estimate at ``t`` (weighted mean ray of the window); None without frames."""
+        if self.mixture:
+            rays = self._mean_rays(t)
+            return self._select_mixture(rays, action, t, exclude) if rays else None
         frames = self.window(t)
         if not frames:
             return None
