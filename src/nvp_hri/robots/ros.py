@@ -166,19 +166,28 @@ class RosRobot(Robot):
             self._q, self._q_wall = q, time.perf_counter()
 
     # -- state ------------------------------------------------------------------------------------
-    def joints(self) -> np.ndarray:
-        """The six joint angles (rad) now; RobotFault when the newest joint state is too old."""
+    def joints(self, wait_s: float = 0.0) -> np.ndarray:
+        """The six joint angles (rad) now; RobotFault when the newest joint state is older than
+        ``state_timeout_s`` and none fresher comes within ``wait_s`` (0 while the arm moves: then
+        a late joint state is a fault at once)."""
         self._require()
-        with self._lock:
-            q, at = self._q, self._q_wall
-        age = time.perf_counter() - at
+        deadline = time.perf_counter() + wait_s
+        while True:
+            with self._lock:
+                q, at = self._q, self._q_wall
+            age = time.perf_counter() - at
+            if (q is not None and age <= self.state_timeout_s) or time.perf_counter() >= deadline:
+                break
+            time.sleep(0.01)
         if q is None or age > self.state_timeout_s:
             raise RobotFault(f"robot 'ros': the newest joint state on {self.topics['joint_states']} is "
                              f"{age * 1000:.0f} ms old (limit {self.state_timeout_s * 1000:.0f} ms)")
         return q.copy()
 
     def state(self) -> RobotState:
-        q = self.joints()
+        # At rest a joint state may come late on a busy machine: wait for a fresh one (twice the
+        # limit) before calling the stream lost. While the arm moves, _move allows no such wait.
+        q = self.joints(wait_s=0.0 if self._moving else 2 * self.state_timeout_s)
         T = self.arm.fk(q)
         pose = pose_from_rotation(T[:3, 3], T[:3, :3])
         return RobotState(pose.position, pose.yaw_deg, self.held, pose.tilt_deg, tuple(float(v) for v in q), pose.quat)
