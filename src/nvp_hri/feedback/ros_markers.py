@@ -93,9 +93,8 @@ class RosFeedback:
             self._picture()
         elif event.kind == "frame":
             ray = event.objects.get("ray")
-            self.markers.publish(self.frame_markers(ray, data.get("target")))
-            if data.get("target") != self._highlight:
-                self._highlight = data.get("target")
+            self._highlight = data.get("target")
+            self.markers.publish(self.frame_markers(ray, self._highlight))
         elif event.kind == "target":
             self._picture()
         elif event.kind == "intent":  # the command is finished: no ray, no highlight; the locked targets stay

@@ -208,12 +208,18 @@ def select_target(ray: PointingRay, scene: Scene, action: str | None = None, max
     ahead = along > 0.0
     distances = {o.index: float(dk) for o, dk, a in zip(objs, d, ahead) if a}
     angles = {o.index: float(ak) for o, ak, a in zip(objs, ang, ahead) if a}
-    score = angles if metric == "angle" else distances
-    cands = sorted((k for k in distances if distances[k] <= max_distance and angles[k] <= max_angle_deg),
+    return _ranked(angles if metric == "angle" else distances, distances, angles, timestamp, max_distance,
+                   max_angle_deg, ambiguity_margin, "the ray passes near no candidate object in front of the hand")
+
+
+def _ranked(score: dict, distances: dict, angles: dict, timestamp: float, max_distance: float, max_angle_deg: float,
+            ambiguity_margin: float | None, none_status: str) -> TargetEstimate:
+    """The estimate from per-object distances (m) and angles (deg): candidates within both limits,
+    ranked by ``score``; ambiguous when the runner-up is within ``ambiguity_margin`` of the best."""
+    cands = sorted((k for k in score if distances.get(k, np.inf) <= max_distance and angles.get(k, np.inf) <= max_angle_deg),
                    key=score.get)
     if not cands:
-        return TargetEstimate(None, distances, timestamp, angles,
-                              status="the ray passes near no candidate object in front of the hand")
+        return TargetEstimate(None, distances, timestamp, angles, status=none_status)
     runner = cands[1] if len(cands) > 1 else None
     margin = score[runner] - score[cands[0]] if runner is not None else None
     ambiguous = ambiguity_margin is not None and margin is not None and margin < ambiguity_margin
@@ -482,15 +488,8 @@ class TargetTracker:
         for e in per_kind.values():
             for o, d in e.distances.items():
                 distances[o] = min(d, distances.get(o, float("inf")))
-        cands = sorted((o for o in angles if angles[o] <= c.max_angle_deg and distances.get(o, 1e9) <= c.max_distance),
-                       key=angles.get)
-        if not cands:
-            return TargetEstimate(None, distances, timestamp, angles,
-                                  status="the rays pass near no candidate object in front of the hand")
-        runner = cands[1] if len(cands) > 1 else None
-        margin = angles[runner] - angles[cands[0]] if runner is not None else None
-        ambiguous = c.ambiguity_margin is not None and margin is not None and margin < c.ambiguity_margin
-        return TargetEstimate(cands[0], distances, timestamp, angles, runner, margin, ambiguous)
+        return _ranked(angles, distances, angles, timestamp, c.max_distance, c.max_angle_deg, c.ambiguity_margin,
+                       "the rays pass near no candidate object in front of the hand")
 
     def confirm(self, t: float, target: int) -> None:
         """The operator confirmed ``target`` (pointed at around ``t``): evidence of how they aim,

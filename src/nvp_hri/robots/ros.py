@@ -42,7 +42,7 @@ from ..errors import ConfigError, ExecutionError, RobotFault
 from ..safety.crosscheck import CheckedPlan, shared_arm
 from ..safety.envelope import Envelope, EnvelopeConfig
 from ..safety.motion import GripperAction, Motion, pose_from_rotation, trajectory
-from .base import ExecutionResult, Robot, phase_of
+from .base import ExecutionResult, Robot, phase_of, pose_of
 
 UR_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
              "wrist_3_joint")
@@ -196,8 +196,7 @@ class RosRobot(Robot):
         from .sim import arm_reachable
 
         st = self.state()
-        return arm_reachable(self.arm, plan, pose_from_rotation(st.tcp, self.arm.fk(st.joints)[:3, :3]),
-                             self.home_tcp, self.held, st.joints)
+        return arm_reachable(self.arm, plan, pose_of(st), self.home_tcp, self.held, st.joints)
 
     def self_filter_boxes(self, pad: float = 0.02) -> list:
         """Boxes (base frame, m) around the arm's and gripper's links at the newest joints, however
@@ -236,8 +235,7 @@ class RosRobot(Robot):
         self.first_message_wall = None
         try:
             state = self.state()
-            start = pose_from_rotation(state.tcp, self.arm.fk(state.joints)[:3, :3])
-            items = trajectory(plan, start, self.home_tcp, self.held)
+            items = trajectory(plan, pose_of(state), self.home_tcp, self.held)
             last_of_step = {item.step: k for k, item in enumerate(items)}
             q = np.asarray(state.joints)
             for k, item in enumerate(items):

@@ -16,6 +16,7 @@ import threading
 
 from ..errors import ConfigError
 from ..language.grammar import Utterance
+from .text import TextRecognizer
 
 UTTERANCE_TOPIC = "/nvp_hri/utterance"
 MAX_TEXT = 1000  # characters; a longer message is not speech
@@ -93,13 +94,7 @@ class RosTopicListener:
             self._sub = None
 
 
-def _text_recognizer():
-    from .text import TextRecognizer
-
-    return TextRecognizer
-
-
-class RosTopicRecognizer(_text_recognizer()):
+class RosTopicRecognizer(TextRecognizer):
     """``asr = "ros"``: the text on the topic is heard as written (a recogniser node upstream did
     the hearing); the loop's speech stage is a :class:`RosTopicListener`."""
 

@@ -126,7 +126,7 @@ class RosCamera(Camera):
                                        "(is the camera driver running, with aligned depth?)")
                 self._cond.wait(left)
 
-    def _transform(self, optical_frame: str, stamp) -> np.ndarray:
+    def _transform(self, optical_frame: str) -> np.ndarray:
         if self.T_base_cam is not None:
             return self.T_base_cam
         import tf2_ros
@@ -158,7 +158,7 @@ class RosCamera(Camera):
         dep = image_to_depth(depth, d_topic)
         intr, distortion = camera_info_to_intrinsics(info, i_topic)
         check_sizes(rgb, dep, intr, self.topics)
-        T = self._transform(info.header.frame_id or color.header.frame_id, stamp)
+        T = self._transform(info.header.frame_id or color.header.frame_id)
         t = (float(self._clock()) - age) if self._clock is not None else stamp.to_sec()
         try:
             frame = RGBDFrame(rgb, dep, intr, T, t, distortion)
