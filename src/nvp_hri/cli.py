@@ -38,6 +38,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "nvp_hri.speech.cli",
     "nvp_hri.speech.adapt_cli",
     "nvp_hri.sim.ros_cli",
+    "nvp_hri.distributed.cli",
 )
 
 

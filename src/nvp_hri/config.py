@@ -144,6 +144,7 @@ class CellFile:
     live: LiveSection = field(default_factory=LiveSection)
     options: dict = field(default_factory=dict)
     pointing: Any = None  # nvp_hri.posture.pointing.TrackerConfig
+    distributed: Any = None  # nvp_hri.distributed.bus.DistributedConfig (the [distributed] table)
 
 
 def _named(source: str, exc: Exception) -> ConfigError:
@@ -324,13 +325,17 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
                        int(lv.number("plan_attempts", 4, 1, 20, integer=True)))
     lv.done()
     pointing = _pointing(top.table("pointing"))
+    from .distributed.bus import DistributedConfig
+
+    distributed = DistributedConfig.from_table(top.get("distributed"), f"{source}: [distributed]")
     for stage in ("pose", "asr", "tts", "segmenter", "planner"):
         if stage in data:
             t = top.table(stage)
             options[stage] = _options(t)
             t.done()
-    top.done()
-    return CellFile(source, backends, intrinsics, T, ur, home, record, envelope, sim, live, options, pointing)
+    top.done(allowed_extra=("distributed",))
+    return CellFile(source, backends, intrinsics, T, ur, home, record, envelope, sim, live, options, pointing,
+                    distributed)
 
 
 def _options(t: _Reader) -> dict:

@@ -16,6 +16,7 @@ speech     each recogniser on a synthetic corpus, real recordings, noise and bab
 planner    the paper's planning experiment on synthetic Γ layouts
 safety     the cross-check judged by the simulated arm; its cost; scaling with obstacles
 ros        camera topic → frame, markers per frame, finish → first trajectory and stop → standstill
+distributed  a 320×240 … 1280×720 RGB-D frame from the camera node to another process over Zenoh, lost frames, CPU
            on ROS 1 with ``nvp-hri sim-node`` (skipped without ROS)
 ========== =====================================================================================
 
@@ -37,7 +38,7 @@ from ..files import check_output_file
 from .report import markdown, stamp
 
 SECTIONS: tuple[str, ...] = ("core", "robot", "feedback", "perception", "pointing", "speech", "planner", "safety",
-                             "ros")
+                             "ros", "distributed")
 
 
 def section_module(name: str):

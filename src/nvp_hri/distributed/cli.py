@@ -1,0 +1,62 @@
+"""``nvp-hri node KIND --config cell.toml``: one stage of the distributed system
+(:mod:`nvp_hri.distributed.nodes`)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+
+NODES = ("router", "camera", "posture", "planner", "robot")
+
+DESCRIPTION = "run one stage as a node of the distributed system (Zenoh, in ROS 2's rmw_zenoh format)"
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("node", help=DESCRIPTION, description=__doc__.split("\n\n")[0])
+    p.add_argument("kind", choices=NODES, help="which node")
+    p.add_argument("--config", required=True, help="the cell file (TOML); its [distributed] table names the endpoints")
+    p.add_argument("--report", default=None, metavar="FILE", help="also write the node's summary (JSON) to FILE")
+    p.add_argument("--seconds", type=float, default=0.0, help="end after this many seconds (0: on Ctrl-C / SIGTERM)")
+    p.set_defaults(func=cmd_node)
+
+
+def cmd_node(args) -> int:
+    from ..config import load_cell
+    from ..files import check_output_file
+
+    if args.report:
+        check_output_file(args.report, "--report")
+    cell = load_cell(args.config)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    if args.seconds > 0:
+        threading.Timer(args.seconds, stop.set).start()
+    from .bus import Router
+    from .nodes import NODE_CLASSES
+
+    if args.kind == "router":
+        endpoint = cell.distributed.router[0]
+        router = Router(endpoint, cell.distributed)
+        print(f"nvp-hri node router: up on {endpoint}", file=sys.stderr, flush=True)
+        stop.wait()
+        router.close()
+        return 0
+    node = NODE_CLASSES[args.kind](cell)
+    try:
+        node.start()
+        node.say(f"up ({node.bus.zid})")
+        node.run(stop)
+    finally:
+        summary = node.summary()
+        node.close()
+    text = json.dumps(summary, indent=2, default=str)
+    print(text)
+    if args.report:
+        with open(args.report, "w") as fh:
+            fh.write(text)
+    if args.kind == "planner":
+        return 0 if summary.get("report", {}).get("ok") else 1
+    return 0

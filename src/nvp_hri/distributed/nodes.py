@@ -1,0 +1,569 @@
+"""``nvp-hri node camera | posture | planner | robot | router --config cell.toml``: the stages as
+separate processes, each running the same stage code as the single-process loop.
+
+==========  ==============================================================================================
+node        what it runs, what it publishes
+==========  ==============================================================================================
+router      a Zenoh router on ``[distributed] router`` (ROS 2's ``rmw_zenohd`` does the same job)
+camera      the cell's camera backend → colour (rgb8), aligned depth (16UC1 mm), camera info, ``/tf_static``
+posture     the cell's pose backend on every frame → ``/nvp_hri/skeletons`` (base frame); in the simulated
+            cell it plays the simulated operator instead (skeleton and voice, watching the loop's events)
+planner     the interaction loop (:class:`~nvp_hri.app.loop.InteractionLoop`) with the camera, pose,
+            speech and robot stages of the other nodes (:mod:`~nvp_hri.distributed.remote`), and the cell's
+            segmenter and planner; publishes the loop's events and every scene
+robot       the cell's robot backend; **trusts nothing on the wire**: a plan runs only after this node's
+            own cross-check on its copy of the scene it names, from its own robot state, and the envelope
+            (the operator's body, from the posture node, included); it holds still while any node it has
+            seen is gone, and refuses a scene or a locked target older than the cell's limits
+==========  ==============================================================================================
+
+Every node is a Zenoh peer on 127.0.0.1 unless the cell file's ``[distributed]`` table names other
+endpoints (:class:`~nvp_hri.distributed.bus.DistributedConfig`). A node prints one line when it is
+up and, at its end (SIGINT/SIGTERM or its input's end), a JSON summary (``--report FILE``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+from types import SimpleNamespace
+
+from ..errors import EndOfStream, FrameTimeout, NvpHriError, StaleFrame
+from . import topics, wire
+from .bus import Bus, NodeWatch
+
+
+def _world(cell):
+    if cell.backends.camera != "sim":
+        return None
+    from ..sim.world import SimWorld
+
+    return SimWorld.from_cell(cell)
+
+
+def _context(cell, world, envelope=None, clock=time.monotonic):
+    from ..config import StageContext
+
+    return StageContext(clock=clock, envelope=envelope, world=world, log=sys.stderr)
+
+
+class Node:
+    """A node's life: ``start()`` opens its session and its stage, ``run(stop)`` works until the
+    event is set, ``summary()`` is what it reports at its end."""
+
+    kind = "?"
+
+    def __init__(self, cell, log=sys.stderr):
+        self.cell, self.log = cell, log
+        self.bus: Bus | None = None
+        self._cpu0 = time.process_time()
+        self._wall0 = time.monotonic()
+
+    def say(self, text: str) -> None:
+        if self.log is not None:
+            print(f"nvp-hri node {self.kind}: {text}", file=self.log, flush=True)
+
+    def open_bus(self) -> Bus:
+        self.bus = Bus(topics.NODE_NAMES[self.kind], self.cell.distributed)
+        return self.bus
+
+    def summary(self) -> dict:
+        wall = max(1e-9, time.monotonic() - self._wall0)
+        return {"node": self.kind, "cpu_s": round(time.process_time() - self._cpu0, 3), "wall_s": round(wall, 3),
+                "cpu_percent": round(100 * (time.process_time() - self._cpu0) / wall, 1)}
+
+    def close(self) -> None:
+        if self.bus is not None:
+            self.bus.close()
+            self.bus = None
+
+
+# -- camera -------------------------------------------------------------------------------------------
+class CameraNode(Node):
+    """The camera stage, published (see the module docstring). ``rate_hz``: at most this many frames
+    a second (the camera's own pace when lower)."""
+
+    kind = "camera"
+
+    def __init__(self, cell, log=sys.stderr, rate_hz: float = 30.0):
+        super().__init__(cell, log)
+        self.rate_hz = float(rate_hz)
+        self.world = self.camera = None
+        self.published = self.skipped = 0
+        self.publish_ms: list[float] = []
+
+    def start(self) -> CameraNode:
+        from ..config import build_stage
+
+        self.world = _world(self.cell)
+        self.camera = build_stage("camera", self.cell, _context(self.cell, self.world))
+        self.camera.open()
+        bus = self.open_bus()
+        self._pub = {k: bus.publisher(t.name, t.typename, t.qos) for k, t in
+                     (("color", topics.COLOR), ("depth", topics.DEPTH), ("info", topics.CAMERA_INFO),
+                      ("tf", topics.TF_STATIC))}
+        self._tf_sent = None
+        return self
+
+    def publish(self, frame, stamp: float | None = None) -> float:
+        """Publish one frame (stamped ``stamp``, epoch seconds; now when None); its stamp."""
+        t0 = time.perf_counter()
+        stamp = time.time() if stamp is None else stamp
+        T = frame.T_base_cam
+        # /tf_static is transient-local in ROS 2; here it is simply sent again every 0.2 s, so a
+        # node that joins late has the camera's pose within a few frames.
+        if self._tf_sent is None or time.monotonic() - self._tf_sent[1] > 0.2 or not (self._tf_sent[0] == T).all():
+            self._pub["tf"].publish(wire.tf_message(T, topics.BASE_FRAME, topics.OPTICAL_FRAME, stamp))
+            self._tf_sent = (T.copy(), time.monotonic())
+        self._pub["color"].publish(wire.image(frame.rgb, "rgb8", stamp, topics.OPTICAL_FRAME), stamp)
+        self._pub["depth"].publish(wire.image(wire.depth_mm(frame.depth), "16UC1", stamp, topics.OPTICAL_FRAME), stamp)
+        self._pub["info"].publish(wire.camera_info(frame.intrinsics, frame.distortion, stamp, topics.OPTICAL_FRAME),
+                                  stamp)
+        self.published += 1
+        self.publish_ms.append((time.perf_counter() - t0) * 1000)
+        return stamp
+
+    def run(self, stop: threading.Event) -> None:
+        period = 1.0 / self.rate_hz
+        next_t = time.monotonic()
+        while not stop.is_set():
+            try:
+                frame = self.camera.read()
+            except (StaleFrame, FrameTimeout):
+                self.skipped += 1
+                continue
+            except EndOfStream as exc:
+                self.say(f"{exc}; the node ends")
+                return
+            self.publish(frame)
+            next_t = max(next_t + period, time.monotonic())
+            stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def summary(self) -> dict:
+        import numpy as np
+
+        out = super().summary()
+        out.update(published=self.published, skipped=self.skipped,
+                   publish_ms_median=round(float(np.median(self.publish_ms)), 3) if self.publish_ms else None)
+        return out
+
+    def close(self) -> None:
+        try:
+            if self.camera is not None:
+                self.camera.close()
+        finally:
+            if self.world is not None:
+                self.world.close()
+            super().close()
+
+
+# -- posture ------------------------------------------------------------------------------------------
+class PostureNode(Node):
+    """The pose stage on the camera node's frames, or the simulated operator (module docstring)."""
+
+    kind = "posture"
+
+    def start(self) -> PostureNode:
+        self.world = _world(self.cell)
+        bus = self.open_bus()
+        self._pub = bus.publisher(topics.SKELETONS.name, topics.SKELETONS.typename)
+        self.estimated = 0
+        if self.world is not None:
+            self._t0 = time.monotonic()
+            self._speech = bus.publisher(topics.UTTERANCE.name, topics.UTTERANCE.typename)
+            self._inbox: list = []
+            self._lock = threading.Lock()
+            bus.subscribe(topics.EVENTS.name, topics.EVENTS.typename, self._on_event)
+        else:
+            from ..config import build_stage
+            from .remote import ZenohCamera
+
+            self.pose = build_stage("pose", self.cell, _context(self.cell, None))
+            self.camera = ZenohCamera(bus, clock=time.monotonic, timeout_s=0.5).open()
+        return self
+
+    def now(self) -> float:
+        return time.monotonic() - self._t0
+
+    def _on_event(self, msg, att, received) -> None:
+        with self._lock:
+            self._inbox.append(msg.data)
+
+    def _play(self) -> None:
+        """The simulated operator: every event of the loop observed, as a person watches the view."""
+        from ..scene import Scene
+
+        with self._lock:
+            inbox, self._inbox = self._inbox, []
+        script = self.world.script
+        for text in inbox:
+            try:
+                e = json.loads(text)
+                kind, t, data = e["kind"], float(e["t"]), dict(e.get("data") or {})
+                objects = {}
+                if kind == "scene" and isinstance(data.get("scene"), dict):
+                    objects["scene"] = Scene.from_dict(data["scene"], f"{topics.EVENTS.name} scene")
+            except (ValueError, KeyError, TypeError):
+                continue
+            script.observe(SimpleNamespace(kind=kind, t=t, data=data, objects=objects))
+            if kind == "scene":
+                script.listen(self.now())  # the loop listens right after it publishes the scene
+        now = self.now()
+        skel = script.skeleton(SimpleNamespace(timestamp=now))
+        people = [] if skel is None else [skel.to_base(self.world.cell.config.T_base_cam).to_dict()]
+        self._pub.publish(wire.string(json.dumps({"stamp": time.time(), "people": people})))
+        self.estimated += 1
+        for u in script.poll(now):
+            self._speech.publish(wire.string(json.dumps({"text": u.text, "duration_s": round(u.t_end - u.t_start, 3)})))
+
+    def run(self, stop: threading.Event) -> None:
+        from .remote import SOURCE_STAMPS
+
+        while not stop.is_set():
+            if self.world is not None:
+                self._play()
+                stop.wait(1 / 30)
+                continue
+            try:
+                frame = self.camera.read()
+            except (StaleFrame, FrameTimeout):
+                continue
+            people = [s.to_base(frame.T_base_cam).to_dict() for s in self.pose.estimate(frame)]
+            self._pub.publish(wire.string(json.dumps({"stamp": SOURCE_STAMPS.get(frame, time.time()), "people": people})))
+            self.estimated += 1
+
+    def summary(self) -> dict:
+        out = super().summary()
+        out["estimated"] = self.estimated
+        return out
+
+    def close(self) -> None:
+        try:
+            if self.world is not None:
+                self.world.close()
+            else:
+                self.camera.close()
+                self.pose.close()
+        finally:
+            super().close()
+
+
+# -- robot --------------------------------------------------------------------------------------------
+class RobotNode(Node):
+    """The robot stage behind its own checks (see the module docstring)."""
+
+    kind = "robot"
+
+    def __init__(self, cell, log=sys.stderr, state_rate_hz: float = 30.0):
+        super().__init__(cell, log)
+        self.state_period = 1.0 / float(state_rate_hz)
+        self.refused: list[str] = []
+        self.executed = 0
+        self.holding_still: str | None = None
+        self._busy: str | None = None
+        self._scene = None  # (scene_id, Scene, epoch stamp)
+
+    def start(self) -> RobotNode:
+        from ..config import build_stage
+        from ..safety.envelope import Envelope
+
+        self.world = _world(self.cell)
+        self.envelope = Envelope(self.cell.envelope)
+        context = _context(self.cell, self.world, self.envelope)
+        self.robot = self.world.arm if self.world is not None else build_stage("robot", self.cell, context)
+        if self.world is not None:
+            self.robot.envelope = self.envelope
+        self.robot.connect()
+        bus = self.open_bus()
+        self._state_pub = bus.publisher(topics.ROBOT_STATE.name, topics.ROBOT_STATE.typename)
+        self._joints_pub = bus.publisher(topics.JOINT_STATES.name, topics.JOINT_STATES.typename, topics.JOINT_STATES.qos)
+        self._result_pub = bus.publisher(topics.EXECUTION.name, topics.EXECUTION.typename)
+        self._plans: list = []
+        self._cond = threading.Condition()
+        bus.subscribe(topics.SCENE.name, topics.SCENE.typename, self._on_scene)
+        bus.subscribe(topics.PLAN.name, topics.PLAN.typename, self._on_plan)
+        bus.subscribe(topics.ROBOT_COMMAND.name, topics.ROBOT_COMMAND.typename, self._on_command)
+        bus.subscribe(topics.SKELETONS.name, topics.SKELETONS.typename, self._on_skeletons)
+        self.watch = NodeWatch(bus, self._on_node)
+        return self
+
+    # -- what arrives -----------------------------------------------------------------------------
+    def _on_node(self, name: str, alive: bool) -> None:
+        if name == self.bus.node_name or name not in topics.NODE_NAMES.values():
+            return  # only the system's own nodes count (a probe, a bag recorder, a rogue do not)
+        if not alive:
+            self.holding_still = f"node {name} is gone"
+            self.robot.stop()  # hold still: nothing runs without the nodes it was planned with
+            self.say(f"{name} is gone: holding still")
+        else:
+            missing = [n for n in topics.NODE_NAMES.values() if self.watch.seen(n) and not self.watch.alive(n)
+                       and n != self.bus.node_name]
+            self.holding_still = f"node {missing[0]} is gone" if missing else None
+            self.say(f"{name} is up" + (f"; still holding: {self.holding_still}" if self.holding_still else ""))
+
+    def _on_scene(self, msg, att, received) -> None:
+        from ..scene import Scene
+
+        try:
+            data = json.loads(msg.data)
+            self._scene = (str(data["scene_id"]), Scene.from_dict(data["scene"], topics.SCENE.name), att.source_time)
+        except (ValueError, KeyError, TypeError) as exc:
+            self.say(f"scene dropped: {exc}")
+
+    def _on_skeletons(self, msg, att, received) -> None:
+        from ..posture.skeleton import Skeleton
+
+        try:
+            people = json.loads(msg.data).get("people") or []
+            if people:
+                skel = Skeleton.from_dict(people[0], topics.SKELETONS.name)
+                if skel.frame == "base":
+                    self.envelope.set_person(skel.joints)
+        except (ValueError, KeyError, TypeError, AttributeError, NvpHriError):
+            pass
+
+    def _on_command(self, msg, att, received) -> None:
+        try:
+            command = json.loads(msg.data).get("command")
+        except (ValueError, AttributeError):
+            return
+        if command == "stop":
+            self.robot.stop()
+        elif command == "resume" and self.holding_still is None:
+            self.robot.resume()
+
+    def _on_plan(self, msg, att, received) -> None:
+        with self._cond:
+            self._plans.append((msg.data, received))
+            self._cond.notify_all()
+
+    # -- the checks -------------------------------------------------------------------------------
+    def check(self, text: str):
+        """(request id, CheckedPlan) for a plan request the node's own checks pass; raises
+        :class:`~nvp_hri.errors.ExecutionError` with the reason otherwise. Nothing in the message but
+        the plan and the scene id is used: the scene is the node's own copy, the state the robot's."""
+        from ..actions import Plan
+        from ..errors import ExecutionError
+        from ..robots.base import body_reach
+        from ..safety.crosscheck import CrossCheckConfig, approve, cross_check
+
+        d = self.cell.distributed
+        try:
+            req = json.loads(text)
+            rid = str(req["id"])
+            plan = Plan.from_dict(req["plan"])
+        except (ValueError, KeyError, TypeError, NvpHriError) as exc:
+            raise ExecutionError(f"not a plan request: {exc}") from None
+        self._rid = rid
+        if self.holding_still:
+            raise ExecutionError(f"holding still: {self.holding_still}")
+        deadline = time.monotonic() + 1.0  # the scene is published just before the plan
+        while (self._scene is None or self._scene[0] != req.get("scene_id")) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if self._scene is None:
+            raise ExecutionError("no scene received from the planner node")
+        scene_id, scene, stamp = self._scene
+        if req.get("scene_id") != scene_id:
+            raise ExecutionError(f"the plan names scene {req.get('scene_id')!r}, the newest here is {scene_id!r}")
+        if time.time() - stamp > d.scene_max_age_s:
+            raise ExecutionError(f"the scene is {time.time() - stamp:.0f} s old (limit {d.scene_max_age_s:.0f} s)")
+        age = req.get("target_age_s")
+        if age is not None and (not isinstance(age, (int, float)) or age > d.target_max_age_s):
+            raise ExecutionError(f"the target was locked {age} s ago (limit {d.target_max_age_s:.0f} s)")
+        state = self.robot.state()
+        held = None
+        if getattr(self.robot, "held_body", None) is not None or state.held is not None:
+            held = req.get("start_held")
+            if not isinstance(held, int) or not 0 <= held < len(scene.objects):
+                raise ExecutionError("the arm holds an object the plan request does not place in the scene")
+        env = self.cell.envelope
+        config = CrossCheckConfig(home_tcp=self.cell.home_tcp, workspace_min=env.workspace_min,
+                                  workspace_max=env.workspace_max)
+        keep_out = (*self.envelope.config.keep_out, *self.envelope.person_boxes)
+        verdict = cross_check(plan, scene, state.tcp, config, state.yaw_deg, start_tilt_deg=state.tilt_deg,
+                              start_quat=state.quat, held=held, start_joints=state.joints, keep_out=keep_out)
+        if not verdict.ok:
+            raise ExecutionError("the cross-check on this node's scene failed: " + "; ".join(verdict.reasons()[:3]))
+        reach = self.robot.check_reachable(plan, scene)
+        if reach:
+            raise ExecutionError("unreachable: " + "; ".join(f"step {i}: {why}" for i, why in reach[:3]))
+        checked = approve(plan, verdict, scene, state.tcp, held)
+        v = self.envelope.check(plan, state.tcp, state.tcp, self.robot.home_tcp, body_reach=body_reach(verdict))
+        if not v.ok:
+            raise ExecutionError("outside the envelope: " + "; ".join(v.reasons[:3]))
+        return rid, checked
+
+    def _handle(self, text: str, received: float) -> None:
+        from ..errors import ExecutionError
+
+        self._rid = None
+        try:
+            rid, checked = self.check(text)
+        except (ExecutionError, NvpHriError) as exc:
+            self.refused.append(str(exc))
+            self.say(f"plan refused: {exc}")
+            self._result_pub.publish(wire.string(json.dumps({"id": self._rid, "ok": False, "refused": str(exc)})))
+            return
+        self._busy = rid
+        t0 = time.perf_counter()
+        try:
+            self.robot.resume()
+            run = self.robot.start(checked)
+            while not run.done:
+                if self.holding_still:
+                    self.robot.stop()
+                run.wait(0.02)
+            result = run.wait()
+        except (ExecutionError, NvpHriError) as exc:
+            self._busy = None
+            self.refused.append(str(exc))
+            self._result_pub.publish(wire.string(json.dumps({"id": rid, "ok": False, "refused": str(exc)})))
+            return
+        self.executed += 1
+        if self.world is not None:
+            self.robot_events.extend(result.events)
+        out = result.to_dict()
+        if result.first_command_wall is not None:
+            out["first_command_s"] = round(result.first_command_wall - t0, 6)
+        self._busy = None
+        self._publish_state()
+        self._result_pub.publish(wire.string(json.dumps({"id": rid, "ok": result.ok, "refused": None, "result": out},
+                                                        default=str)))
+
+    def _publish_state(self) -> None:
+        from .remote import robot_state_dict
+
+        st = self.robot.state()
+        d = robot_state_dict(st)
+        d.update(busy=self._busy, holding_still=self.holding_still, stamp=time.time())
+        if getattr(self.robot, "held_body", None) is not None and d["held"] is None:
+            d["held"] = -1  # something is held; its Γ index is the planner's to say
+        self._state_pub.publish(wire.string(json.dumps(d)))
+        if st.joints is not None:
+            self._joints_pub.publish(wire.joint_state(
+                ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
+                 "wrist_3_joint"), st.joints))
+
+    def run(self, stop: threading.Event) -> None:
+        self.robot_events: list = []
+        worker_jobs: list = []
+
+        def worker():
+            while not stop.is_set():
+                with self._cond:
+                    if not self._plans:
+                        self._cond.wait(0.05)
+                        continue
+                    text, received = self._plans.pop(0)
+                if self._busy is not None:
+                    continue
+                self._handle(text, received)
+
+        t = threading.Thread(target=worker, name="robot-node-plans", daemon=True)
+        t.start()
+        worker_jobs.append(t)
+        while not stop.is_set():
+            try:
+                self._publish_state()
+            except NvpHriError as exc:
+                self.say(f"state: {exc}")
+            stop.wait(self.state_period)
+        self.robot.stop()
+        t.join(timeout=5)
+
+    def summary(self) -> dict:
+        out = super().summary()
+        out.update(executed=self.executed, refused=self.refused)
+        if self.world is not None:
+            from ..planning.base import PlannerConfig
+            from ..sim.judge import judge_run
+
+            w = self.world
+            ok, criteria = judge_run(w.scenario, w.cell, w.arm, w.roles, getattr(self, "robot_events", []),
+                                     PlannerConfig())
+            out.update(scenario=w.scenario.name, seed=w.seed, success=bool(ok), criteria=criteria)
+        return out
+
+    def close(self) -> None:
+        try:
+            if self.world is not None:
+                self.world.close()
+            else:
+                self.robot.disconnect()
+        finally:
+            super().close()
+
+
+# -- planner ------------------------------------------------------------------------------------------
+class PlannerNode(Node):
+    """The interaction loop on the other nodes' stages (see the module docstring); its report is
+    the loop's."""
+
+    kind = "planner"
+
+    def start(self) -> PlannerNode:
+        from ..app.loop import InteractionLoop, LoopConfig, WallClock
+        from ..app.stages import Stages
+        from ..config import build_stage
+        from ..perception.segmentation import SEGMENTERS, SegmenterConfig
+        from ..planning import PLANNERS, PlannerConfig
+        from ..registry import build_with_options, resolve_backend
+        from ..safety.crosscheck import CrossCheckConfig
+        from ..safety.envelope import Envelope
+        from .remote import EventPublisher, ZenohCamera, ZenohListener, ZenohRobot, ZenohSkeletons
+
+        cell = self.cell
+        clock = WallClock()
+        bus = self.open_bus()
+        envelope = Envelope(cell.envelope)
+        context = _context(cell, None, envelope, clock.now)
+        watch = NodeWatch(bus)
+        missing = watch.wait_for([topics.NODE_NAMES[n] for n in ("camera", "posture", "robot")],
+                                 cell.distributed.node_timeout_s)
+        if missing:
+            raise NvpHriError(f"the planner node waited {cell.distributed.node_timeout_s:.0f} s for "
+                              f"{', '.join(missing)}; start them first (nvp-hri node ... --config {cell.source})")
+        speaker = build_stage("tts", cell, context)
+        segmenter = build_with_options(resolve_backend(SEGMENTERS, "segmenter", cell.backends.segmenter),
+                                       cell.options.get("segmenter", {}), f"{cell.source}: segmenter.options",
+                                       SegmenterConfig)
+        check = CrossCheckConfig(home_tcp=cell.home_tcp, workspace_min=cell.envelope.workspace_min,
+                                 workspace_max=cell.envelope.workspace_max)
+        planner = build_with_options(resolve_backend(PLANNERS, "planner", cell.backends.planner),
+                                     cell.options.get("planner", {}), f"{cell.source}: planner.options",
+                                     PlannerConfig, check=check)
+        robot = ZenohRobot(bus, envelope, cell.home_tcp, cell.envelope.gripper_max_width)
+        stages = Stages(ZenohCamera(bus, clock=clock.now), ZenohSkeletons(bus), ZenohListener(bus, clock.now), speaker,
+                        segmenter, planner, robot, self_filter=robot.self_filter_boxes)
+        self.events = EventPublisher(bus, robot)
+        self.loop = InteractionLoop(stages, LoopConfig.from_cell(cell), clock, envelope, [self.events], self.log)
+        if cell.backends.camera == "sim":  # a simulated operator's script ends the run; it is judged on the robot node
+            self.loop.config = __import__("dataclasses").replace(self.loop.config, max_commands=len(_scenario(cell).segments))
+        self.report = None
+        return self
+
+    def run(self, stop: threading.Event) -> None:
+        def on_stop():  # Ctrl-C / SIGTERM: the arm stops, the loop ends at its next command sequence
+            stop.wait()
+            self.loop.command("stop")
+            self.loop.stages.speech.close()
+
+        threading.Thread(target=on_stop, daemon=True).start()
+        self.report = self.loop.run()
+
+    def summary(self) -> dict:
+        out = super().summary()
+        if self.report is not None:
+            out["report"] = self.report.to_dict()
+        return out
+
+
+def _scenario(cell):
+    from ..sim.scenarios import load_scenarios
+
+    return load_scenarios(cell.sim.scenarios_file)[cell.sim.scenario]
+
+
+NODE_CLASSES = {"camera": CameraNode, "posture": PostureNode, "planner": PlannerNode, "robot": RobotNode}
