@@ -583,6 +583,16 @@ def argv_sim_node(data, box):
     return argv
 
 
+def argv_node(data, box):
+    """One node with no router to meet (the cell's endpoints, 127.0.0.1): a bad cell or flag is one
+    line; a good node runs for --seconds and prints its summary; the planner waits for the nodes it
+    needs and then says which are missing."""
+    kind = data.draw(st.sampled_from(["camera", "posture", "robot", "planner", "router", "nope"]), label="kind")
+    argv = ["node", kind, "--config", box.place(data, "cell.toml", lambda: toml_bytes(data, CELLS))]
+    argv += maybe(data, "--report", st.sampled_from(["node.json", "nowhere/node.json", "a_folder"]))
+    return argv + ["--seconds", data.draw(st.sampled_from(["1", "0.5", "-1", "x", "1e9", "nan"]), label="seconds")]
+
+
 def argv_demo(data, box):
     argv = ["demo", "--out", data.draw(st.sampled_from(["", "imgs", "nowhere/x/y"]), label="out")]
     argv += maybe(data, "--scenario", st.lists(st.sampled_from(["S1", "home", "S9", "", "s1"]), min_size=1, max_size=2))
@@ -739,6 +749,7 @@ COMMANDS = {c.name: c for c in [
     Command("calibrate", argv_calibrate, slow=True),
     Command("run", argv_run, slow=True),
     Command("sim-node", argv_sim_node, slow=True, env=(("ROS_MASTER_URI", "http://127.0.0.1:9"),)),
+    Command("node", argv_node, slow=True),
     Command("demo", argv_demo, slow=True),
     Command("bench", argv_bench, slow=True),
 ]}

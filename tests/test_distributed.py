@@ -235,8 +235,10 @@ def test_camera_frames_cross_with_their_calibration(net):
 
 
 # -- the robot node trusts nothing on the wire -----------------------------------------------------------
-def _sim_cell(tmp_path, router: str, scenario: str = "S1", realtime: float = 4.0):
+def _sim_cell(tmp_path, router: str, scenario: str = "S1", realtime: float = 4.0, nodes=None):
     text = (Path(__file__).resolve().parents[1] / "examples" / "cell-distributed.toml").read_text()
+    if nodes is not None:
+        text += f"nodes = {json.dumps(list(nodes))}\n"
     text = text.replace('router = "tcp/127.0.0.1:7447"', f'router = "{router}"')
     text = text.replace('scenario = "S1"', f'scenario = "{scenario}"').replace("realtime = 1.0 ", f"realtime = {realtime} ")
     path = tmp_path / f"cell-{scenario}.toml"
@@ -289,20 +291,26 @@ def test_a_rogue_plan_through_an_obstacle_is_refused_and_nothing_moves(net, tmp_
 
 
 # -- the nodes as processes --------------------------------------------------------------------------------
+def _node(path, kind, *extra):
+    import subprocess
+    import sys
+
+    return subprocess.Popen([sys.executable, "-m", "nvp_hri.cli", "node", kind, "--config", str(path), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
 @pytest.mark.parametrize("scenario", ["S1", "S3"])
 def test_a_scenario_succeeds_with_the_stages_as_five_processes(tmp_path, scenario):
     """Router, camera, posture (the simulated operator), robot and planner as processes on
     127.0.0.1; the planner's loop ends with the scenario's commands, the robot node judges the run."""
     import signal
     import subprocess
-    import sys
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     path, _ = _sim_cell(tmp_path, endpoint, scenario)
 
     def node(kind, *extra):
-        return subprocess.Popen([sys.executable, "-m", "nvp_hri.cli", "node", kind, "--config", str(path), *extra],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        return _node(path, kind, *extra)
 
     procs = [node("router")]
     try:
@@ -330,6 +338,62 @@ def test_a_scenario_succeeds_with_the_stages_as_five_processes(tmp_path, scenari
         assert camera["published"] > 10
     finally:
         for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+
+
+def test_killing_the_perception_node_holds_the_arm_and_its_restart_lets_the_next_command_run(tmp_path):
+    """'throw': pick A, then throw it. The perception node is killed once the pick has run: the
+    planner says it is waiting and why, the robot node holds still (a plan sent now is refused,
+    nothing moves); the node is started again and the second command runs."""
+    import signal
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    path, cell = _sim_cell(tmp_path, endpoint, "throw", nodes=["camera", "posture", "perception", "robot"])
+    procs = {"router": _node(path, "router")}
+    try:
+        time.sleep(0.5)
+        with Bus("probe", cell.distributed) as probe:
+            results = probe.subscribe(topics.EXECUTION.name, topics.EXECUTION.typename)
+            states = probe.subscribe(topics.ROBOT_STATE.name, topics.ROBOT_STATE.typename)
+            events = []
+            probe.subscribe(topics.EVENTS.name, topics.EVENTS.typename, lambda m, a, r: events.append(json.loads(m.data)))
+            plans = probe.publisher(topics.PLAN.name, topics.PLAN.typename)
+            report = tmp_path / "robot.json"
+            for k in ("camera", "posture", "perception"):
+                procs[k] = _node(path, k)
+            procs["robot"] = _node(path, "robot", "--report", str(report))
+            procs["planner"] = _node(path, "planner")
+            first = results.wait(0, 120.0)
+            assert first is not None and json.loads(first[0].data)["ok"], "the pick never ran"
+            procs["perception"].kill()
+            procs["perception"].communicate()
+            assert wait_until(lambda: any(e["kind"] == "waiting" for e in events), 30.0), [e["kind"] for e in events][-10:]
+            why = next(e for e in events if e["kind"] == "waiting")["data"]["reason"]
+            assert "perception node" in why
+            assert wait_until(lambda: "nvp_hri_perception" in (json.loads(states.latest()[0].data)["holding_still"] or ""))
+            q_held = json.loads(states.latest()[0].data)["joints"]
+            plans.publish(wire.string(json.dumps({"id": "while-gone", "scene_id": None, "plan": {
+                "planner": "x", "safe_height": 0.2, "steps": [{"action": "home"}]}})))
+            refused = results.wait(first[1].sequence_number, 10.0)
+            answer = json.loads(refused[0].data)
+            assert answer["id"] == "while-gone" and "holding still" in answer["refused"]
+            time.sleep(1.0)
+            assert np.abs(np.array(json.loads(states.latest()[0].data)["joints"]) - q_held).max() < 1e-6
+            procs["perception"] = _node(path, "perception")  # back: the session goes on
+            out, err = procs["planner"].communicate(timeout=120)
+            assert procs["planner"].returncode == 0, err[-3000:]
+            loop = json.loads(out)["report"]
+            assert len(loop["commands"]) == 2 and all(c["result"]["ok"] for c in loop["commands"]), err[-3000:]
+        for k in ("camera", "posture", "perception", "robot"):
+            procs[k].send_signal(signal.SIGTERM)
+        for k in ("camera", "posture", "perception", "robot"):
+            procs[k].communicate(timeout=30)
+        judged = json.loads(report.read_text())
+        assert judged["success"], judged["criteria"]
+    finally:
+        for p in procs.values():
             if p.poll() is None:
                 p.kill()
                 p.communicate()

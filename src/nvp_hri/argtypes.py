@@ -17,3 +17,19 @@ def int_in(low: int, high: int):
         return v
 
     return parse
+
+
+def float_in(low: float, high: float):
+    """An argparse type: a finite number in ``low..high``."""
+    import math
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number in {low:g}..{high:g}, got {text!r}") from None
+        if not math.isfinite(v) or not low <= v <= high:
+            raise argparse.ArgumentTypeError(f"expected a number in {low:g}..{high:g}, got {text!r}")
+        return v
+
+    return parse

@@ -46,6 +46,11 @@ class EndOfStream(CameraError):
     """A recording or playback file has no more frames."""
 
 
+class StageUnavailable(NvpHriError, RuntimeError):
+    """A stage that runs in another process (``nvp-hri node ...``) is gone or does not answer; the
+    loop waits for it and says so, and nothing moves meanwhile."""
+
+
 class NoPersonInView(PerceptionError):
     """No usable skeleton: the operator's upper body is not visible."""
 

@@ -29,6 +29,8 @@ Event kinds and their ``data`` (JSON-able fields; times are seconds on the sessi
                  will run), ``scene``
 ``execution_start`` ``steps``
 ``execution``    ``result`` (ExecutionResult.to_dict()), ``finish_to_first_command_ms``
+``waiting``      ``reason``: a stage in another process is gone or does not answer (the loop waits;
+                 nothing moves)
 ``run_end``      ``success``, ``failure``, ``commands``, ``incomplete``, ``interaction_s``; a scored
                  run (the demo) adds ``target_correct``, ``targets``, ``corrections``, ``latency_ms``
 ===============  ===============================================================================

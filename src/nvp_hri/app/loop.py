@@ -40,6 +40,7 @@ from ..errors import (
     NvpHriError,
     PerceptionError,
     PlanRejected,
+    StageUnavailable,
     StaleFrame,
 )
 from ..intent import IntentFuser
@@ -267,6 +268,10 @@ class InteractionLoop:
                 except _Ended as end:
                     self._end(str(end))
                     break
+                except StageUnavailable as exc:  # a node of the distributed form: wait for it, say why
+                    self._wait_for(str(exc))
+                    continue
+                self._waiting = None
                 st.speech.listen(self.clock.now())
                 self._sequence += 1
                 self.info(f"scene: {len(scene.objects)} objects; listening")
@@ -325,6 +330,17 @@ class InteractionLoop:
         for step in intent.steps:
             if step.target is not None and step.approved_at is not None:
                 self._tracker.confirm(step.approved_at, step.target)
+
+    _waiting: str | None = None
+
+    def _wait_for(self, why: str) -> None:
+        """A stage is not there (another process that is gone): nothing is perceived, planned or
+        moved; the operator is told once, the loop tries again in half a second."""
+        if why != self._waiting:
+            self._waiting = why
+            self.events.emit("waiting", self.clock.now(), reason=why)
+            self.say(f"I am waiting: {why}")
+        self.clock.sleep(0.5)
 
     def _end(self, why: str, failure: bool = False) -> None:
         self.report.ended = why
@@ -524,6 +540,7 @@ class InteractionLoop:
             run = st.robot.start(checked)
         except ExecutionError as exc:
             rec.refused = f"{type(exc).__name__}: {exc}"
+            self.info(f"the robot refused the plan: {exc}")
             self.say(f"I will not move: {exc}")
             return None
         self.info(f"executing {len(checked.plan.steps)} steps on {st.robot.name}")

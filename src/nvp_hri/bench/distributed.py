@@ -80,13 +80,7 @@ def _one(endpoint: str, w: int, h: int, shm: bool, seconds: float) -> dict:
         assert child.stdout.readline().strip() == "ready"
         cell = SimpleNamespace(distributed=DistributedConfig(router=(endpoint,), shared_memory=shm))
         node = CameraNode(cell, log=None)
-        bus = node.open_bus()
-        from ..distributed import topics
-
-        node._pub = {k: bus.publisher(t.name, t.typename, t.qos) for k, t in
-                     (("color", topics.COLOR), ("depth", topics.DEPTH), ("info", topics.CAMERA_INFO),
-                      ("tf", topics.TF_STATIC))}
-        node._tf_sent = None
+        node.open_publishers(node.open_bus())
         frame = _frame(w, h)
         time.sleep(1.0)  # the receiver's subscriptions are known to the router
         n = max(10, int(seconds * 30))

@@ -49,6 +49,9 @@ class DistributedConfig:
     target_max_age_s: float = 30.0
     node_timeout_s: float = 10.0
     tls: dict = field(default_factory=dict)
+    #: The stages that run as nodes of their own (the planner node runs the others itself):
+    #: camera, posture and robot always; perception and speech when named.
+    nodes: tuple[str, ...] = ("camera", "posture", "robot")
 
     @classmethod
     def from_table(cls, table: dict | None, source: str = "[distributed]") -> DistributedConfig:
@@ -56,7 +59,7 @@ class DistributedConfig:
             raise ConfigError(f"{source}: expected a table, got {type(table).__name__}")
         t = dict(table or {})
         known = {"domain_id", "router", "listen", "shared_memory", "frame_max_age_s", "scene_max_age_s",
-                 "target_max_age_s", "node_timeout_s", "tls"}
+                 "target_max_age_s", "node_timeout_s", "tls", "nodes"}
         unknown = sorted(set(t) - known)
         if unknown:
             raise ConfigError(f"{source}: unknown setting(s) {unknown}; known: {', '.join(sorted(known))}")
@@ -83,6 +86,15 @@ class DistributedConfig:
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v <= 3600:
                     raise ConfigError(f"{source}.{key}: expected seconds in (0, 3600], got {v!r}")
                 out[key] = float(v)
+        if "nodes" in t:
+            v = t["nodes"]
+            allowed = ("camera", "posture", "perception", "speech", "robot")
+            if not isinstance(v, list) or not all(n in allowed for n in v) or len(set(v)) != len(v):
+                raise ConfigError(f"{source}.nodes: expected a list of {', '.join(allowed)} (each once), got {v!r}")
+            missing = [n for n in ("camera", "posture", "robot") if n not in v]
+            if missing:
+                raise ConfigError(f"{source}.nodes: {', '.join(missing)} always run as nodes; add them")
+            out["nodes"] = tuple(v)
         if "tls" in t:
             if not isinstance(t["tls"], dict) or not all(isinstance(v, str) for v in t["tls"].values()):
                 raise ConfigError(f"{source}.tls: expected a table of Zenoh TLS settings (file paths)")

@@ -8,7 +8,9 @@ import signal
 import sys
 import threading
 
-NODES = ("router", "camera", "posture", "planner", "robot")
+from ..argtypes import float_in
+
+NODES = ("router", "camera", "posture", "perception", "speech", "planner", "robot")
 
 DESCRIPTION = "run one stage as a node of the distributed system (Zenoh, in ROS 2's rmw_zenoh format)"
 
@@ -18,7 +20,8 @@ def register(subparsers) -> None:
     p.add_argument("kind", choices=NODES, help="which node")
     p.add_argument("--config", required=True, help="the cell file (TOML); its [distributed] table names the endpoints")
     p.add_argument("--report", default=None, metavar="FILE", help="also write the node's summary (JSON) to FILE")
-    p.add_argument("--seconds", type=float, default=0.0, help="end after this many seconds (0: on Ctrl-C / SIGTERM)")
+    p.add_argument("--seconds", type=float_in(0.0, 1e6), default=0.0,
+                   help="end after this many seconds (0: on Ctrl-C / SIGTERM)")
     p.set_defaults(func=cmd_node)
 
 
@@ -34,9 +37,11 @@ def cmd_node(args) -> int:
         signal.signal(sig, lambda *_: stop.set())
     if args.seconds > 0:
         threading.Timer(args.seconds, stop.set).start()
+    from ..app.planner_node import PlannerNode
     from .bus import Router
     from .nodes import NODE_CLASSES
 
+    classes = {**NODE_CLASSES, "planner": PlannerNode}
     if args.kind == "router":
         endpoint = cell.distributed.router[0]
         router = Router(endpoint, cell.distributed)
@@ -44,7 +49,7 @@ def cmd_node(args) -> int:
         stop.wait()
         router.close()
         return 0
-    node = NODE_CLASSES[args.kind](cell)
+    node = classes[args.kind](cell)
     try:
         node.start()
         node.say(f"up ({node.bus.zid})")

@@ -8,9 +8,7 @@ router      a Zenoh router on ``[distributed] router`` (ROS 2's ``rmw_zenohd`` d
 camera      the cell's camera backend → colour (rgb8), aligned depth (16UC1 mm), camera info, ``/tf_static``
 posture     the cell's pose backend on every frame → ``/nvp_hri/skeletons`` (base frame); in the simulated
             cell it plays the simulated operator instead (skeleton and voice, watching the loop's events)
-planner     the interaction loop (:class:`~nvp_hri.app.loop.InteractionLoop`) with the camera, pose,
-            speech and robot stages of the other nodes (:mod:`~nvp_hri.distributed.remote`), and the cell's
-            segmenter and planner; publishes the loop's events and every scene
+planner     the interaction loop with the other nodes' stages (:mod:`nvp_hri.app.planner_node`)
 robot       the cell's robot backend; **trusts nothing on the wire**: a plan runs only after this node's
             own cross-check on its copy of the scene it names, from its own robot state, and the envelope
             (the operator's body, from the posture node, included); it holds still while any node it has
@@ -41,6 +39,33 @@ def _world(cell):
     from ..sim.world import SimWorld
 
     return SimWorld.from_cell(cell)
+
+
+def world_state(world) -> dict:
+    """The simulated world as the robot node's arm has left it (:data:`topics.SIM_WORLD`)."""
+    p = world.cell.p
+    bodies = []
+    for o in world.cell.objects:
+        pos, orn = p.getBasePositionAndOrientation(o.body)
+        bodies.append([int(o.body), *(float(v) for v in pos), *(float(v) for v in orn)])
+    return {"joints": [float(v) for v in world.arm._joints()], "bodies": bodies, "held_body": world.arm.held_body}
+
+
+def follow_world(world, data: dict) -> None:
+    """Put ``world``'s objects and arm where :func:`world_state` says (another node's copy of the
+    simulated cell: the camera sees the arm and what it moved where the robot node's arm left them)."""
+    import numpy as np
+
+    p = world.cell.p
+    known = {o.body for o in world.cell.objects}
+    for b in data.get("bodies") or []:
+        if int(b[0]) in known and len(b) == 8:
+            p.resetBasePositionAndOrientation(int(b[0]), b[1:4], b[4:8])
+    q = data.get("joints")
+    if isinstance(q, list) and len(q) == 6:
+        world.arm._set_joints(np.asarray(q, dtype=float))
+    held = data.get("held_body")
+    world.arm.held_body = held if held in known else None
 
 
 def _context(cell, world, envelope=None, clock=time.monotonic):
@@ -101,11 +126,27 @@ class CameraNode(Node):
         self.camera = build_stage("camera", self.cell, _context(self.cell, self.world))
         self.camera.open()
         bus = self.open_bus()
+        self.open_publishers(bus)
+        self._world_msg = None
+        if self.world is not None:  # the simulated arm and objects are where the robot node's are
+            bus.subscribe(topics.SIM_WORLD.name, topics.SIM_WORLD.typename,
+                          lambda msg, att, r: setattr(self, "_world_msg", msg.data))
+        return self
+
+    def _follow(self) -> None:
+        text, self._world_msg = self._world_msg, None
+        if text is not None:
+            try:
+                follow_world(self.world, json.loads(text))
+            except (ValueError, TypeError, IndexError) as exc:
+                self.say(f"{topics.SIM_WORLD.name} dropped: {exc}")
+
+    def open_publishers(self, bus: Bus) -> None:
+        """The camera topics' publishers on ``bus`` (:meth:`publish` then puts frames on them)."""
         self._pub = {k: bus.publisher(t.name, t.typename, t.qos) for k, t in
                      (("color", topics.COLOR), ("depth", topics.DEPTH), ("info", topics.CAMERA_INFO),
                       ("tf", topics.TF_STATIC))}
         self._tf_sent = None
-        return self
 
     def publish(self, frame, stamp: float | None = None) -> float:
         """Publish one frame (stamped ``stamp``, epoch seconds; now when None); its stamp."""
@@ -129,6 +170,8 @@ class CameraNode(Node):
         period = 1.0 / self.rate_hz
         next_t = time.monotonic()
         while not stop.is_set():
+            if self.world is not None:
+                self._follow()
             try:
                 frame = self.camera.read()
             except (StaleFrame, FrameTimeout):
@@ -175,7 +218,10 @@ class PostureNode(Node):
             self._speech = bus.publisher(topics.UTTERANCE.name, topics.UTTERANCE.typename)
             self._inbox: list = []
             self._lock = threading.Lock()
+            self._world_msg = None
             bus.subscribe(topics.EVENTS.name, topics.EVENTS.typename, self._on_event)
+            bus.subscribe(topics.SIM_WORLD.name, topics.SIM_WORLD.typename,
+                          lambda msg, att, r: setattr(self, "_world_msg", msg.data))
         else:
             from ..config import build_stage
             from .remote import ZenohCamera
@@ -197,6 +243,12 @@ class PostureNode(Node):
 
         with self._lock:
             inbox, self._inbox = self._inbox, []
+        text, self._world_msg = self._world_msg, None
+        if text is not None:  # what the arm holds (a hand-over is aimed at it)
+            try:
+                follow_world(self.world, json.loads(text))
+            except (ValueError, TypeError, IndexError):
+                pass
         script = self.world.script
         for text in inbox:
             try:
@@ -250,6 +302,140 @@ class PostureNode(Node):
             super().close()
 
 
+# -- perception ---------------------------------------------------------------------------------------
+class PerceptionNode(Node):
+    """The segmentation stage on its own host (SAM on a GPU, say): it keeps the camera node's last
+    frames and segments the one a request names, leaving out the request's boxes (the arm's links,
+    the held object). Γ is built by the planner node from the masks."""
+
+    kind = "perception"
+
+    def start(self) -> PerceptionNode:
+        from ..perception.segmentation import SEGMENTERS, SegmenterConfig
+        from ..registry import build_with_options, resolve_backend
+        from .remote import ZenohCamera
+
+        cell = self.cell
+        self.segmenter = build_with_options(resolve_backend(SEGMENTERS, "segmenter", cell.backends.segmenter),
+                                            cell.options.get("segmenter", {}), f"{cell.source}: segmenter.options",
+                                            SegmenterConfig)
+        bus = self.open_bus()
+        self.camera = ZenohCamera(bus, clock=time.monotonic, timeout_s=0.5, keep=90).open()  # 3 s at 30 FPS
+        self._result = bus.publisher(topics.SEGMENT_RESULT.name, topics.SEGMENT_RESULT.typename)
+        self._masks = bus.publisher(topics.SEGMENT_MASKS.name, topics.SEGMENT_MASKS.typename)
+        self._requests: list = []
+        self._cond = threading.Condition()
+        bus.subscribe(topics.SEGMENT_REQUEST.name, topics.SEGMENT_REQUEST.typename, self._on_request)
+        self.segmented = 0
+        self.segment_ms: list[float] = []
+        return self
+
+    def _on_request(self, msg, att, received) -> None:
+        with self._cond:
+            self._requests.append(msg.data)
+            self._cond.notify_all()
+
+    def handle(self, text: str) -> None:
+        """Answer one request (masks, then the result), or the result with its error."""
+        from .remote import pack_masks
+
+        rid = None
+        try:
+            req = json.loads(text)
+            rid, stamp = str(req["id"]), float(req["stamp"])
+            boxes = [(lo, hi) for lo, hi in req.get("exclude_boxes") or []]
+            frame = self.camera.frame_at(stamp, 1.0)
+            if frame is None:
+                raise NvpHriError(f"no camera frame of stamp {stamp:.3f} here (the last {self.camera.keep} are kept)")
+            t0 = time.perf_counter()
+            masks = self.segmenter.segment(frame, exclude_boxes=boxes)
+            ms = (time.perf_counter() - t0) * 1000.0
+        except (ValueError, KeyError, TypeError, NvpHriError) as exc:
+            self._result.publish(wire.string(json.dumps({"id": rid, "error": f"{type(exc).__name__}: {exc}"})))
+            return
+        self._masks.publish(pack_masks(masks, frame.shape, rid))
+        table = getattr(self.segmenter, "table_height", None)
+        self._result.publish(wire.string(json.dumps({"id": rid, "masks": len(masks), "segment_ms": round(ms, 3),
+                                                     "table_height": None if table is None else float(table),
+                                                     "error": None})))
+        self.segmented += 1
+        self.segment_ms.append(ms)
+
+    def run(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            with self._cond:
+                if not self._requests:
+                    self._cond.wait(0.05)
+                    continue
+                text = self._requests.pop(0)
+            self.handle(text)
+
+    def summary(self) -> dict:
+        out = super().summary()
+        out.update(segmented=self.segmented, frames_seen=self.camera.completed)
+        return out
+
+    def close(self) -> None:
+        try:
+            self.camera.close()
+        finally:
+            super().close()
+
+
+# -- speech -------------------------------------------------------------------------------------------
+class SpeechNode(Node):
+    """The speech stage next to the microphone: the cell's listener, started anew with every
+    command sequence (a ``scene`` event of the loop), its utterances published as they end."""
+
+    kind = "speech"
+
+    def start(self) -> SpeechNode:
+        from ..config import build_stage
+        from ..errors import ConfigError
+
+        if self.cell.backends.camera == "sim":
+            raise ConfigError(f"{self.cell.source}: in the simulated cell the operator's voice comes from the "
+                              "posture node (it plays the simulated operator); run no speech node")
+        self._t0 = time.monotonic()
+        self.listener = build_stage("asr", self.cell, _context(self.cell, None, clock=self.now))
+        bus = self.open_bus()
+        self._pub = bus.publisher(topics.UTTERANCE.name, topics.UTTERANCE.typename)
+        self._listen = threading.Event()
+        bus.subscribe(topics.EVENTS.name, topics.EVENTS.typename, self._on_event)
+        self.heard = 0
+        return self
+
+    def now(self) -> float:
+        return time.monotonic() - self._t0
+
+    def _on_event(self, msg, att, received) -> None:
+        if '"kind": "scene"' in msg.data[:40]:
+            self._listen.set()
+
+    def run(self, stop: threading.Event) -> None:
+        while not stop.is_set() and self.listener.more():
+            if self._listen.is_set():
+                self._listen.clear()
+                self.listener.listen(self.now())
+            for u in self.listener.poll(self.now()):
+                self._pub.publish(wire.string(json.dumps({"text": u.text, "duration_s": round(u.t_end - u.t_start, 3)})))
+                self.heard += 1
+            stop.wait(1 / 30)
+        if not self.listener.more():
+            self.say(f"{self.listener.ended}; the node ends")
+
+    def summary(self) -> dict:
+        out = super().summary()
+        out["heard"] = self.heard
+        return out
+
+    def close(self) -> None:
+        try:
+            self.listener.close()
+        finally:
+            super().close()
+
+
 # -- robot --------------------------------------------------------------------------------------------
 class RobotNode(Node):
     """The robot stage behind its own checks (see the module docstring)."""
@@ -280,6 +466,9 @@ class RobotNode(Node):
         self._state_pub = bus.publisher(topics.ROBOT_STATE.name, topics.ROBOT_STATE.typename)
         self._joints_pub = bus.publisher(topics.JOINT_STATES.name, topics.JOINT_STATES.typename, topics.JOINT_STATES.qos)
         self._result_pub = bus.publisher(topics.EXECUTION.name, topics.EXECUTION.typename)
+        self._world_pub = (bus.publisher(topics.SIM_WORLD.name, topics.SIM_WORLD.typename)
+                           if self.world is not None else None)
+        self._world_sent = 0.0
         self._plans: list = []
         self._cond = threading.Condition()
         bus.subscribe(topics.SCENE.name, topics.SCENE.typename, self._on_scene)
@@ -441,6 +630,9 @@ class RobotNode(Node):
         if getattr(self.robot, "held_body", None) is not None and d["held"] is None:
             d["held"] = -1  # something is held; its Γ index is the planner's to say
         self._state_pub.publish(wire.string(json.dumps(d)))
+        if self._world_pub is not None and time.monotonic() - self._world_sent > 0.1:
+            self._world_pub.publish(wire.string(json.dumps(world_state(self.world))))
+            self._world_sent = time.monotonic()
         if st.joints is not None:
             self._joints_pub.publish(wire.joint_state(
                 ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
@@ -496,74 +688,5 @@ class RobotNode(Node):
             super().close()
 
 
-# -- planner ------------------------------------------------------------------------------------------
-class PlannerNode(Node):
-    """The interaction loop on the other nodes' stages (see the module docstring); its report is
-    the loop's."""
-
-    kind = "planner"
-
-    def start(self) -> PlannerNode:
-        from ..app.loop import InteractionLoop, LoopConfig, WallClock
-        from ..app.stages import Stages
-        from ..config import build_stage
-        from ..perception.segmentation import SEGMENTERS, SegmenterConfig
-        from ..planning import PLANNERS, PlannerConfig
-        from ..registry import build_with_options, resolve_backend
-        from ..safety.crosscheck import CrossCheckConfig
-        from ..safety.envelope import Envelope
-        from .remote import EventPublisher, ZenohCamera, ZenohListener, ZenohRobot, ZenohSkeletons
-
-        cell = self.cell
-        clock = WallClock()
-        bus = self.open_bus()
-        envelope = Envelope(cell.envelope)
-        context = _context(cell, None, envelope, clock.now)
-        watch = NodeWatch(bus)
-        missing = watch.wait_for([topics.NODE_NAMES[n] for n in ("camera", "posture", "robot")],
-                                 cell.distributed.node_timeout_s)
-        if missing:
-            raise NvpHriError(f"the planner node waited {cell.distributed.node_timeout_s:.0f} s for "
-                              f"{', '.join(missing)}; start them first (nvp-hri node ... --config {cell.source})")
-        speaker = build_stage("tts", cell, context)
-        segmenter = build_with_options(resolve_backend(SEGMENTERS, "segmenter", cell.backends.segmenter),
-                                       cell.options.get("segmenter", {}), f"{cell.source}: segmenter.options",
-                                       SegmenterConfig)
-        check = CrossCheckConfig(home_tcp=cell.home_tcp, workspace_min=cell.envelope.workspace_min,
-                                 workspace_max=cell.envelope.workspace_max)
-        planner = build_with_options(resolve_backend(PLANNERS, "planner", cell.backends.planner),
-                                     cell.options.get("planner", {}), f"{cell.source}: planner.options",
-                                     PlannerConfig, check=check)
-        robot = ZenohRobot(bus, envelope, cell.home_tcp, cell.envelope.gripper_max_width)
-        stages = Stages(ZenohCamera(bus, clock=clock.now), ZenohSkeletons(bus), ZenohListener(bus, clock.now), speaker,
-                        segmenter, planner, robot, self_filter=robot.self_filter_boxes)
-        self.events = EventPublisher(bus, robot)
-        self.loop = InteractionLoop(stages, LoopConfig.from_cell(cell), clock, envelope, [self.events], self.log)
-        if cell.backends.camera == "sim":  # a simulated operator's script ends the run; it is judged on the robot node
-            self.loop.config = __import__("dataclasses").replace(self.loop.config, max_commands=len(_scenario(cell).segments))
-        self.report = None
-        return self
-
-    def run(self, stop: threading.Event) -> None:
-        def on_stop():  # Ctrl-C / SIGTERM: the arm stops, the loop ends at its next command sequence
-            stop.wait()
-            self.loop.command("stop")
-            self.loop.stages.speech.close()
-
-        threading.Thread(target=on_stop, daemon=True).start()
-        self.report = self.loop.run()
-
-    def summary(self) -> dict:
-        out = super().summary()
-        if self.report is not None:
-            out["report"] = self.report.to_dict()
-        return out
-
-
-def _scenario(cell):
-    from ..sim.scenarios import load_scenarios
-
-    return load_scenarios(cell.sim.scenarios_file)[cell.sim.scenario]
-
-
-NODE_CLASSES = {"camera": CameraNode, "posture": PostureNode, "planner": PlannerNode, "robot": RobotNode}
+NODE_CLASSES = {"camera": CameraNode, "posture": PostureNode, "perception": PerceptionNode, "speech": SpeechNode,
+                "robot": RobotNode}

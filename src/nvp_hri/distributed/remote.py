@@ -25,7 +25,14 @@ import weakref
 import numpy as np
 
 from ..actions import RobotState
-from ..errors import CameraError, FrameTimeout, InputFileError, RobotFault, StaleFrame
+from ..errors import (
+    FrameTimeout,
+    InputFileError,
+    PerceptionError,
+    RobotFault,
+    StageUnavailable,
+    StaleFrame,
+)
 from ..language.grammar import Utterance
 from ..posture.pose import SkeletonSource
 from ..posture.skeleton import Skeleton
@@ -55,7 +62,7 @@ class ZenohCamera:
     name = "zenoh"
 
     def __init__(self, bus: Bus, config: DistributedConfig | None = None, clock=None, timeout_s: float = 2.0,
-                 T_base_cam=None):
+                 T_base_cam=None, keep: int = 0):
         self.bus, self.config = bus, config or bus.config
         self.timeout_s = float(timeout_s)
         self._clock = clock or time.monotonic
@@ -63,6 +70,12 @@ class ZenohCamera:
         self._T = None
         self._parts: dict[float, dict] = {}
         self._complete: tuple[float, dict] | None = None
+        #: The last ``keep`` complete frames' messages by stamp (the perception node segments the
+        #: frame a request names, which may not be the newest).
+        self.keep = int(keep)
+        self._kept: dict[float, dict] = {}
+        #: Frames complete here (all three topics of one stamp arrived), and frames given out.
+        self.completed = 0
         self._given: float = 0.0  # the stamp of the last frame read
         self._cond = threading.Condition()
         self._subs = []
@@ -87,6 +100,11 @@ class ZenohCamera:
                 parts[key] = msg
                 if len(parts) == 3:
                     self._complete = (s, self._parts.pop(s))
+                    self.completed += 1
+                    if self.keep:
+                        self._kept[s] = self._complete[1]
+                        while len(self._kept) > self.keep:
+                            del self._kept[min(self._kept)]
                     self.last_latency_ms = (time.time() - s) * 1000.0
                     for old in [k for k in self._parts if k < s]:  # a frame that never completed
                         del self._parts[old]
@@ -120,24 +138,37 @@ class ZenohCamera:
         return stamp, parts, T
 
     def _frame(self, wait_s: float):
-        from ..perception.frame import RGBDFrame
-        from ..ros.convert import camera_info_to_intrinsics, check_sizes, image_to_depth, image_to_rgb
-
         stamp, parts, T = self._next(wait_s)
         age = time.time() - stamp
         if age > self.config.frame_max_age_s:
             raise StaleFrame(f"camera node: frame {age * 1000:.0f} ms old (limit {self.config.frame_max_age_s * 1000:.0f} ms)")
-        try:
-            rgb = image_to_rgb(parts["color"], topics.COLOR.name)
-            depth = image_to_depth(parts["depth"], topics.DEPTH.name)
-            intr, dist = camera_info_to_intrinsics(parts["info"], topics.CAMERA_INFO.name)
-            check_sizes(rgb, depth, intr, (topics.COLOR.name, topics.DEPTH.name, topics.CAMERA_INFO.name))
-        except CameraError:
-            raise
-        frame = RGBDFrame(rgb, depth, intr, T, float(self._clock()) - age, dist)
-        SOURCE_STAMPS[frame] = stamp
         self.frames += 1
+        return self._build(stamp, parts, T)
+
+    def _build(self, stamp: float, parts: dict, T):
+        from ..perception.frame import RGBDFrame
+        from ..ros.convert import camera_info_to_intrinsics, check_sizes, image_to_depth, image_to_rgb
+
+        rgb = image_to_rgb(parts["color"], topics.COLOR.name)
+        depth = image_to_depth(parts["depth"], topics.DEPTH.name)
+        intr, dist = camera_info_to_intrinsics(parts["info"], topics.CAMERA_INFO.name)
+        check_sizes(rgb, depth, intr, (topics.COLOR.name, topics.DEPTH.name, topics.CAMERA_INFO.name))
+        frame = RGBDFrame(rgb, depth, intr, T, float(self._clock()) - (time.time() - stamp), dist)
+        SOURCE_STAMPS[frame] = stamp
         return frame
+
+    def frame_at(self, stamp: float, wait_s: float = 1.0):
+        """The kept frame of ``stamp`` (waiting up to ``wait_s`` for it to arrive), or None;
+        ``keep`` must be > 0."""
+        deadline = time.monotonic() + wait_s
+        with self._cond:
+            while stamp not in self._kept or (self._T_fixed is None and self._T is None):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cond.wait(min(left, 0.05))
+            parts, T = self._kept[stamp], self._T_fixed if self._T_fixed is not None else self._T
+        return self._build(stamp, parts, T)
 
     def read(self):
         self.open()
@@ -235,6 +266,108 @@ class ZenohListener:
         if self._sub is not None:
             self._sub.close()
             self._sub = None
+
+
+class ZenohSegmenter:
+    """The segmentation stage on the perception node: the frame is named by its camera stamp (the
+    perception node has its own copy of the camera node's frames), the exclusion boxes are sent, the
+    masks come back bit-packed (see :data:`~nvp_hri.distributed.topics.SEGMENT_MASKS`).
+    :class:`~nvp_hri.errors.StageUnavailable` when the node is gone or does not answer."""
+
+    name = "zenoh"
+
+    def __init__(self, bus: Bus, watch=None, timeout_s: float | None = None):
+        self.bus, self.watch = bus, watch
+        self.timeout_s = float(timeout_s if timeout_s is not None else bus.config.node_timeout_s)
+        self.table_height: float | None = None
+        self._cond = threading.Condition()
+        self._results: dict[str, dict] = {}
+        self._masks: dict[str, object] = {}
+        self._req = bus.publisher(topics.SEGMENT_REQUEST.name, topics.SEGMENT_REQUEST.typename)
+        self._subs = [bus.subscribe(topics.SEGMENT_RESULT.name, topics.SEGMENT_RESULT.typename, self._on_result),
+                      bus.subscribe(topics.SEGMENT_MASKS.name, topics.SEGMENT_MASKS.typename, self._on_masks)]
+        #: Milliseconds of the last request: sent → masks here (segmentation included), and the
+        #: perception node's own segmentation time.
+        self.last_round_trip_ms = self.last_segment_ms = None
+
+    def _on_result(self, msg, att, received) -> None:
+        try:
+            data = _json(msg, topics.SEGMENT_RESULT.name)
+        except InputFileError:
+            return
+        with self._cond:
+            self._results[str(data.get("id"))] = data
+            self._cond.notify_all()
+
+    def _on_masks(self, msg, att, received) -> None:
+        with self._cond:
+            self._masks[str(msg.header.frame_id)] = msg
+            self._cond.notify_all()
+
+    def _node(self) -> str:
+        return topics.NODE_NAMES["perception"]
+
+    def segment(self, frame, exclude_boxes=()) -> list:
+        from ..perception.segmentation.base import validate_boxes
+
+        if self.watch is not None and not self.watch.alive(self._node()):
+            raise StageUnavailable("the perception node is gone (no liveliness token); start it again: "
+                                   "nvp-hri node perception --config ...")
+        stamp = SOURCE_STAMPS.get(frame)
+        if stamp is None:
+            raise PerceptionError("the perception node segments the camera node's frames only (this frame did not "
+                                  "come from it)")
+        boxes = [[lo.tolist(), hi.tolist()] for lo, hi in validate_boxes(exclude_boxes)]
+        rid = uuid.uuid4().hex
+        t0 = time.perf_counter()
+        self._req.publish(wire.string(json.dumps({"id": rid, "stamp": stamp, "exclude_boxes": boxes})))
+        deadline = time.monotonic() + self.timeout_s
+        with self._cond:
+            while True:
+                result = self._results.get(rid)
+                if result is not None and (result.get("error") or rid in self._masks):
+                    break
+                if time.monotonic() > deadline:
+                    raise StageUnavailable(f"the perception node did not answer within {self.timeout_s:.0f} s")
+                if self.watch is not None and not self.watch.alive(self._node()):
+                    raise StageUnavailable("the perception node went away while segmenting")
+                self._cond.wait(0.05)
+            self._results.pop(rid)
+            msg = self._masks.pop(rid, None)
+        if result.get("error"):
+            raise PerceptionError(f"perception node: {result['error']}")
+        self.last_round_trip_ms = (time.perf_counter() - t0) * 1000.0
+        self.last_segment_ms = result.get("segment_ms")
+        self.table_height = result.get("table_height")
+        return unpack_masks(msg, int(result["masks"]), frame.shape)
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.close()
+
+
+def pack_masks(masks, shape, request_id: str, seconds: float | None = None):
+    """(H, W) bool masks as one ``sensor_msgs/msg/Image`` (8UC1): mask k's rows bit-packed
+    (numpy's packbits, big bit order) in rows k·H … (k+1)·H − 1; ``frame_id`` the request id."""
+    h, w = shape
+    n = len(masks)
+    if n == 0:
+        packed = np.zeros((1, (w + 7) // 8), np.uint8)
+    else:
+        packed = np.packbits(np.asarray(masks, dtype=bool).reshape(n * h, w), axis=1)
+    return wire.image(packed, "8UC1", seconds, request_id)
+
+
+def unpack_masks(msg, n: int, shape) -> list:
+    h, w = shape
+    if n == 0:
+        return []
+    if int(msg.height) != n * h or int(msg.width) != (w + 7) // 8:
+        raise PerceptionError(f"perception node: masks image of {msg.width}x{msg.height}, expected "
+                              f"{(w + 7) // 8}x{n * h} for {n} masks of {w}x{h}")
+    rows = np.asarray(msg.data, dtype=np.uint8).reshape(n * h, int(msg.width))
+    bits = np.unpackbits(rows, axis=1)[:, :w].astype(bool)
+    return [bits[k * h:(k + 1) * h] for k in range(n)]
 
 
 def robot_state_from(data: dict) -> RobotState:

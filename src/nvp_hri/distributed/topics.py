@@ -44,6 +44,16 @@ ROBOT_COMMAND = Topic("/nvp_hri/robot_command", "std_msgs/msg/String")
 ROBOT_STATE = Topic("/nvp_hri/robot_state", "std_msgs/msg/String")
 #: {"id", "ok", "refused": why or null, "result": ExecutionResult} — the answer to a plan.
 EXECUTION = Topic("/nvp_hri/execution", "std_msgs/msg/String")
+#: {"id", "stamp": the camera frame's stamp, "exclude_boxes": [[min, max], ...]} — segment that frame.
+SEGMENT_REQUEST = Topic("/nvp_hri/segmentation/request", "std_msgs/msg/String")
+#: {"id", "masks": n, "table_height", "segment_ms", "error"} — the perception node's answer.
+SEGMENT_RESULT = Topic("/nvp_hri/segmentation/result", "std_msgs/msg/String")
+#: The answer's masks: one 8UC1 image, mask k's rows bit-packed (numpy packbits) in rows k·H … (k+1)·H − 1,
+#: ``header.frame_id`` the request id.
+SEGMENT_MASKS = Topic("/nvp_hri/segmentation/masks", "sensor_msgs/msg/Image")
+#: {"joints": [6 rad], "bodies": [[id, x, y, z, qx, qy, qz, qw], ...], "held_body"} — the simulated
+#: world as the robot node's arm left it, for the other nodes' copies of it (simulation only).
+SIM_WORLD = Topic("/nvp_hri/sim/world", "std_msgs/msg/String")
 JOINT_STATES = Topic("/joint_states", "sensor_msgs/msg/JointState", wire.QOS_SENSOR)
 MARKERS = Topic("/nvp_hri/markers", "visualization_msgs/msg/MarkerArray")
 
