@@ -587,7 +587,7 @@ def argv_node(data, box):
     """One node with no router to meet (the cell's endpoints, 127.0.0.1): a bad cell or flag is one
     line; a good node runs for --seconds and prints its summary; the planner waits for the nodes it
     needs and then says which are missing."""
-    kind = data.draw(st.sampled_from(["camera", "posture", "robot", "planner", "router", "nope"]), label="kind")
+    kind = data.draw(st.sampled_from(["camera", "posture", "perception", "speech", "robot", "view", "planner", "router", "nope"]), label="kind")
     argv = ["node", kind, "--config", box.place(data, "cell.toml", lambda: toml_bytes(data, CELLS))]
     argv += maybe(data, "--report", st.sampled_from(["node.json", "nowhere/node.json", "a_folder"]))
     return argv + ["--seconds", data.draw(st.sampled_from(["1", "0.5", "-1", "x", "1e9", "nan"]), label="seconds")]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import socket
+import subprocess
 import time
 from pathlib import Path
 
@@ -299,25 +300,37 @@ def _node(path, kind, *extra):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def _type_of(key: str) -> str:
+    """The ROS 2 type a key expression claims (``.../pkg::msg::dds_::Name_/RIHS01_...``)."""
+    dds = key.split("/")[-2]
+    pkg, kind, _, name = dds.split("::")
+    return f"{pkg}/{kind}/{name[:-1]}"
+
+
 @pytest.mark.parametrize("scenario", ["S1", "S3"])
 def test_a_scenario_succeeds_with_the_stages_as_five_processes(tmp_path, scenario):
-    """Router, camera, posture (the simulated operator), robot and planner as processes on
-    127.0.0.1; the planner's loop ends with the scenario's commands, the robot node judges the run."""
+    """Camera, posture (the simulated operator), perception, robot and planner as processes on
+    127.0.0.1 (and the router); the planner's loop ends with the scenario's command, the robot node
+    judges the run. Every sample any node put on the network decodes with a fresh rosbags typestore
+    as the type its key expression claims, carries an rmw_zenoh attachment whose GID is the hash of
+    a publisher's liveliness token, and every token is in rmw_zenoh's format."""
     import signal
-    import subprocess
+
+    from rosbags.typesys import Stores, get_typestore
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    path, _ = _sim_cell(tmp_path, endpoint, scenario)
-
-    def node(kind, *extra):
-        return _node(path, kind, *extra)
-
-    procs = [node("router")]
+    path, cell = _sim_cell(tmp_path, endpoint, scenario, nodes=["camera", "posture", "perception", "robot"])
+    procs = [_node(path, "router")]
     try:
         time.sleep(0.5)
-        reports = {k: tmp_path / f"{k}-{scenario}.json" for k in ("camera", "posture", "robot")}
-        procs += [node(k, "--report", str(reports[k])) for k in ("camera", "posture", "robot")]
-        planner = node("planner", "--report", str(tmp_path / "planner.json"))
+        samples, tokens = [], set()
+        probe = zenoh.open(cell.distributed.zenoh_config())
+        probe.declare_subscriber("0/**", lambda s: samples.append(
+            (str(s.key_expr), bytes(s.payload.to_bytes()), None if s.attachment is None else bytes(s.attachment.to_bytes()))))
+        probe.liveliness().declare_subscriber("@ros2_lv/0/**", lambda s: tokens.add(str(s.key_expr)), history=True)
+        reports = {k: tmp_path / f"{k}-{scenario}.json" for k in ("camera", "posture", "perception", "robot")}
+        procs += [_node(path, k, "--report", str(reports[k])) for k in reports]
+        planner = _node(path, "planner", "--report", str(tmp_path / "planner.json"))
         try:
             out, err = planner.communicate(timeout=150)
         except subprocess.TimeoutExpired:
@@ -331,11 +344,28 @@ def test_a_scenario_succeeds_with_the_stages_as_five_processes(tmp_path, scenari
             p.send_signal(signal.SIGTERM)
         for p in procs[1:]:
             p.communicate(timeout=30)
+        probe.close()
         robot = json.loads(reports["robot"].read_text())
         assert robot["success"], robot["criteria"]
         assert robot["executed"] == 1 and robot["refused"] == []
-        camera = json.loads(reports["camera"].read_text())
-        assert camera["published"] > 10
+        assert json.loads(reports["camera"].read_text())["published"] > 10
+        assert json.loads(reports["perception"].read_text())["segmented"] == 1
+        # the wire
+        store = get_typestore(Stores.ROS2_JAZZY)
+        entities = [wire.parse_liveliness_key(t) for t in tokens]  # each parses, or this raises
+        nodes = {e.node_name for e in entities if e.is_node}
+        assert {"nvp_hri_camera", "nvp_hri_posture", "nvp_hri_perception", "nvp_hri_robot", "nvp_hri_planner"} <= nodes
+        gids = {wire.gid_of(t) for t in tokens if "/MP/" in t}
+        seen_types = set()
+        for key, payload, att in samples:
+            typename = _type_of(key)
+            assert key == wire.topic_key(0, "/" + key.split("/", 1)[1].rsplit("/", 2)[0], typename)
+            msg = store.deserialize_cdr(payload, typename)
+            assert type(msg).__name__ == typename.replace("/", "__")
+            assert att is not None and wire.Attachment.decode(att).gid in gids
+            seen_types.add(typename)
+        assert {"sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo", "tf2_msgs/msg/TFMessage", "std_msgs/msg/String",
+                "sensor_msgs/msg/JointState"} <= seen_types
     finally:
         for p in procs:
             if p.poll() is None:
@@ -361,7 +391,9 @@ def test_killing_the_perception_node_holds_the_arm_and_its_restart_lets_the_next
             probe.subscribe(topics.EVENTS.name, topics.EVENTS.typename, lambda m, a, r: events.append(json.loads(m.data)))
             plans = probe.publisher(topics.PLAN.name, topics.PLAN.typename)
             report = tmp_path / "robot.json"
-            for k in ("camera", "posture", "perception"):
+            markers = []
+            probe.subscribe(topics.MARKERS.name, topics.MARKERS.typename, lambda m, a, r: markers.append(m))
+            for k in ("camera", "posture", "perception", "view"):
                 procs[k] = _node(path, k)
             procs["robot"] = _node(path, "robot", "--report", str(report))
             procs["planner"] = _node(path, "planner")
@@ -372,6 +404,9 @@ def test_killing_the_perception_node_holds_the_arm_and_its_restart_lets_the_next
             assert wait_until(lambda: any(e["kind"] == "waiting" for e in events), 30.0), [e["kind"] for e in events][-10:]
             why = next(e for e in events if e["kind"] == "waiting")["data"]["reason"]
             assert "perception node" in why
+            # the view says why (RViz 2's status line)
+            assert wait_until(lambda: any(mk.ns == "status" and "perception node" in mk.text
+                                          for arr in markers for mk in arr.markers), 10.0)
             assert wait_until(lambda: "nvp_hri_perception" in (json.loads(states.latest()[0].data)["holding_still"] or ""))
             q_held = json.loads(states.latest()[0].data)["joints"]
             plans.publish(wire.string(json.dumps({"id": "while-gone", "scene_id": None, "plan": {
@@ -386,10 +421,13 @@ def test_killing_the_perception_node_holds_the_arm_and_its_restart_lets_the_next
             assert procs["planner"].returncode == 0, err[-3000:]
             loop = json.loads(out)["report"]
             assert len(loop["commands"]) == 2 and all(c["result"]["ok"] for c in loop["commands"]), err[-3000:]
-        for k in ("camera", "posture", "perception", "robot"):
+        for k in ("camera", "posture", "perception", "robot", "view"):
             procs[k].send_signal(signal.SIGTERM)
-        for k in ("camera", "posture", "perception", "robot"):
+        for k in ("camera", "posture", "perception", "robot", "view"):
             procs[k].communicate(timeout=30)
+        gamma = [mk for arr in markers for mk in arr.markers if mk.ns == "gamma"]
+        assert gamma and all(mk.header.frame_id == "base_link" and mk.type == 1 for mk in gamma)
+        assert any(mk.ns == "path" and len(mk.points) >= 2 for arr in markers for mk in arr.markers)
         judged = json.loads(report.read_text())
         assert judged["success"], judged["criteria"]
     finally:

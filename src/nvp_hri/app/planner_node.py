@@ -68,7 +68,7 @@ class PlannerNode(Node):
         robot = ZenohRobot(bus, envelope, cell.home_tcp, cell.envelope.gripper_max_width)
         stages = Stages(ZenohCamera(bus, clock=clock.now), ZenohSkeletons(bus), speech, speaker,
                         segmenter, planner, robot, self_filter=robot.self_filter_boxes)
-        self.events = EventPublisher(bus, robot)
+        self.events = EventPublisher(bus, robot, clock.now)
         self.loop = InteractionLoop(stages, LoopConfig.from_cell(cell), clock, envelope, [self.events], self.log)
         if cell.backends.camera == "sim":  # a simulated operator's script ends the run; it is judged on the robot node
             self.loop.config = dataclasses.replace(self.loop.config, max_commands=len(_scenario(cell).segments))

@@ -10,7 +10,7 @@ import threading
 
 from ..argtypes import float_in
 
-NODES = ("router", "camera", "posture", "perception", "speech", "planner", "robot")
+NODES = ("router", "camera", "posture", "perception", "speech", "planner", "robot", "view")
 
 DESCRIPTION = "run one stage as a node of the distributed system (Zenoh, in ROS 2's rmw_zenoh format)"
 

@@ -688,5 +688,103 @@ class RobotNode(Node):
             super().close()
 
 
-NODE_CLASSES = {"camera": CameraNode, "posture": PostureNode, "perception": PerceptionNode, "speech": SpeechNode,
+# -- view -------------------------------------------------------------------------------------------
+GRASPABLE, OBSTACLE = (0.1, 0.8, 0.2, 0.5), (1.0, 0.55, 0.1, 0.5)
+HIGHLIGHT, LOCKED, PATH, STATUS = (1.0, 0.9, 0.1, 0.6), (1.0, 0.2, 0.2, 0.7), (0.0, 0.85, 0.95, 1.0), (1.0, 1.0, 1.0, 1.0)
+
+
+class ViewNode(Node):
+    """What the paper showed in RViz, for RViz 2: from the loop's events, Γ's boxes (green graspable,
+    orange obstacles) with their indices, the highlighted target, the locked targets, the planned TCP
+    path and a line of status (waiting for a node, a stop, a refusal), as one
+    ``visualization_msgs/msg/MarkerArray`` on ``/nvp_hri/markers`` (DELETEALL, then every marker)."""
+
+    kind = "view"
+
+    def start(self) -> ViewNode:
+        bus = self.open_bus()
+        self._pub = bus.publisher(topics.MARKERS.name, topics.MARKERS.typename)
+        self._inbox: list = []
+        self._cond = threading.Condition()
+        bus.subscribe(topics.EVENTS.name, topics.EVENTS.typename, self._on_event)
+        self.scene, self.highlight, self.locked, self.path, self.status = None, None, [], [], ""
+        self.published = 0
+        return self
+
+    def _on_event(self, msg, att, received) -> None:
+        with self._cond:
+            self._inbox.append(msg.data)
+            self._cond.notify_all()
+
+    def observe(self, e: dict) -> bool:
+        """Take one event of the loop; whether the picture changed."""
+        from ..scene import Scene
+
+        kind, data = e.get("kind"), e.get("data") or {}
+        if kind == "scene" and isinstance(data.get("scene"), dict):
+            self.scene = Scene.from_dict(data["scene"], f"{topics.EVENTS.name} scene")
+            self.highlight, self.locked, self.path, self.status = None, [], [], "listening"
+        elif kind in ("frame", "target"):
+            if data.get("target") == self.highlight:
+                return False
+            self.highlight = data.get("target")
+        elif kind == "approval" and data.get("target") is not None:
+            self.locked.append(int(data["target"]))
+        elif kind == "plan":
+            steps = (data.get("plan") or {}).get("steps") or []
+            self.path = [s["position"] for s in steps if s.get("action") == "move" and "position" in s]
+            self.status = "plan passed the cross-check" if data.get("ok") else f"refused: {data.get('refused')}"
+        elif kind == "waiting":
+            self.status = f"waiting: {data.get('reason')}"
+        elif kind == "stop":
+            self.status = f"stopped: {data.get('reason') or 'stop word'}"
+        elif kind == "execution":
+            r = data.get("result") or {}
+            self.status = "done" if r.get("ok") else f"the arm stopped: {r.get('failure')}"
+        else:
+            return False
+        return True
+
+    def markers(self):
+        """The MarkerArray of the picture now (base frame)."""
+        out = [wire.marker("", 0, 1, (0, 0, 0, 0), action=3)]  # delete all, then the picture
+        objects = self.scene.objects if self.scene is not None else ()
+        for o in objects:
+            c, size = o.box_center, o.size
+            out.append(wire.marker("gamma", o.index, 1, GRASPABLE if o.graspable else OBSTACLE, c, size))
+            out.append(wire.marker("labels", o.index, 9, STATUS, (c[0], c[1], o.top + 0.04), (0, 0, 0.04),
+                                   text=str(o.index)))
+            if o.index == self.highlight or o.index in self.locked:
+                out.append(wire.marker("locked" if o.index in self.locked else "highlight", o.index, 1,
+                                       LOCKED if o.index in self.locked else HIGHLIGHT, c, size + 0.03))
+        if len(self.path) >= 2:
+            out.append(wire.marker("path", 0, 4, PATH, scale=(0.01, 0, 0), points=self.path))
+        if self.status:
+            out.append(wire.marker("status", 0, 9, STATUS, (0.4, 0.0, 0.6), (0, 0, 0.05), text=self.status))
+        return wire.marker_array(out)
+
+    def run(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            with self._cond:
+                if not self._inbox:
+                    self._cond.wait(0.05)
+                    continue
+                inbox, self._inbox = self._inbox, []
+            changed = False
+            for text in inbox:
+                try:
+                    changed |= self.observe(json.loads(text))
+                except (ValueError, TypeError, KeyError, NvpHriError) as exc:
+                    self.say(f"event dropped: {exc}")
+            if changed:
+                self._pub.publish(self.markers())
+                self.published += 1
+
+    def summary(self) -> dict:
+        out = super().summary()
+        out["published"] = self.published
+        return out
+
+
+NODE_CLASSES = {"view": ViewNode, "camera": CameraNode, "posture": PostureNode, "perception": PerceptionNode, "speech": SpeechNode,
                 "robot": RobotNode}

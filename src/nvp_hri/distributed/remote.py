@@ -513,15 +513,28 @@ class EventPublisher:
     and the view watch them) and every scene on ``/nvp_hri/scene`` for the robot node, setting the
     robot's ``scene_id``."""
 
-    def __init__(self, bus: Bus, robot: ZenohRobot | None = None):
+    def __init__(self, bus: Bus, robot: ZenohRobot | None = None, clock=None):
         self.robot = robot
+        self._clock = clock
         self._events = bus.publisher(topics.EVENTS.name, topics.EVENTS.typename)
         self._scenes = bus.publisher(topics.SCENE.name, topics.SCENE.typename)
+        #: When (the loop's clock) the oldest target of the last finished command was locked.
+        self.locked_at: float | None = None
+        if robot is not None and clock is not None:
+            robot.intent_age = self.target_age
+
+    def target_age(self) -> float | None:
+        """Seconds since the oldest locked target of the command being sent (None: none locked)."""
+        return None if self.locked_at is None else round(float(self._clock()) - self.locked_at, 3)
 
     def __call__(self, event) -> None:
         from ..feedback.ros_markers import _json_default
 
         data = dict(event.data)
+        if event.kind == "intent":
+            times = [s.get("approved_at") for s in (data.get("intent") or {}).get("steps", [])]
+            times = [t for t in times if isinstance(t, (int, float))]
+            self.locked_at = min(times) if times else None
         if event.kind == "scene" and "scene" in event.objects:
             scene = event.objects["scene"].to_dict()
             data["scene"] = scene

@@ -297,3 +297,28 @@ def joint_state(names, positions, velocities=(), seconds: float | None = None):
     return msg_types()["sensor_msgs/msg/JointState"](
         header=header(seconds, ""), name=list(names), position=np.asarray(positions, dtype=float),
         velocity=np.asarray(velocities, dtype=float), effort=np.zeros(0))
+
+
+def marker(ns: str, mid: int, kind: int, rgba, position=(0.0, 0.0, 0.0), scale=(1.0, 1.0, 1.0), points=(),
+           text: str = "", frame_id: str = "base_link", action: int = 0, seconds: float | None = None):
+    """A ``visualization_msgs/msg/Marker`` (``kind``: the Marker constants, 1 cube, 4 line strip,
+    9 text; ``action`` 0 add, 3 delete all), metres in ``frame_id``, no rotation, no lifetime."""
+    t = msg_types()
+    point = t["geometry_msgs/msg/Point"]
+    x, y, z = (float(v) for v in position)
+    return t["visualization_msgs/msg/Marker"](
+        header=header(seconds, frame_id), ns=ns, id=int(mid), type=int(kind), action=int(action),
+        pose=t["geometry_msgs/msg/Pose"](position=point(x=x, y=y, z=z),
+                                         orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+        scale=t["geometry_msgs/msg/Vector3"](x=float(scale[0]), y=float(scale[1]), z=float(scale[2])),
+        color=t["std_msgs/msg/ColorRGBA"](r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]), a=float(rgba[3])),
+        lifetime=t["builtin_interfaces/msg/Duration"](sec=0, nanosec=0), frame_locked=False,
+        points=[point(x=float(a), y=float(b), z=float(c)) for a, b, c in points], colors=[], texture_resource="",
+        texture=t["sensor_msgs/msg/CompressedImage"](header=header(0.0, ""), format="", data=np.zeros(0, np.uint8)),
+        uv_coordinates=[], text=str(text), mesh_resource="",
+        mesh_file=t["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, np.uint8)),
+        mesh_use_embedded_materials=False)
+
+
+def marker_array(markers):
+    return msg_types()["visualization_msgs/msg/MarkerArray"](markers=list(markers))
