@@ -69,7 +69,14 @@ class PlannerNode(Node):
         stages = Stages(ZenohCamera(bus, clock=clock.now), ZenohSkeletons(bus), speech, speaker,
                         segmenter, planner, robot, self_filter=robot.self_filter_boxes)
         self.events = EventPublisher(bus, robot, clock.now)
-        self.loop = InteractionLoop(stages, LoopConfig.from_cell(cell), clock, envelope, [self.events], self.log)
+        self.first_command_ms: list[float] = []  # finish word → the robot node's first command, per command
+
+        def timings(event):
+            if event.kind == "execution" and event.data.get("finish_to_first_command_ms") is not None:
+                self.first_command_ms.append(event.data["finish_to_first_command_ms"])
+
+        self.loop = InteractionLoop(stages, LoopConfig.from_cell(cell), clock, envelope, [self.events, timings],
+                                    self.log)
         if cell.backends.camera == "sim":  # a simulated operator's script ends the run; it is judged on the robot node
             self.loop.config = dataclasses.replace(self.loop.config, max_commands=len(_scenario(cell).segments))
         self.report = None
@@ -90,6 +97,7 @@ class PlannerNode(Node):
 
     def summary(self) -> dict:
         out = super().summary()
+        out["finish_to_first_command_ms"] = getattr(self, "first_command_ms", [])
         if self.report is not None:
             out["report"] = self.report.to_dict()
         return out

@@ -227,7 +227,7 @@ class PostureNode(Node):
             from .remote import ZenohCamera
 
             self.pose = build_stage("pose", self.cell, _context(self.cell, None))
-            self.camera = ZenohCamera(bus, clock=time.monotonic, timeout_s=0.5).open()
+            self.camera = ZenohCamera(bus, clock=time.monotonic, timeout_s=0.5, queue=3).open()
         return self
 
     def now(self) -> float:
@@ -289,6 +289,8 @@ class PostureNode(Node):
     def summary(self) -> dict:
         out = super().summary()
         out["estimated"] = self.estimated
+        if self.world is None:
+            out.update(frames_complete=self.camera.completed, frames_superseded=self.camera.superseded)
         return out
 
     def close(self) -> None:
@@ -596,7 +598,6 @@ class RobotNode(Node):
             self._result_pub.publish(wire.string(json.dumps({"id": self._rid, "ok": False, "refused": str(exc)})))
             return
         self._busy = rid
-        t0 = time.perf_counter()
         try:
             self.robot.resume()
             run = self.robot.start(checked)
@@ -614,8 +615,8 @@ class RobotNode(Node):
         if self.world is not None:
             self.robot_events.extend(result.events)
         out = result.to_dict()
-        if result.first_command_wall is not None:
-            out["first_command_s"] = round(result.first_command_wall - t0, 6)
+        if result.first_command_wall is not None:  # epoch seconds: the planner node is another process
+            out["first_command_epoch"] = time.time() - (time.perf_counter() - result.first_command_wall)
         self._busy = None
         self._publish_state()
         self._result_pub.publish(wire.string(json.dumps({"id": rid, "ok": result.ok, "refused": None, "result": out},

@@ -62,20 +62,24 @@ class ZenohCamera:
     name = "zenoh"
 
     def __init__(self, bus: Bus, config: DistributedConfig | None = None, clock=None, timeout_s: float = 2.0,
-                 T_base_cam=None, keep: int = 0):
+                 T_base_cam=None, keep: int = 0, queue: int = 1):
         self.bus, self.config = bus, config or bus.config
         self.timeout_s = float(timeout_s)
         self._clock = clock or time.monotonic
         self._T_fixed = None if T_base_cam is None else np.asarray(T_base_cam, dtype=float)
         self._T = None
         self._parts: dict[float, dict] = {}
-        self._complete: tuple[float, dict] | None = None
+        #: Complete frames not yet read, oldest first, at most ``queue`` (1: only the newest, what
+        #: the loop wants; the posture node keeps a few so a late read loses none).
+        self.queue = max(1, int(queue))
+        self._pending: list[tuple[float, dict]] = []
         #: The last ``keep`` complete frames' messages by stamp (the perception node segments the
         #: frame a request names, which may not be the newest).
         self.keep = int(keep)
         self._kept: dict[float, dict] = {}
-        #: Frames complete here (all three topics of one stamp arrived), and frames given out.
-        self.completed = 0
+        #: Frames complete here (all three topics of one stamp arrived); complete frames dropped
+        #: unread because newer ones filled the queue.
+        self.completed = self.superseded = 0
         self._given: float = 0.0  # the stamp of the last frame read
         self._cond = threading.Condition()
         self._subs = []
@@ -99,10 +103,15 @@ class ZenohCamera:
                 parts = self._parts.setdefault(s, {})
                 parts[key] = msg
                 if len(parts) == 3:
-                    self._complete = (s, self._parts.pop(s))
+                    whole = self._parts.pop(s)
                     self.completed += 1
+                    if s > self._given:  # an older stamp than one already read: out of order, never given
+                        self._pending.append((s, whole))
+                        while len(self._pending) > self.queue:
+                            self._pending.pop(0)
+                            self.superseded += 1
                     if self.keep:
-                        self._kept[s] = self._complete[1]
+                        self._kept[s] = whole
                         while len(self._kept) > self.keep:
                             del self._kept[min(self._kept)]
                     self.last_latency_ms = (time.time() - s) * 1000.0
@@ -122,17 +131,16 @@ class ZenohCamera:
     def _next(self, wait_s: float):
         deadline = time.monotonic() + wait_s
         with self._cond:
-            while (self._complete is None or self._complete[0] <= self._given
-                   or (self._T_fixed is None and self._T is None)):
+            while not self._pending or (self._T_fixed is None and self._T is None):
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    if self._complete is not None and self._T_fixed is None and self._T is None:
+                    if self._pending and self._T_fixed is None and self._T is None:
                         raise FrameTimeout(f"camera node: no {topics.BASE_FRAME} <- {topics.OPTICAL_FRAME} transform "
                                            f"on {topics.TF_STATIC.name} within {wait_s:.1f} s")
                     raise FrameTimeout(f"camera node: no new frame within {wait_s:.1f} s on {topics.COLOR.name} "
                                        "(is 'nvp-hri node camera' running?)")
                 self._cond.wait(min(left, 0.05))
-            stamp, parts = self._complete
+            stamp, parts = self._pending.pop(0)
             self._given = stamp
             T = self._T_fixed if self._T_fixed is not None else self._T
         return stamp, parts, T
@@ -481,7 +489,7 @@ class ZenohRobot(Robot):
         request = {"id": uuid.uuid4().hex, "scene_id": self.scene_id, "plan": checked.plan.to_dict(),
                    "start_held": checked.start_held,
                    "target_age_s": None if self.intent_age is None else self.intent_age()}
-        sent = time.perf_counter()
+        sent, sent_epoch = time.perf_counter(), time.time()
         self._plan_pub.publish(wire.string(json.dumps(request)))
         deadline = time.monotonic() + self.bus.config.node_timeout_s
         with self._cond:
@@ -502,10 +510,11 @@ class ZenohRobot(Robot):
         if data.get("refused"):  # nothing moved
             return ExecutionResult(False, 0, failure=f"the robot node refused the plan: {data['refused']}")
         r = data.get("result") or {}
-        first = r.get("first_command_s")
+        first = r.get("first_command_epoch")  # on this host's clock: sent + (first - sent), both epoch
         return ExecutionResult(bool(r.get("ok")), int(r.get("steps_done", 0)), list(r.get("events") or []),
                                r.get("failure"), float(r.get("duration_s", 0.0)),
-                               None if first is None else sent + float(first), stopped=bool(r.get("stopped")))
+                               None if first is None else sent + (float(first) - sent_epoch),
+                               stopped=bool(r.get("stopped")))
 
 
 class EventPublisher:
