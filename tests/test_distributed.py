@@ -186,6 +186,48 @@ def test_samples_carry_the_format_and_duplicates_and_bad_samples_are_dropped(net
         raw_sub.undeclare()
 
 
+def test_nodes_on_tls_endpoints_talk_and_a_peer_without_the_ca_does_not_join(tmp_path):
+    """The multi-host setup of docs/distributed.md on one host: a router and peers on tls/ endpoints
+    with a CA the test makes; a peer that does not trust the CA hears nothing."""
+    import shutil
+    import subprocess
+
+    if not shutil.which("openssl"):
+        pytest.skip("openssl makes the test's certificates: apt-get install openssl")
+
+    def run(*args):
+        subprocess.run(["openssl", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "1",
+        "-subj", "/CN=nvp-hri test CA")
+    run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "node.key", "-out", "node.csr", "-subj", "/CN=localhost")
+    (tmp_path / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    run("x509", "-req", "-in", "node.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out", "node.pem",
+        "-days", "1", "-extfile", "ext.cnf")
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "other.key", "-out", "other.pem", "-days", "1",
+        "-subj", "/CN=someone else")
+    endpoint = f"tls/localhost:{free_port()}"
+    table = {"router": endpoint, "listen": "tls/localhost:0",
+             "tls": {"root_ca_certificate": str(tmp_path / "ca.pem"), "listen_certificate": str(tmp_path / "node.pem"),
+                     "listen_private_key": str(tmp_path / "node.key")}}
+    config = DistributedConfig.from_table(table)
+    stranger = DistributedConfig.from_table({**table, "tls": {**table["tls"], "root_ca_certificate": str(tmp_path / "other.pem")}})
+    with pytest.raises(ConfigError, match="distributed.tls"):
+        DistributedConfig.from_table({**table, "tls": {"no_such_setting": "x"}}).zenoh_config()
+    router = Router(endpoint, config)
+    try:
+        with Bus("nvp_hri_a", config) as a, Bus("nvp_hri_b", config) as b, Bus("nvp_hri_c", stranger) as c:
+            heard, overheard = [], []
+            b.subscribe("/t", "std_msgs/msg/String", lambda m, att, r: heard.append(m.data))
+            c.subscribe("/t", "std_msgs/msg/String", lambda m, att, r: overheard.append(m.data))
+            pub = a.publisher("/t", "std_msgs/msg/String")
+            assert wait_until(lambda: (pub.publish(wire.string("over tls")), bool(heard))[1], 10.0)
+            time.sleep(0.5)
+            assert heard[0] == "over tls" and overheard == []
+    finally:
+        router.close()
+
+
 def test_a_node_that_leaves_is_seen(net):
     with Bus("nvp_hri_watcher", net) as w:
         changes = []

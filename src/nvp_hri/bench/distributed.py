@@ -78,7 +78,7 @@ def _frame(w: int, h: int):
     return RGBDFrame(rgb, depth, CameraIntrinsics(w, h, 0.9 * w, 0.9 * w, w / 2, h / 2), np.eye(4), 0.0)
 
 
-def _one(endpoint: str, w: int, h: int, shm: bool, seconds: float) -> dict:
+def _one(endpoint: str, w: int, h: int, shm: bool, seconds: float, depth_encoding: str = "16UC1") -> dict:
     from types import SimpleNamespace
 
     from ..distributed.bus import DistributedConfig
@@ -89,7 +89,7 @@ def _one(endpoint: str, w: int, h: int, shm: bool, seconds: float) -> dict:
     try:
         assert child.stdout.readline().strip() == "ready"
         cell = SimpleNamespace(distributed=DistributedConfig(router=(endpoint,), shared_memory=shm))
-        node = CameraNode(cell, log=None)
+        node = CameraNode(cell, log=None, depth_encoding=depth_encoding)
         node.open_publishers(node.open_bus())
         frame = _frame(w, h)
         time.sleep(1.0)  # the receiver's subscriptions are known to the router
@@ -102,12 +102,12 @@ def _one(endpoint: str, w: int, h: int, shm: bool, seconds: float) -> dict:
         out, _ = child.communicate(timeout=60)
         node.close()
         got = json.loads(out.strip().splitlines()[-1])
-        return {"size": f"{w}x{h}", "shared_memory": shm, "published": n, "received": len(got["hops_ms"]),
+        return {"size": f"{w}x{h}", "shared_memory": shm, "depth": depth_encoding, "published": n, "received": len(got["hops_ms"]),
                 "lost": n - got["completed"], "superseded": got["superseded"],
                 "superseded_at_start": got["superseded_at_start"],
                 "hop_ms": got["hops_ms"], "publish_ms": node.publish_ms,
                 "cpu_camera_percent": round(cpu, 1), "cpu_receiver_percent": round(got["cpu_percent"], 1),
-                "megabytes_per_s": round(30 * w * h * 5 / 1e6, 1)}
+                "megabytes_per_s": round(30 * w * h * (3 + (2 if depth_encoding == "16UC1" else 4)) / 1e6, 1)}
     finally:
         if child.poll() is None:
             child.kill()
@@ -135,11 +135,11 @@ def run(args) -> dict:
     router = Router(endpoint, DistributedConfig())
     runs = []
     try:
-        configs = [(w, h, False) for w, h in SIZES] + [(640, 480, True)]
-        for w, h, shm in configs:
-            print(f"distributed: {w}x{h} at 30 FPS for {args.distributed_seconds:.0f} s"
+        configs = [(w, h, False, "16UC1") for w, h in SIZES] + [(640, 480, False, "32FC1"), (640, 480, True, "16UC1")]
+        for w, h, shm, enc in configs:
+            print(f"distributed: {w}x{h} ({enc} depth) at 30 FPS for {args.distributed_seconds:.0f} s"
                   f"{' (shared memory)' if shm else ''} ...", file=sys.stderr, flush=True)
-            r = _one(endpoint, w, h, shm, args.distributed_seconds)
+            r = _one(endpoint, w, h, shm, args.distributed_seconds, enc)
             r["hop_ms"], r["publish_ms"] = summary(r["hop_ms"]), summary(r["publish_ms"])
             runs.append(r)
     finally:
@@ -220,7 +220,8 @@ def markdown(figures: dict) -> str:
     rows = []
     for r in figures["runs"]:
         h, p = r["hop_ms"], r["publish_ms"]
-        rows.append([r["size"] + (" SHM" if r["shared_memory"] else ""), f"{r['megabytes_per_s']}",
+        rows.append([r["size"] + f" {r.get('depth', '16UC1')}" + (" SHM" if r["shared_memory"] else ""),
+                     f"{r['megabytes_per_s']}",
                      f"{h['median']:.2f}" if h.get("n") else "–",
                      f"{h['p10']:.2f}–{h['p90']:.2f}" if h.get("n") else "–",
                      f"{p['median']:.2f}" if p.get("n") else "–", f"{r['lost']} / {r['published']}",

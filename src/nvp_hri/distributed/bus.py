@@ -96,8 +96,8 @@ class DistributedConfig:
                 raise ConfigError(f"{source}.nodes: {', '.join(missing)} always run as nodes; add them")
             out["nodes"] = tuple(v)
         if "tls" in t:
-            if not isinstance(t["tls"], dict) or not all(isinstance(v, str) for v in t["tls"].values()):
-                raise ConfigError(f"{source}.tls: expected a table of Zenoh TLS settings (file paths)")
+            if not isinstance(t["tls"], dict) or not all(isinstance(v, (str, bool)) for v in t["tls"].values()):
+                raise ConfigError(f"{source}.tls: expected a table of Zenoh TLS settings (file paths, true/false)")
             out["tls"] = dict(t["tls"])
         return cls(**out)
 
@@ -107,12 +107,18 @@ class DistributedConfig:
         c = zenoh.Config()
         c.insert_json5("mode", json.dumps(mode))
         c.insert_json5("scouting/multicast/enabled", "false")
+        # as rmw_zenoh's session config: samples carry a Zenoh timestamp (a transient-local
+        # publisher's cache answers late subscribers in order)
+        c.insert_json5("timestamping/enabled", json.dumps({"router": True, "peer": True, "client": True}))
         c.insert_json5("listen/endpoints", json.dumps(list(self.listen if listen is None else listen)))
         c.insert_json5("connect/endpoints", json.dumps(list(self.router if connect is None else connect)))
         if self.shared_memory:
             c.insert_json5("transport/shared_memory/enabled", "true")
         if self.tls:
-            c.insert_json5("transport/link/tls", json.dumps(self.tls))
+            try:
+                c.insert_json5("transport/link/tls", json.dumps(self.tls))
+            except Exception as exc:  # zenoh.ZError: an unknown key, a value of the wrong type
+                raise ConfigError(f"[distributed.tls]: {exc}") from None
         return c
 
 
@@ -154,7 +160,14 @@ class Subscription:
         self._cond = threading.Condition()
         self.key = wire.topic_key(bus.config.domain_id, topic, typename)
         self._token = bus._token("MS", topic, typename, qos)
-        self._sub = bus.session.declare_subscriber(self.key, self._on_sample)
+        if wire.is_transient_local(qos):  # a late joiner asks the publishers' caches (as rmw_zenoh does)
+            import zenoh.ext as zext
+
+            self._sub = zext.declare_advanced_subscriber(
+                bus.session, self.key, self._on_sample,
+                history=zext.HistoryConfig(detect_late_publishers=True, max_samples=wire.qos_depth(qos)))
+        else:
+            self._sub = bus.session.declare_subscriber(self.key, self._on_sample)
 
     def _on_sample(self, sample) -> None:
         received = time.time()
@@ -222,7 +235,14 @@ class Publisher:
         # Reliable topics block when the link is full rather than lose a sample; best-effort ones
         # (camera images) drop it, as a DDS best-effort writer would.
         congestion = zenoh.CongestionControl.DROP if qos.startswith("2:") else zenoh.CongestionControl.BLOCK
-        self._pub = bus.session.declare_publisher(self.key, express=express, congestion_control=congestion)
+        if wire.is_transient_local(qos):  # the last samples stay with the publisher for late subscribers
+            import zenoh.ext as zext
+
+            self._pub = zext.declare_advanced_publisher(
+                bus.session, self.key, express=express, congestion_control=congestion,
+                cache=zext.CacheConfig(max_samples=wire.qos_depth(qos)), publisher_detection=True)
+        else:
+            self._pub = bus.session.declare_publisher(self.key, express=express, congestion_control=congestion)
         #: Seconds the last publish() took (serialisation and the put).
         self.last_publish_s = 0.0
 

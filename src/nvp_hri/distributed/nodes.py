@@ -28,6 +28,8 @@ import threading
 import time
 from types import SimpleNamespace
 
+import numpy as np
+
 from ..errors import EndOfStream, FrameTimeout, NvpHriError, StaleFrame
 from . import topics, wire
 from .bus import Bus, NodeWatch
@@ -54,8 +56,6 @@ def world_state(world) -> dict:
 def follow_world(world, data: dict) -> None:
     """Put ``world``'s objects and arm where :func:`world_state` says (another node's copy of the
     simulated cell: the camera sees the arm and what it moved where the robot node's arm left them)."""
-    import numpy as np
-
     p = world.cell.p
     known = {o.body for o in world.cell.objects}
     for b in data.get("bodies") or []:
@@ -112,9 +112,14 @@ class CameraNode(Node):
 
     kind = "camera"
 
-    def __init__(self, cell, log=sys.stderr, rate_hz: float = 30.0):
+    def __init__(self, cell, log=sys.stderr, rate_hz: float = 30.0, depth_encoding: str = "16UC1"):
         super().__init__(cell, log)
         self.rate_hz = float(rate_hz)
+        if depth_encoding not in ("16UC1", "32FC1"):
+            raise ValueError(f"depth_encoding {depth_encoding!r}: 16UC1 (mm) or 32FC1 (m)")
+        #: 16UC1 millimetres (what realsense2_camera publishes, half the bytes) or 32FC1 metres (no
+        #: conversion at either end).
+        self.depth_encoding = depth_encoding
         self.world = self.camera = None
         self.published = self.skipped = 0
         self.publish_ms: list[float] = []
@@ -153,13 +158,17 @@ class CameraNode(Node):
         t0 = time.perf_counter()
         stamp = time.time() if stamp is None else stamp
         T = frame.T_base_cam
-        # /tf_static is transient-local in ROS 2; here it is simply sent again every 0.2 s, so a
-        # node that joins late has the camera's pose within a few frames.
-        if self._tf_sent is None or time.monotonic() - self._tf_sent[1] > 0.2 or not (self._tf_sent[0] == T).all():
+        # /tf_static is transient local: a node that joins later gets it from the publisher's cache
+        # at once; it is sent again once a second all the same, and whenever the camera moves.
+        if self._tf_sent is None or time.monotonic() - self._tf_sent[1] > 1.0 or not (self._tf_sent[0] == T).all():
             self._pub["tf"].publish(wire.tf_message(T, topics.BASE_FRAME, topics.OPTICAL_FRAME, stamp))
             self._tf_sent = (T.copy(), time.monotonic())
         self._pub["color"].publish(wire.image(frame.rgb, "rgb8", stamp, topics.OPTICAL_FRAME), stamp)
-        self._pub["depth"].publish(wire.image(wire.depth_mm(frame.depth), "16UC1", stamp, topics.OPTICAL_FRAME), stamp)
+        depth = (wire.image(wire.depth_mm(frame.depth), "16UC1", stamp, topics.OPTICAL_FRAME)
+                 if self.depth_encoding == "16UC1" else
+                 wire.image(np.nan_to_num(frame.depth, nan=0.0, posinf=0.0, neginf=0.0), "32FC1", stamp,
+                            topics.OPTICAL_FRAME))
+        self._pub["depth"].publish(depth, stamp)
         self._pub["info"].publish(wire.camera_info(frame.intrinsics, frame.distortion, stamp, topics.OPTICAL_FRAME),
                                   stamp)
         self.published += 1
@@ -185,8 +194,6 @@ class CameraNode(Node):
             stop.wait(max(0.0, next_t - time.monotonic()))
 
     def summary(self) -> dict:
-        import numpy as np
-
         out = super().summary()
         out.update(published=self.published, skipped=self.skipped,
                    publish_ms_median=round(float(np.median(self.publish_ms)), 3) if self.publish_ms else None)

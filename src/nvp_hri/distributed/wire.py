@@ -65,6 +65,12 @@ def _split_type(typename: str) -> tuple[str, str, str]:
 
 
 @lru_cache(maxsize=64)
+def prepare(typename: str) -> None:
+    """Have rosbags generate the type's CDR code now (~25 ms a type), not at its first sample."""
+    typestore().get_msgdef(typename)
+
+
+@lru_cache(maxsize=64)
 def type_hash(typename: str) -> str:
     """The type's REP 2011 hash, ``RIHS01_<sha256 hex>``."""
     return typestore().hash_rihs01(typename)
@@ -94,6 +100,7 @@ def topic_name(topic: str) -> str:
 
 def topic_key(domain_id: int, topic: str, typename: str) -> str:
     """The key expression a topic's samples are put on (see the module docstring)."""
+    prepare(typename)
     return f"{int(domain_id)}/{topic_name(topic)}/{dds_type_name(typename)}/{type_hash(typename)}"
 
 
@@ -112,6 +119,22 @@ def demangle(chunk: str) -> str:
 QOS_RELIABLE = "::,10:,:,:,,"
 QOS_SENSOR = "2::,5:,:,:,,"  # best effort, keep last 5: what sensor_msgs publishers use
 QOS_LATCHED = ":1:,1:,:,:,,"  # transient local, keep last 1: /tf_static
+
+
+def is_transient_local(qos: str) -> bool:
+    """Whether a QoS string (as above) asks for transient-local durability (late joiners get the
+    last samples: Zenoh's advanced publisher's cache, as rmw_zenoh implements it)."""
+    fields = qos.split(":")
+    return len(fields) > 1 and fields[1] == "1"
+
+
+def qos_depth(qos: str, default: int = 42) -> int:
+    """The history depth of a QoS string (rmw_zenoh's default, 42, where the field is empty)."""
+    try:
+        depth = qos.split(":")[2].split(",")[1]
+    except IndexError:
+        return default
+    return int(depth) if depth.isdigit() and int(depth) > 0 else default
 
 
 @dataclass(frozen=True)
@@ -246,8 +269,11 @@ def image(array: np.ndarray, encoding: str, seconds: float | None, frame_id: str
 
 def depth_mm(depth_m: np.ndarray) -> np.ndarray:
     """Float metres (0/NaN: no reading) -> uint16 millimetres, as realsense2_camera publishes."""
-    d = np.nan_to_num(np.asarray(depth_m, dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)
-    return np.clip(np.round(d * 1000.0), 0, 65535).astype("<u2")
+    mm = np.asarray(depth_m, dtype=np.float32) * np.float32(1000.0)  # one temporary, worked in place
+    mm[~np.isfinite(mm)] = 0.0
+    np.rint(mm, out=mm)
+    np.clip(mm, 0.0, 65535.0, out=mm)
+    return mm.astype("<u2")
 
 
 def camera_info(intr, distortion, seconds: float | None, frame_id: str):
