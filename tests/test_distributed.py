@@ -325,6 +325,10 @@ def test_a_rogue_plan_through_an_obstacle_is_refused_and_nothing_moves(net, tmp_
             plans.publish(wire.string('{"id": "r3", "plan": {"steps": "rm -rf"}}'))
             assert wait_until(lambda: len(node.refused) == 3, 10.0)
             assert "names scene 'forged'" in node.refused[1] and "not a plan request" in node.refused[2]
+            node._busy = "another plan"  # a plan arriving during a motion is refused, not queued
+            plans.publish(wire.string(json.dumps({"id": "r4", "scene_id": "s1", "plan": through})))
+            assert wait_until(lambda: len(node.refused) == 4, 10.0) and "busy with plan" in node.refused[3]
+            node._busy = None
             assert np.abs(np.array(node.robot.state().joints) - q0).max() < 1e-9  # nothing moved
             assert node.executed == 0
     finally:

@@ -68,6 +68,15 @@ def follow_world(world, data: dict) -> None:
     world.arm.held_body = held if held in known else None
 
 
+def _request_id(text: str) -> str | None:
+    """The ``id`` of a JSON request, or None when it has none (the refusal still goes out)."""
+    try:
+        rid = json.loads(text).get("id")
+    except (ValueError, AttributeError):
+        return None
+    return None if rid is None else str(rid)
+
+
 def _context(cell, world, envelope=None, clock=time.monotonic):
     from ..config import StageContext
 
@@ -418,7 +427,11 @@ class SpeechNode(Node):
         return time.monotonic() - self._t0
 
     def _on_event(self, msg, att, received) -> None:
-        if '"kind": "scene"' in msg.data[:40]:
+        try:
+            kind = json.loads(msg.data).get("kind")
+        except (ValueError, AttributeError):
+            return
+        if kind == "scene":  # the loop listens from now: a new command sequence
             self._listen.set()
 
     def run(self, stop: threading.Event) -> None:
@@ -533,9 +546,17 @@ class RobotNode(Node):
             self.robot.resume()
 
     def _on_plan(self, msg, att, received) -> None:
+        if self._busy is not None:  # one plan at a time: nothing queues up behind a motion
+            self._refuse(_request_id(msg.data), f"busy with plan {self._busy}")
+            return
         with self._cond:
             self._plans.append((msg.data, received))
             self._cond.notify_all()
+
+    def _refuse(self, rid: str | None, why: str) -> None:
+        self.refused.append(why)
+        self.say(f"plan refused: {why}")
+        self._result_pub.publish(wire.string(json.dumps({"id": rid, "ok": False, "refused": why})))
 
     # -- the checks -------------------------------------------------------------------------------
     def check(self, text: str):
@@ -554,7 +575,6 @@ class RobotNode(Node):
             plan = Plan.from_dict(req["plan"])
         except (ValueError, KeyError, TypeError, NvpHriError) as exc:
             raise ExecutionError(f"not a plan request: {exc}") from None
-        self._rid = rid
         if self.holding_still:
             raise ExecutionError(f"holding still: {self.holding_still}")
         deadline = time.monotonic() + 1.0  # the scene is published just before the plan
@@ -596,17 +616,15 @@ class RobotNode(Node):
     def _handle(self, text: str, received: float) -> None:
         from ..errors import ExecutionError
 
-        self._rid = None
         try:
             rid, checked = self.check(text)
         except (ExecutionError, NvpHriError) as exc:
-            self.refused.append(str(exc))
-            self.say(f"plan refused: {exc}")
-            self._result_pub.publish(wire.string(json.dumps({"id": self._rid, "ok": False, "refused": str(exc)})))
+            self._refuse(_request_id(text), str(exc))
             return
         self._busy = rid
         try:
-            self.robot.resume()
+            # No resume here: a stop (the operator's, a lost node's) holds until the planner node's
+            # next finished command resumes the arm.
             run = self.robot.start(checked)
             while not run.done:
                 if self.holding_still:
@@ -615,8 +633,7 @@ class RobotNode(Node):
             result = run.wait()
         except (ExecutionError, NvpHriError) as exc:
             self._busy = None
-            self.refused.append(str(exc))
-            self._result_pub.publish(wire.string(json.dumps({"id": rid, "ok": False, "refused": str(exc)})))
+            self._refuse(rid, str(exc))
             return
         self.executed += 1
         if self.world is not None:
@@ -657,8 +674,6 @@ class RobotNode(Node):
                         self._cond.wait(0.05)
                         continue
                     text, received = self._plans.pop(0)
-                if self._busy is not None:
-                    continue
                 self._handle(text, received)
 
         t = threading.Thread(target=worker, name="robot-node-plans", daemon=True)

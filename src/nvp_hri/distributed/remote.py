@@ -21,6 +21,7 @@ import threading
 import time
 import uuid
 import weakref
+from dataclasses import replace
 
 import numpy as np
 
@@ -456,7 +457,10 @@ class ZenohRobot(Robot):
         return _json(msg, topics.ROBOT_STATE.name)
 
     def state(self) -> RobotState:
-        return robot_state_from(self._state_data())
+        st = robot_state_from(self._state_data())
+        # -1: the arm holds something the robot node cannot place in Γ (this loop did not see it
+        # picked); planned as empty, the robot node refuses the plan until the object is released.
+        return replace(st, held=None) if st.held == -1 else st
 
     def holding_still(self) -> str | None:
         """Why the robot node refuses motion now (a node it depends on is gone), or None."""
