@@ -98,7 +98,7 @@ class PlannerNode(Node):
     def summary(self) -> dict:
         out = super().summary()
         out["finish_to_first_command_ms"] = getattr(self, "first_command_ms", [])
-        if self.report is not None:
+        if getattr(self, "report", None) is not None:
             out["report"] = self.report.to_dict()
         return out
 

@@ -26,37 +26,46 @@ def register(subparsers) -> None:
 
 
 def cmd_node(args) -> int:
+    from ..app.planner_node import PlannerNode
     from ..config import load_cell
     from ..files import check_output_file
+    from .bus import Router
+    from .nodes import NODE_CLASSES
 
     if args.report:
         check_output_file(args.report, "--report")
     cell = load_cell(args.config)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    if args.seconds > 0:
-        threading.Timer(args.seconds, stop.set).start()
-    from ..app.planner_node import PlannerNode
-    from .bus import Router
-    from .nodes import NODE_CLASSES
-
-    classes = {**NODE_CLASSES, "planner": PlannerNode}
-    if args.kind == "router":
-        endpoint = cell.distributed.router[0]
-        router = Router(endpoint, cell.distributed)
-        print(f"nvp-hri node router: up on {endpoint}", file=sys.stderr, flush=True)
-        stop.wait()
-        router.close()
-        return 0
-    node = classes[args.kind](cell)
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    timer = threading.Timer(args.seconds, stop.set) if args.seconds > 0 else None
+    if timer is not None:
+        timer.daemon = True
+        timer.start()
     try:
-        node.start()
-        node.say(f"up ({node.bus.zid})")
-        node.run(stop)
+        if args.kind == "router":
+            endpoint = cell.distributed.router[0]
+            router = Router(endpoint, cell.distributed)
+            print(f"nvp-hri node router: up on {endpoint}", file=sys.stderr, flush=True)
+            stop.wait()
+            router.close()
+            return 0
+        node = {**NODE_CLASSES, "planner": PlannerNode}[args.kind](cell)
+        try:
+            node.start()
+        except BaseException:
+            node.close()  # what it had opened; the error is the node's one line
+            raise
+        try:
+            node.say(f"up ({node.bus.zid})")
+            node.run(stop)
+        finally:
+            summary = node.summary()
+            node.close()
     finally:
-        summary = node.summary()
-        node.close()
+        if timer is not None:
+            timer.cancel()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     text = json.dumps(summary, indent=2, default=str)
     print(text)
     if args.report:

@@ -311,11 +311,9 @@ class PostureNode(Node):
 
     def close(self) -> None:
         try:
-            if self.world is not None:
-                self.world.close()
-            else:
-                self.camera.close()
-                self.pose.close()
+            for part in (getattr(self, "world", None), getattr(self, "camera", None), getattr(self, "pose", None)):
+                if part is not None:
+                    part.close()
         finally:
             super().close()
 
@@ -395,7 +393,8 @@ class PerceptionNode(Node):
 
     def close(self) -> None:
         try:
-            self.camera.close()
+            if getattr(self, "camera", None) is not None:
+                self.camera.close()
         finally:
             super().close()
 
@@ -453,7 +452,8 @@ class SpeechNode(Node):
 
     def close(self) -> None:
         try:
-            self.listener.close()
+            if getattr(self, "listener", None) is not None:
+                self.listener.close()
         finally:
             super().close()
 
@@ -703,9 +703,9 @@ class RobotNode(Node):
 
     def close(self) -> None:
         try:
-            if self.world is not None:
+            if getattr(self, "world", None) is not None:
                 self.world.close()
-            else:
+            elif getattr(self, "robot", None) is not None:
                 self.robot.disconnect()
         finally:
             super().close()
