@@ -49,6 +49,9 @@ def test_every_url_needs_the_token_and_buttons_do_what_the_words_do():
         view(Event("utterance", 1.0, {"text": "pick this", "source": "speech", "prompt": "Point at it."}))
         state = json.loads(_get(f"{base}/state?token={view.token}")[1])
         assert state["heard"][-1]["text"] == "pick this" and state["commands"] == ["stop"]
+        view(Event("waiting", 2.0, {"reason": "the perception node is gone"}))  # the distributed form
+        state = json.loads(_get(f"{base}/state?token={view.token}")[1])
+        assert state["prompt"] == "Waiting: the perception node is gone"
     assert pressed == ["stop"]
     with pytest.raises(ConfigError):
         OperatorView(port=70000)

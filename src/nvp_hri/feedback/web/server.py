@@ -199,6 +199,8 @@ class OperatorView:
                                               "name": self._names.get(d.get("target"))}]
             elif k == "stop":
                 s["prompt"] = "Stopped."
+            elif k == "waiting":  # a stage in another process is gone: nothing moves until it is back
+                s["prompt"] = f"Waiting: {d.get('reason')}"
             elif k == "intent":
                 self._intent = event.objects.get("intent_obj")
                 render = True
