@@ -34,16 +34,15 @@ from ..errors import (
     StageUnavailable,
     StaleFrame,
 )
-from ..language.grammar import Utterance
 from ..posture.pose import SkeletonSource
 from ..posture.skeleton import Skeleton
 from ..robots.base import ExecutionResult, Robot, pose_of
+from ..speech.topic import TopicListener
 from . import topics, wire
 from .bus import Bus, DistributedConfig
 
 #: The epoch stamp (s) of every frame a ZenohCamera gave out, for the stages that match on it.
 SOURCE_STAMPS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-MAX_TEXT = 1000  # characters; a longer utterance is not speech
 
 
 def _json(msg, where: str) -> dict:
@@ -229,52 +228,17 @@ class ZenohSkeletons(SkeletonSource):
         self._sub.close()
 
 
-class ZenohListener:
+class ZenohListener(TopicListener):
     """The speech stage's listener over the utterance topic (the speech node, or the simulated
     operator), each utterance timed on the loop's clock when it arrives."""
 
-    ended = "speech: the utterance topic's session is over"
-
     def __init__(self, bus: Bus, clock=None):
-        self._clock = clock or time.monotonic
-        self._lock = threading.Lock()
-        self._heard: list[Utterance] = []
-        self.received = self.rejected = 0
-        self._sub = bus.subscribe(topics.UTTERANCE.name, topics.UTTERANCE.typename, self._on)
+        super().__init__(clock)
+        self._sub = bus.subscribe(topics.UTTERANCE.name, topics.UTTERANCE.typename,
+                                  lambda msg, att, received: self.hear(msg.data))
 
-    def _on(self, msg, att, received) -> None:
-        t_end = float(self._clock())
-        try:
-            data = _json(msg, topics.UTTERANCE.name)
-            text, dur = data["text"], float(data.get("duration_s", 0.0))
-            if not isinstance(text, str) or not text.strip() or len(text) > MAX_TEXT or not 0 <= dur <= 30:
-                raise ValueError(text)
-        except (InputFileError, KeyError, TypeError, ValueError):
-            self.rejected += 1
-            return
-        with self._lock:
-            self.received += 1
-            self._heard.append(Utterance(text.strip(), t_end - dur, t_end))
-
-    def more(self) -> bool:
-        return self._sub is not None
-
-    def listen(self, now: float) -> None:
-        with self._lock:
-            self._heard = [u for u in self._heard if u.t_end >= now]
-
-    def poll(self, now: float) -> list[Utterance]:
-        with self._lock:
-            heard, self._heard = self._heard, []
-        return heard
-
-    def exhausted(self, now: float) -> bool:
-        return False
-
-    def close(self) -> None:
-        if self._sub is not None:
-            self._sub.close()
-            self._sub = None
+    def _unsubscribe(self) -> None:
+        self._sub.close()
 
 
 class ZenohSegmenter:
