@@ -186,9 +186,9 @@ def test_samples_carry_the_format_and_duplicates_and_bad_samples_are_dropped(net
         raw_sub.undeclare()
 
 
-def test_nodes_on_tls_endpoints_talk_and_a_peer_without_the_ca_does_not_join(tmp_path):
-    """The multi-host setup of docs/distributed.md on one host: a router and peers on tls/ endpoints
-    with a CA the test makes; a peer that does not trust the CA hears nothing."""
+def _certificates(folder, names):
+    """A CA and, for each name, a certificate of that common name (localhost, 127.0.0.1) signed by
+    it; plus one CA-less self-signed 'other' certificate."""
     import shutil
     import subprocess
 
@@ -196,34 +196,64 @@ def test_nodes_on_tls_endpoints_talk_and_a_peer_without_the_ca_does_not_join(tmp
         pytest.skip("openssl makes the test's certificates: apt-get install openssl")
 
     def run(*args):
-        subprocess.run(["openssl", *args], cwd=tmp_path, check=True, capture_output=True)
+        subprocess.run(["openssl", *args], cwd=folder, check=True, capture_output=True)
 
     run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "1",
         "-subj", "/CN=nvp-hri test CA")
-    run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "node.key", "-out", "node.csr", "-subj", "/CN=localhost")
-    (tmp_path / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
-    run("x509", "-req", "-in", "node.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out", "node.pem",
-        "-days", "1", "-extfile", "ext.cnf")
+    (folder / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    for name in names:
+        run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{name}.key", "-out", f"{name}.csr", "-subj", f"/CN={name}")
+        run("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out",
+            f"{name}.pem", "-days", "1", "-extfile", "ext.cnf")
     run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "other.key", "-out", "other.pem", "-days", "1",
         "-subj", "/CN=someone else")
+
+
+def _tls(folder, name, ca="ca.pem"):
+    return {"root_ca_certificate": str(folder / ca), "listen_certificate": str(folder / f"{name}.pem"),
+            "listen_private_key": str(folder / f"{name}.key"), "connect_certificate": str(folder / f"{name}.pem"),
+            "connect_private_key": str(folder / f"{name}.key"), "enable_mtls": True}
+
+
+def test_nodes_on_tls_endpoints_talk_and_a_peer_without_the_ca_does_not_join(tmp_path):
+    """The multi-host setup of docs/distributed.md on one host: a router and peers on tls/ endpoints
+    with mutual TLS and a CA the test makes; a peer that does not trust the CA hears nothing; with
+    [distributed.access_control] a node takes no plan from a certificate the policy does not allow."""
+    _certificates(tmp_path, ["router", "planner", "robot", "rogue"])
     endpoint = f"tls/localhost:{free_port()}"
-    table = {"router": endpoint, "listen": "tls/localhost:0",
-             "tls": {"root_ca_certificate": str(tmp_path / "ca.pem"), "listen_certificate": str(tmp_path / "node.pem"),
-                     "listen_private_key": str(tmp_path / "node.key")}}
-    config = DistributedConfig.from_table(table)
-    stranger = DistributedConfig.from_table({**table, "tls": {**table["tls"], "root_ca_certificate": str(tmp_path / "other.pem")}})
+    table = {"router": endpoint, "listen": "tls/localhost:0"}
     with pytest.raises(ConfigError, match="distributed.tls"):
         DistributedConfig.from_table({**table, "tls": {"no_such_setting": "x"}}).zenoh_config()
-    router = Router(endpoint, config)
+    with pytest.raises(ConfigError, match="distributed.access_control"):
+        DistributedConfig.from_table({**table, "access_control": {"enabled": "very"}}).zenoh_config()
+    plans_only_from_the_planner = {
+        "enabled": True, "default_permission": "allow",
+        "rules": [{"id": "no-plans", "messages": ["put"], "flows": ["ingress"], "permission": "deny",
+                   "key_exprs": ["*/nvp_hri/plan/**"]}],
+        "subjects": [{"id": "not-the-planner", "cert_common_names": ["rogue"]}],
+        "policies": [{"rules": ["no-plans"], "subjects": ["not-the-planner"]}]}
+    router = Router(endpoint, DistributedConfig.from_table({**table, "tls": _tls(tmp_path, "router")}))
     try:
-        with Bus("nvp_hri_a", config) as a, Bus("nvp_hri_b", config) as b, Bus("nvp_hri_c", stranger) as c:
-            heard, overheard = [], []
-            b.subscribe("/t", "std_msgs/msg/String", lambda m, att, r: heard.append(m.data))
-            c.subscribe("/t", "std_msgs/msg/String", lambda m, att, r: overheard.append(m.data))
-            pub = a.publisher("/t", "std_msgs/msg/String")
-            assert wait_until(lambda: (pub.publish(wire.string("over tls")), bool(heard))[1], 10.0)
+        robot_cfg = DistributedConfig.from_table({**table, "tls": _tls(tmp_path, "robot"),
+                                                  "access_control": plans_only_from_the_planner})
+        with Bus("nvp_hri_robot", robot_cfg) as robot, \
+                Bus("nvp_hri_planner", DistributedConfig.from_table({**table, "tls": _tls(tmp_path, "planner")})) as planner, \
+                Bus("nvp_hri_rogue", DistributedConfig.from_table({**table, "tls": _tls(tmp_path, "rogue")})) as rogue, \
+                Bus("nvp_hri_c", DistributedConfig.from_table({**table, "tls": _tls(tmp_path, "rogue", "other.pem")})) as c:
+            plans, overheard, rogue_heard = [], [], []
+            robot.subscribe(topics.PLAN.name, topics.PLAN.typename, lambda m, att, r: plans.append(m.data))
+            c.subscribe(topics.PLAN.name, topics.PLAN.typename, lambda m, att, r: overheard.append(m.data))
+            rogue.subscribe("/t", "std_msgs/msg/String", lambda m, att, r: rogue_heard.append(m.data))
+            ours, theirs = (b.publisher(topics.PLAN.name, topics.PLAN.typename) for b in (planner, rogue))
+            chatter = planner.publisher("/t", "std_msgs/msg/String")
+            assert wait_until(lambda: (ours.publish(wire.string("plan")), bool(plans))[1], 10.0)
+            assert wait_until(lambda: (chatter.publish(wire.string("hi")), bool(rogue_heard))[1], 10.0)
+            for _ in range(5):
+                theirs.publish(wire.string("rogue plan"))
+                time.sleep(0.05)
             time.sleep(0.5)
-            assert heard[0] == "over tls" and overheard == []
+            assert set(plans) == {"plan"}  # the rogue's certificate may talk, not put plans
+            assert overheard == []  # no trust in the CA, no way in
     finally:
         router.close()
 

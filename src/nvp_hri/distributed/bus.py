@@ -49,6 +49,9 @@ class DistributedConfig:
     target_max_age_s: float = 30.0
     node_timeout_s: float = 10.0
     tls: dict = field(default_factory=dict)
+    #: Zenoh's ``access_control`` settings for this node's own session (rules, subjects by their
+    #: certificates' common names, policies): with mutual TLS, who may put what on this node.
+    access_control: dict = field(default_factory=dict)
     #: The stages that run as nodes of their own (the planner node runs the others itself):
     #: camera, posture and robot always; perception and speech when named.
     nodes: tuple[str, ...] = ("camera", "posture", "robot")
@@ -59,7 +62,7 @@ class DistributedConfig:
             raise ConfigError(f"{source}: expected a table, got {type(table).__name__}")
         t = dict(table or {})
         known = {"domain_id", "router", "listen", "shared_memory", "frame_max_age_s", "scene_max_age_s",
-                 "target_max_age_s", "node_timeout_s", "tls", "nodes"}
+                 "target_max_age_s", "node_timeout_s", "tls", "nodes", "access_control"}
         unknown = sorted(set(t) - known)
         if unknown:
             raise ConfigError(f"{source}: unknown setting(s) {unknown}; known: {', '.join(sorted(known))}")
@@ -95,6 +98,10 @@ class DistributedConfig:
             if missing:
                 raise ConfigError(f"{source}.nodes: {', '.join(missing)} always run as nodes; add them")
             out["nodes"] = tuple(v)
+        if "access_control" in t:
+            if not isinstance(t["access_control"], dict):
+                raise ConfigError(f"{source}.access_control: expected a table of Zenoh access-control settings")
+            out["access_control"] = dict(t["access_control"])
         if "tls" in t:
             if not isinstance(t["tls"], dict) or not all(isinstance(v, (str, bool)) for v in t["tls"].values()):
                 raise ConfigError(f"{source}.tls: expected a table of Zenoh TLS settings (file paths, true/false)")
@@ -119,6 +126,11 @@ class DistributedConfig:
                 c.insert_json5("transport/link/tls", json.dumps(self.tls))
             except Exception as exc:  # zenoh.ZError: an unknown key, a value of the wrong type
                 raise ConfigError(f"[distributed.tls]: {exc}") from None
+        if self.access_control:
+            try:
+                c.insert_json5("access_control", json.dumps(self.access_control))
+            except Exception as exc:
+                raise ConfigError(f"[distributed.access_control]: {exc}") from None
         return c
 
 
