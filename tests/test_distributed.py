@@ -450,9 +450,11 @@ def test_a_scenario_succeeds_with_the_stages_as_five_processes(tmp_path, scenari
 
 
 def test_killing_the_perception_node_holds_the_arm_and_its_restart_lets_the_next_command_run(tmp_path):
-    """'throw': pick A, then throw it. The perception node is killed once the pick has run: the
-    planner says it is waiting and why, the robot node holds still (a plan sent now is refused,
-    nothing moves); the node is started again and the second command runs."""
+    """'throw': pick A, then throw it. The perception node is killed once the pick has run (before
+    the loop asks it for the next scene): the planner says it is waiting and why, the view shows
+    it, the robot node holds still (a plan sent now is refused, nothing moves); the node is started
+    again and the second command runs."""
+    killed = "perception"
     import signal
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -475,15 +477,15 @@ def test_killing_the_perception_node_holds_the_arm_and_its_restart_lets_the_next
             procs["planner"] = _node(path, "planner")
             first = results.wait(0, 120.0)
             assert first is not None and json.loads(first[0].data)["ok"], "the pick never ran"
-            procs["perception"].kill()
-            procs["perception"].communicate()
+            procs[killed].kill()
+            procs[killed].communicate()
             assert wait_until(lambda: any(e["kind"] == "waiting" for e in events), 30.0), [e["kind"] for e in events][-10:]
             why = next(e for e in events if e["kind"] == "waiting")["data"]["reason"]
-            assert "perception node" in why
+            assert f"{killed} node" in why
             # the view says why (RViz 2's status line)
-            assert wait_until(lambda: any(mk.ns == "status" and "perception node" in mk.text
+            assert wait_until(lambda: any(mk.ns == "status" and f"{killed} node" in mk.text
                                           for arr in markers for mk in arr.markers), 10.0)
-            assert wait_until(lambda: "nvp_hri_perception" in (json.loads(states.latest()[0].data)["holding_still"] or ""))
+            assert wait_until(lambda: f"nvp_hri_{killed}" in (json.loads(states.latest()[0].data)["holding_still"] or ""))
             q_held = json.loads(states.latest()[0].data)["joints"]
             plans.publish(wire.string(json.dumps({"id": "while-gone", "scene_id": None, "plan": {
                 "planner": "x", "safe_height": 0.2, "steps": [{"action": "home"}]}})))
@@ -492,7 +494,7 @@ def test_killing_the_perception_node_holds_the_arm_and_its_restart_lets_the_next
             assert answer["id"] == "while-gone" and "holding still" in answer["refused"]
             time.sleep(1.0)
             assert np.abs(np.array(json.loads(states.latest()[0].data)["joints"]) - q_held).max() < 1e-6
-            procs["perception"] = _node(path, "perception")  # back: the session goes on
+            procs[killed] = _node(path, killed)  # back: the session goes on
             out, err = procs["planner"].communicate(timeout=120)
             assert procs["planner"].returncode == 0, err[-3000:]
             loop = json.loads(out)["report"]
@@ -511,3 +513,17 @@ def test_killing_the_perception_node_holds_the_arm_and_its_restart_lets_the_next
             if p.poll() is None:
                 p.kill()
                 p.communicate()
+
+
+def test_no_frame_while_the_camera_node_is_gone_is_stage_unavailable(net):
+    from nvp_hri.distributed.remote import ZenohCamera
+    from nvp_hri.errors import FrameTimeout, StageUnavailable
+
+    with Bus("nvp_hri_planner", net) as b:
+        watch = NodeWatch(b)
+        with pytest.raises(StageUnavailable, match="camera node is gone"):
+            ZenohCamera(b, timeout_s=0.3, watch=watch).open().read()
+        with Bus("nvp_hri_camera", net):  # there, but silent: a timeout, not a lost node
+            assert wait_until(lambda: watch.alive("nvp_hri_camera"))
+            with pytest.raises(FrameTimeout):
+                ZenohCamera(b, timeout_s=0.3, watch=watch).open().read()

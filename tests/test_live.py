@@ -169,3 +169,34 @@ realtime = 20.0
     profile.write_text('{"counts": {"eye_index": "lots"}}')
     assert main(["run", "--config", str(path), "--quiet", "--aim-profile", str(profile)]) == 2
     assert "counts" in capsys.readouterr().err
+
+
+def test_a_stage_that_is_gone_is_waited_for_said_once_and_nothing_moves(tmp_path):
+    """A camera in another process that is gone (StageUnavailable, as the distributed form's camera
+    raises it) is not the end of the session: the loop emits 'waiting', says it once, and goes on
+    when the stage is back."""
+    from nvp_hri.errors import StageUnavailable
+
+    loop = build_loop(cell(tmp_path, robot="dry-run", max_commands=1))
+    camera, robot = loop.stages.camera, loop.stages.robot
+    events, gone = [], {"reads": 0}
+    loop.events.add(events.append)
+
+    class Gone:
+        def __getattr__(self, name):
+            return getattr(camera, name)
+
+        def read(self):
+            gone["reads"] += 1
+            if gone["reads"] <= 4:
+                raise StageUnavailable("the camera node is gone (no liveliness token)")
+            return camera.read()
+
+    loop.stages.camera = Gone()
+    report = loop.run()
+    waiting = [e for e in events if e.kind == "waiting"]
+    assert len(waiting) == 1 and "camera node is gone" in waiting[0].data["reason"]
+    assert sum("I am waiting" in p for p in report.prompts) == 1
+    first_command = next(k for k, e in enumerate(events) if e.kind == "execution_start")
+    assert events.index(waiting[0]) < first_command  # nothing moved while it was gone
+    assert report.commands and report.commands[0].plan is not None and robot.commands_sent  # then it ran

@@ -288,7 +288,13 @@ class InteractionLoop:
                 intent, t_finish_wall = heard
                 rec = CommandRecord(self.clock.now(), intent.to_dict())
                 self.report.commands.append(rec)
-                state = st.robot.state()
+                try:
+                    state = st.robot.state()
+                except StageUnavailable as exc:  # the robot node is gone: nothing to plan for
+                    rec.refused = f"StageUnavailable: {exc}"
+                    self.events.emit("waiting", self.clock.now(), reason=str(exc))
+                    self.say(f"I cannot reach the arm: {exc}")
+                    continue
                 if carried_index is not None:
                     state = replace(state, held=carried_index)
                 checked = self._plan(intent, scene, state, rec)
@@ -332,6 +338,7 @@ class InteractionLoop:
                 self._tracker.confirm(step.approved_at, step.target)
 
     _waiting: str | None = None
+    _camera_gone: StageUnavailable | None = None
 
     def _wait_for(self, why: str) -> None:
         """A stage is not there (another process that is gone): nothing is perceived, planned or
@@ -353,14 +360,20 @@ class InteractionLoop:
         """The next camera frame, or None for a tick without one (a stale frame, a timeout); the
         end of a recording or a lost camera ends the loop (:class:`_Ended`)."""
         try:
-            return self.stages.camera.read()
+            frame = self.stages.camera.read()
         except (StaleFrame, FrameTimeout) as exc:
             self._note(f"camera: {exc}; frame skipped")
+            return None
+        except StageUnavailable as exc:  # the camera node is gone: no frame (perceive waits for it)
+            self._note(f"camera: {exc}")
+            self._camera_gone = exc
             return None
         except EndOfStream as exc:
             raise _Ended(f"camera: {exc}") from None
         except CameraError as exc:
             raise _Ended(f"camera lost: {exc}") from None
+        self._camera_gone = None
+        return frame
 
     def perceive(self, carried):
         """(frame, Γ, the held object's Γ index or None) from the next usable frame."""
@@ -368,8 +381,10 @@ class InteractionLoop:
         frame = None
         for _ in range(10):
             frame = self._read()
-            if frame is not None:
+            if frame is not None or self._camera_gone is not None:
                 break
+        if frame is None and self._camera_gone is not None:
+            raise self._camera_gone  # run() waits for the node and says so
         if frame is None:
             raise _Ended("camera: no usable frame for the scene")
         exclude = st.self_filter()
@@ -538,7 +553,7 @@ class InteractionLoop:
         st, cfg, clock = self.stages, self.config, self.clock
         try:
             run = st.robot.start(checked)
-        except ExecutionError as exc:
+        except (ExecutionError, StageUnavailable) as exc:
             rec.refused = f"{type(exc).__name__}: {exc}"
             self.info(f"the robot refused the plan: {exc}")
             self.say(f"I will not move: {exc}")

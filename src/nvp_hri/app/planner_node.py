@@ -66,7 +66,8 @@ class PlannerNode(Node):
                                      cell.options.get("planner", {}), f"{cell.source}: planner.options",
                                      PlannerConfig, check=check)
         robot = ZenohRobot(bus, envelope, cell.home_tcp, cell.envelope.gripper_max_width)
-        stages = Stages(ZenohCamera(bus, clock=clock.now), ZenohSkeletons(bus), speech, speaker,
+        robot.watch = watch
+        stages = Stages(ZenohCamera(bus, clock=clock.now, watch=watch), ZenohSkeletons(bus), speech, speaker,
                         segmenter, planner, robot, self_filter=robot.self_filter_boxes)
         self.events = EventPublisher(bus, robot, clock.now)
         self.first_command_ms: list[float] = []  # finish word → the robot node's first command, per command

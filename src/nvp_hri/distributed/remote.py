@@ -62,8 +62,10 @@ class ZenohCamera:
     name = "zenoh"
 
     def __init__(self, bus: Bus, config: DistributedConfig | None = None, clock=None, timeout_s: float = 2.0,
-                 T_base_cam=None, keep: int = 0, queue: int = 1):
+                 T_base_cam=None, keep: int = 0, queue: int = 1, watch=None):
         self.bus, self.config = bus, config or bus.config
+        #: A NodeWatch: with it, no frame while the camera node's token is gone is StageUnavailable.
+        self.watch = watch
         self.timeout_s = float(timeout_s)
         self._clock = clock or time.monotonic
         self._T_fixed = None if T_base_cam is None else np.asarray(T_base_cam, dtype=float)
@@ -137,6 +139,9 @@ class ZenohCamera:
                     if self._pending and self._T_fixed is None and self._T is None:
                         raise FrameTimeout(f"camera node: no {topics.BASE_FRAME} <- {topics.OPTICAL_FRAME} transform "
                                            f"on {topics.TF_STATIC.name} within {wait_s:.1f} s")
+                    if self.watch is not None and not self.watch.alive(topics.NODE_NAMES["camera"]):
+                        raise StageUnavailable("the camera node is gone (no liveliness token); start it again: "
+                                               "nvp-hri node camera --config ...")
                     raise FrameTimeout(f"camera node: no new frame within {wait_s:.1f} s on {topics.COLOR.name} "
                                        "(is 'nvp-hri node camera' running?)")
                 self._cond.wait(min(left, 0.05))
@@ -379,6 +384,8 @@ class ZenohRobot(Robot):
         self.arm = shared_arm(gripper_max_opening)
         self.state_timeout_s = float(state_timeout_s)
         self.scene_id: str | None = None
+        #: A NodeWatch: with it, a stale state while the robot node's token is gone is StageUnavailable.
+        self.watch = None
         #: Called with nothing, returns the seconds since the oldest target of the plan being sent
         #: was locked (the planner node's loop knows); sent with the plan for the node's age check.
         self.intent_age = intent_age
@@ -416,6 +423,9 @@ class ZenohRobot(Robot):
         msg, att, received = got
         age = time.time() - att.source_time
         if age > self.state_timeout_s:
+            if self.watch is not None and not self.watch.alive(topics.NODE_NAMES["robot"]):
+                raise StageUnavailable("the robot node is gone (no liveliness token); start it again: "
+                                       "nvp-hri node robot --config ...")
             raise RobotFault(f"robot node: its last state is {age:.1f} s old (limit {self.state_timeout_s:.1f} s); "
                              "the node or the link is gone")
         return _json(msg, topics.ROBOT_STATE.name)
@@ -467,7 +477,7 @@ class ZenohRobot(Robot):
                     deadline = min(deadline, time.monotonic() + self.bus.config.node_timeout_s)
                 try:
                     busy = self._state_data().get("busy") == request["id"]
-                except RobotFault as exc:
+                except (RobotFault, StageUnavailable) as exc:
                     return ExecutionResult(False, 0, failure=str(exc))
                 if busy:
                     deadline = time.monotonic() + self.bus.config.node_timeout_s
