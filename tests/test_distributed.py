@@ -310,6 +310,7 @@ def test_camera_frames_cross_with_their_calibration(net):
 # -- the robot node trusts nothing on the wire -----------------------------------------------------------
 def _sim_cell(tmp_path, router: str, scenario: str = "S1", realtime: float = 4.0, nodes=None):
     text = (Path(__file__).resolve().parents[1] / "examples" / "cell-distributed.toml").read_text()
+    text += "node_timeout_s = 90.0\n"  # five Python processes starting at once on a busy 2-core machine
     if nodes is not None:
         text += f"nodes = {json.dumps(list(nodes))}\n"
     text = text.replace('router = "tcp/127.0.0.1:7447"', f'router = "{router}"')
@@ -495,7 +496,14 @@ def test_killing_the_perception_node_holds_the_arm_and_its_restart_lets_the_next
             time.sleep(1.0)
             assert np.abs(np.array(json.loads(states.latest()[0].data)["joints"]) - q_held).max() < 1e-6
             procs[killed] = _node(path, killed)  # back: the session goes on
-            out, err = procs["planner"].communicate(timeout=120)
+            try:
+                out, err = procs["planner"].communicate(timeout=120)
+            except subprocess.TimeoutExpired:
+                procs["planner"].kill()
+                restarted = procs[killed]
+                restarted.kill()
+                pytest.fail("the planner did not finish after the restart:\n" + procs["planner"].communicate()[1][-3000:]
+                            + f"\nthe restarted {killed} node:\n" + restarted.communicate()[1][-2000:])
             assert procs["planner"].returncode == 0, err[-3000:]
             loop = json.loads(out)["report"]
             assert len(loop["commands"]) == 2 and all(c["result"]["ok"] for c in loop["commands"]), err[-3000:]

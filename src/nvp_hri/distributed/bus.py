@@ -36,8 +36,10 @@ class DistributedConfig:
     only unless named otherwise); ``domain_id``: the ROS 2 domain; ``shared_memory``: Zenoh's
     shared memory between the processes of one host for large samples; ``frame_max_age_s``: a
     camera frame older than this is refused (s); ``scene_max_age_s`` / ``target_max_age_s``: no plan
-    executes on a scene or a locked target older than this; ``node_timeout_s``: how long a
-    request to a node waits; ``tls``: Zenoh's TLS settings (``root_ca_certificate``,
+    executes on a scene or a locked target older than this; ``node_timeout_s``: how long the
+    planner waits for the other nodes to be up and for the robot node's first answer;
+    ``perception_timeout_s``: how long a segmentation request may take (SAM on a CPU takes
+    minutes); ``tls``: Zenoh's TLS settings (``root_ca_certificate``,
     ``listen_certificate``, ``listen_private_key``, ...) for endpoints named ``tls/host:port``."""
 
     domain_id: int = 0
@@ -47,7 +49,8 @@ class DistributedConfig:
     frame_max_age_s: float = 0.5
     scene_max_age_s: float = 120.0
     target_max_age_s: float = 30.0
-    node_timeout_s: float = 10.0
+    node_timeout_s: float = 30.0
+    perception_timeout_s: float = 300.0
     tls: dict = field(default_factory=dict)
     #: Zenoh's ``access_control`` settings for this node's own session (rules, subjects by their
     #: certificates' common names, policies): with mutual TLS, who may put what on this node.
@@ -62,7 +65,7 @@ class DistributedConfig:
             raise ConfigError(f"{source}: expected a table, got {type(table).__name__}")
         t = dict(table or {})
         known = {"domain_id", "router", "listen", "shared_memory", "frame_max_age_s", "scene_max_age_s",
-                 "target_max_age_s", "node_timeout_s", "tls", "nodes", "access_control"}
+                 "target_max_age_s", "node_timeout_s", "perception_timeout_s", "tls", "nodes", "access_control"}
         unknown = sorted(set(t) - known)
         if unknown:
             raise ConfigError(f"{source}: unknown setting(s) {unknown}; known: {', '.join(sorted(known))}")
@@ -83,7 +86,7 @@ class DistributedConfig:
             if not isinstance(t["shared_memory"], bool):
                 raise ConfigError(f"{source}.shared_memory: expected true or false")
             out["shared_memory"] = t["shared_memory"]
-        for key in ("frame_max_age_s", "scene_max_age_s", "target_max_age_s", "node_timeout_s"):
+        for key in ("frame_max_age_s", "scene_max_age_s", "target_max_age_s", "node_timeout_s", "perception_timeout_s"):
             if key in t:
                 v = t[key]
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v <= 3600:

@@ -360,9 +360,13 @@ class PerceptionNode(Node):
             req = json.loads(text)
             rid, stamp = str(req["id"]), float(req["stamp"])
             boxes = [(lo, hi) for lo, hi in req.get("exclude_boxes") or []]
+            self._result.publish(wire.string(json.dumps({"id": rid, "status": "working", "error": None})))
             frame = self.camera.frame_at(stamp, 1.0)
-            if frame is None:
-                raise NvpHriError(f"no camera frame of stamp {stamp:.3f} here (the last {self.camera.keep} are kept)")
+            if frame is None:  # not received (this node started after it) or no longer kept: ask again
+                self._result.publish(wire.string(json.dumps({
+                    "id": rid, "retry": True,
+                    "error": f"no camera frame of stamp {stamp:.3f} here (the last {self.camera.keep} are kept)"})))
+                return
             t0 = time.perf_counter()
             masks = self.segmenter.segment(frame, exclude_boxes=boxes)
             ms = (time.perf_counter() - t0) * 1000.0

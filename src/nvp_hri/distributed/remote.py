@@ -253,10 +253,11 @@ class ZenohSegmenter:
     :class:`~nvp_hri.errors.StageUnavailable` when the node is gone or does not answer."""
 
     name = "zenoh"
+    ACK_S = 3.0  # s for a request to be taken ("working") by the perception node
 
     def __init__(self, bus: Bus, watch=None, timeout_s: float | None = None):
         self.bus, self.watch = bus, watch
-        self.timeout_s = float(timeout_s if timeout_s is not None else bus.config.node_timeout_s)
+        self.timeout_s = float(timeout_s if timeout_s is not None else bus.config.perception_timeout_s)
         self.table_height: float | None = None
         self._cond = threading.Condition()
         self._results: dict[str, dict] = {}
@@ -299,12 +300,19 @@ class ZenohSegmenter:
         rid = uuid.uuid4().hex
         t0 = time.perf_counter()
         self._req.publish(wire.string(json.dumps({"id": rid, "stamp": stamp, "exclude_boxes": boxes})))
+        # The node says "working" when a request reaches it; none within ACK_S (a node that has just
+        # started and is not subscribed yet): the loop tries again with a new frame.
+        taken_by = time.monotonic() + min(self.ACK_S, self.timeout_s)
         deadline = time.monotonic() + self.timeout_s
         with self._cond:
             while True:
                 result = self._results.get(rid)
-                if result is not None and (result.get("error") or rid in self._masks):
+                final = result is not None and result.get("status") != "working"
+                if final and (result.get("error") or rid in self._masks):
                     break
+                if result is None and time.monotonic() > taken_by:
+                    self._results.pop(rid, None)
+                    raise StageUnavailable(f"the perception node did not take the request within {self.ACK_S:.0f} s")
                 if time.monotonic() > deadline:
                     raise StageUnavailable(f"the perception node did not answer within {self.timeout_s:.0f} s")
                 if self.watch is not None and not self.watch.alive(self._node()):
@@ -312,6 +320,8 @@ class ZenohSegmenter:
                 self._cond.wait(0.05)
             self._results.pop(rid)
             msg = self._masks.pop(rid, None)
+        if result.get("error") and result.get("retry"):  # e.g. a node that started after that frame
+            raise StageUnavailable(f"perception node: {result['error']}")
         if result.get("error"):
             raise PerceptionError(f"perception node: {result['error']}")
         self.last_round_trip_ms = (time.perf_counter() - t0) * 1000.0
