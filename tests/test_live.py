@@ -164,6 +164,7 @@ realtime = 20.0
         assert code == 0, out.err
         saved = json.loads(profile.read_text())
         assert saved["confirmed"] == session  # one picked target per session, added to the last one's
+        assert saved["offset_sums"]["eye_index"][2] == session  # and of the person's offset on that ray
     # The simulated operator aims through the eye: the evidence goes to that ray.
     assert saved["weights"]["eye_index"] > saved["weights"]["forearm"]
     profile.write_text('{"counts": {"eye_index": "lots"}}')

@@ -304,3 +304,63 @@ def test_the_mixture_asks_a_new_operator_then_learns_how_they_aim(aim_line):
         AimProfile.from_dict({"counts": {"eye_index": -1}})
     with pytest.raises(ConfigError, match="confirmed"):
         AimProfile.from_dict({"counts": {"eye_index": 1.0}, "confirmed": "many"})
+
+
+@pytest.mark.parametrize("aim_line", ["eye_index", "forearm"])
+def test_the_profile_learns_a_persons_systematic_offset_and_corrects_their_ray(aim_line):
+    """A person who aims consistently 4° to one side and 3° low points at their neighbour, not the
+    object meant; each confirmed target teaches the profile that person's offset, until their ray,
+    turned by it, lands on what they mean. A tracker that learns only the weights stays wrong."""
+    from dataclasses import replace
+
+    from nvp_hri.posture.pointing import AimProfile, TargetTracker, TrackerConfig, pointing_ray
+
+    T = look_at([1.2, -0.62, 0.72], [0.5, 0.0, 0.0])
+    meant = np.array([0.40, 0.05, 0.045])
+    bias = (4.0, -3.0)
+    op = SimulatedOperator(T, np.random.default_rng(0), OperatorConfig(
+        sigma_deg=0.0, joint_noise_m=0.0, tremor_deg=0.0, aim_line=aim_line, aim_bias_deg=bias))
+    skels = [op.skeleton(k / 30.0, meant, new_gesture=k == 0).to_base(T) for k in range(30)]
+    ray = pointing_ray(skels[-1], aim_line, "auto")
+    hit = ray.p1 + np.linalg.norm(meant - ray.p1) * ray.direction  # where the biased ray is as far out
+    assert 0.03 < np.linalg.norm(hit - meant) < 0.10
+    small = (0.03, 0.03, 0.04)
+    scene = Scene((obj(0, meant, small), obj(1, hit, small)), 0.085)
+
+    def session(cfg, n):
+        profile = AimProfile({aim_line: 1.0})  # which ray is known; the offset is not
+        got = []
+        for _ in range(n):
+            tr = TargetTracker(scene, cfg, profile=profile)
+            for sk in skels:
+                tr.update(sk)
+            est = tr.estimate_at(0.8, "pick")
+            got.append(None if est.ambiguous else est.target)
+            tr.confirm(0.8, 0)  # the person says which one they meant; the arm acts on it
+        return got, profile
+
+    cfg = TrackerConfig(ray="mixture")
+    got, profile = session(cfg, 12)
+    assert got[0] == 1  # the offset misleads a tracker that has not met this person
+    assert got[-3:] == [0, 0, 0]
+    az, el = profile.offset(aim_line)
+    assert az == pytest.approx(-bias[0], abs=1.5) and el == pytest.approx(-bias[1], abs=1.5)  # turns it back
+    assert profile.offset_sums[aim_line][2] == 12
+    weights_only, _ = session(replace(cfg, learn_offsets=False), 12)
+    assert 0 not in weights_only
+    # The offset is kept with the profile; one saved before offsets were learned still loads.
+    again = AimProfile.from_dict(profile.to_dict())
+    assert again.offset(aim_line) == pytest.approx(profile.offset(aim_line), abs=1e-3)
+    assert AimProfile.from_dict({"counts": {"eye_index": 1.0}}).offset("eye_index") == (0.0, 0.0)
+    with pytest.raises(ConfigError, match="offset_sums"):
+        AimProfile.from_dict({"counts": {"eye_index": 1.0}, "offset_sums": {"eye_index": [1.0, "x", 2]}})
+
+
+def test_a_residual_too_large_for_an_aiming_offset_teaches_no_offset():
+    """A target confirmed 20° off the ray (a glance away, another style) is no offset of this person."""
+    from nvp_hri.posture.pointing import AimProfile
+
+    profile = AimProfile()
+    assert not profile.observe_offset("forearm", 20.0, 0.0)
+    assert profile.observe_offset("forearm", 3.0, -1.0)
+    assert profile.offset("forearm") == pytest.approx((3.0 / 4.0, -1.0 / 4.0))  # shrunk: 1 target + 3 of none

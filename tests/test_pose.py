@@ -205,6 +205,20 @@ def test_pointing_bench_runs_on_a_tiny_study():
     assert answered == sorted(answered, reverse=True)  # a wider margin asks more, never answers more
 
 
+def test_adaptation_bench_learns_each_simulated_persons_offset():
+    """The adaptation study on a tiny set: every session's operator has an offset of their own; the
+    learnt correction comes closer to it than learning nothing would (3.5° median at 3° per axis),
+    and both trackers are reported for every position in the session."""
+    from nvp_hri.bench.pointing import adaptation_study
+
+    out = adaptation_study(4, seed0=1000, session=6)
+    for aim_line in ("eye_index", "forearm"):
+        row = out[aim_line]
+        assert row["sessions"] == 2
+        assert set(row["by_position"]) == set(row["weights_only_by_position"]) == {"1-2", "3-4", "5-6"}
+        assert row["offset_error_deg_median"] < 2.5, row
+
+
 def test_accuracy_rates_count_answers_asks_and_catchable_mistakes():
     from nvp_hri.bench.pointing import accuracy_rates
 

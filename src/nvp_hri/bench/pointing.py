@@ -346,12 +346,21 @@ def mixed_population(records: dict, margin: float | None, sigma: float = 5.0) ->
     return out
 
 
+#: Per simulated person, each of the azimuth and elevation of their systematic aim offset is drawn
+#: from N(0, this²) degrees (an assumption: "a few degrees", Mayer et al. CHI 2015/2018).
+AIM_BIAS_SD_DEG = 3.0
+
+
 def adaptation_study(n_scenes: int, seed0: int = 2000, margin: float | None = None, session: int = 12,
-                     sigma: float = 5.0) -> dict:
+                     sigma: float = 5.0, bias_sd: float = AIM_BIAS_SD_DEG) -> dict:
     """Per-operator adaptation of the mixture: one simulated operator per session of ``session``
-    gestures (each on another layout), their :class:`~nvp_hri.posture.pointing.AimProfile` learning
-    from every confirmed target — an answer that was right, or the object meant after a question
-    (the person answers it). Accuracy by position in the session, per aiming style."""
+    gestures (each on another layout), with a systematic aim offset of their own (``bias_sd``
+    degrees per axis), their :class:`~nvp_hri.posture.pointing.AimProfile` learning from every
+    confirmed target — an answer that was right, or the object meant after a question (the person
+    answers it). The same frames go to a tracker that learns the rays' weights only and to one that
+    also learns each ray's offset. Accuracy by position in the session, per aiming style."""
+    from dataclasses import replace
+
     from ..posture.pointing import AimProfile, TargetTracker, TrackerConfig
     from ..sim.cell import CellConfig
     from ..sim.operator import OperatorConfig, SimulatedOperator
@@ -359,43 +368,59 @@ def adaptation_study(n_scenes: int, seed0: int = 2000, margin: float | None = No
     T = CellConfig().T_base_cam
     cfg = TrackerConfig(ray="mixture", arm="auto", metric="angle",
                         **({} if margin is None else {"ambiguity_margin": margin}))
+    variants = {"weights+offsets": cfg, "weights only": replace(cfg, learn_offsets=False)}
     gestures = [(seed, scene, name, tgt) for seed, scene, targets in _layouts(n_scenes, seed0)
                 for name, tgt in sorted(targets.items())]
-    out: dict = {"session": session, "sigma_deg": sigma, "ambiguity_margin_deg": cfg.ambiguity_margin}
-    print(f"\nper-operator adaptation (ray mixture), σ={sigma:g}°, sessions of {session} gestures on "
-          f"{len(gestures)} gestures (S1+S2+S3 over the layouts):")
+    out: dict = {"session": session, "sigma_deg": sigma, "aim_bias_sd_deg": bias_sd,
+                 "ambiguity_margin_deg": cfg.ambiguity_margin}
+    print(f"\nper-operator adaptation (ray mixture), σ={sigma:g}°, a systematic offset per person "
+          f"(N(0, {bias_sd:g}°) per axis), sessions of {session} gestures on {len(gestures)} gestures "
+          "(S1+S2+S3 over the layouts):")
+    thirds = [(0, session // 3), (session // 3, 2 * session // 3), (2 * session // 3, session)]
     for a_i, aim_line in enumerate(AIM_LINES):
-        by_pos = [[] for _ in range(session)]
-        weights = []
+        by_pos = {v: [[] for _ in range(session)] for v in variants}
+        weights, offsets = [], []
         for start in range(0, len(gestures) - session + 1, session):
-            profile = AimProfile()
             op_rng = np.random.default_rng([start, a_i, 77])
+            bias = tuple(float(b) for b in np.clip(op_rng.normal(0.0, bias_sd, 2), -3 * bias_sd, 3 * bias_sd))
+            profiles = {v: AimProfile() for v in variants}
             for pos, (seed, scene, name, (intended, point, action, exclude)) in enumerate(gestures[start:start + session]):
                 op = SimulatedOperator(T, np.random.default_rng([seed, int(name[1]), a_i, int(op_rng.integers(1 << 30))]),
-                                       OperatorConfig(sigma_deg=sigma, aim_line=aim_line))
-                tr = TargetTracker(scene, cfg, profile=profile)
-                for k in range(30):
-                    tr.update(op.skeleton(k / 30.0, point, new_gesture=k == 0).to_base(T))
-                est = tr.estimate_at(0.8, action, exclude)
-                got = None if est is None else est.target
-                asked = est is not None and est.ambiguous
-                by_pos[pos].append((intended, got, asked))
-                if (got == intended and not asked) or (asked and intended in (est.target, est.runner_up)):
-                    tr.confirm(0.8, intended)
-            weights.append(profile.weights())
-        thirds = [(0, session // 3), (session // 3, 2 * session // 3), (2 * session // 3, session)]
-        rows = {}
-        for lo, hi in thirds:
-            trials = [t for p in by_pos[lo:hi] for t in p]
-            n = len(trials)
-            answered = [t for t in trials if t[1] is not None and not t[2]]
-            right = sum(t[1] == t[0] for t in answered)
-            rows[f"{lo + 1}-{hi}"] = {"trials": n, "answered_pct": 100.0 * len(answered) / n if n else None,
-                                      "correct_of_answered_pct": 100.0 * right / len(answered) if answered else None,
-                                      "correct_pct": 100.0 * right / n if n else None}
+                                       OperatorConfig(sigma_deg=sigma, aim_line=aim_line, aim_bias_deg=bias))
+                skels = [op.skeleton(k / 30.0, point, new_gesture=k == 0).to_base(T) for k in range(30)]
+                for v, vcfg in variants.items():
+                    tr = TargetTracker(scene, vcfg, profile=profiles[v])
+                    for sk in skels:
+                        tr.update(sk)
+                    est = tr.estimate_at(0.8, action, exclude)
+                    got = None if est is None else est.target
+                    asked = est is not None and est.ambiguous
+                    by_pos[v][pos].append((intended, got, asked))
+                    if (got == intended and not asked) or (asked and intended in (est.target, est.runner_up)):
+                        tr.confirm(0.8, intended)
+            weights.append(profiles["weights+offsets"].weights())
+            learned = profiles["weights+offsets"].offset("eye_index" if aim_line == "eye_index" else "forearm")
+            offsets.append(float(np.hypot(learned[0] + bias[0], learned[1] + bias[1])))  # it turns the bias back
+        row = {}
+        for v in variants:
+            rows = {}
+            for lo, hi in thirds:
+                trials = [t for p in by_pos[v][lo:hi] for t in p]
+                n = len(trials)
+                answered = [t for t in trials if t[1] is not None and not t[2]]
+                right = sum(t[1] == t[0] for t in answered)
+                rows[f"{lo + 1}-{hi}"] = {"trials": n, "answered_pct": 100.0 * len(answered) / n if n else None,
+                                          "correct_of_answered_pct": 100.0 * right / len(answered) if answered else None,
+                                          "correct_pct": 100.0 * right / n if n else None}
+            row[v] = rows
+            print(f"  aiming along {aim_line!r}, {v}: " + "; ".join(
+                f"gestures {k}: {r['correct_of_answered_pct'] or 0:.1f} % right of {r['answered_pct'] or 0:.1f} % answered"
+                for k, r in rows.items()))
         mean_w = {k: round(float(np.mean([w[k] for w in weights])), 3) for k in weights[0]} if weights else {}
-        out[aim_line] = {"by_position": rows, "final_weights": mean_w, "sessions": len(weights)}
-        print(f"  aiming along {aim_line!r}: " + "; ".join(
-            f"gestures {k}: {v['correct_of_answered_pct'] or 0:.1f} % right of {v['answered_pct'] or 0:.1f} % answered"
-            for k, v in rows.items()) + f"; final weights {mean_w}")
+        err = round(float(np.median(offsets)), 2) if offsets else None
+        out[aim_line] = {"by_position": row["weights+offsets"], "weights_only_by_position": row["weights only"],
+                         "final_weights": mean_w, "sessions": len(weights),
+                         "offset_error_deg_median": err}
+        print(f"    final weights {mean_w}; the aimed ray's learned correction misses the person's offset by "
+              f"{err}° (median; {bias_sd * np.sqrt(2 * np.log(2)):.1f}° with none learned)")
     return out

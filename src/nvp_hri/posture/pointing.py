@@ -14,7 +14,10 @@ Rays (``RAYS``; every one is a half-line starting at the hand, so objects behind
 is a soft minimum of its angles from them, each ray weighted by how likely it is that this person
 aims along it (:class:`AimProfile`: even at first; each confirmed target is evidence of which ray
 the person aims with, so the weights sharpen over a session and can be saved with the operator's
-profile). Two objects that different rays favour come out close, and close is asked about.
+profile). Two objects that different rays favour come out close, and close is asked about. The
+profile also learns each ray's systematic angular offset for this person (people aim consistently
+a few degrees off, each in their own way: Mayer et al. CHI 2018), and every ray is turned by it
+before it is scored.
 
 Target: I_t = the candidate nearest the ray among objects in front of the hand, by ``metric``
 ``"angle"`` (angle between the ray and the direction to the object centre from the ray's proximal
@@ -278,6 +281,31 @@ def resolve_choice(question: AmbiguousTarget, scene: Scene, choice, action: str 
     return None
 
 
+def direction_angles(v) -> tuple[float, float]:
+    """(azimuth, elevation) of a base-frame vector, degrees: azimuth counter-clockwise about the
+    base z axis from +x (seen from above), elevation above the horizontal plane."""
+    x, y, z = (float(c) for c in v)
+    return float(np.degrees(np.arctan2(y, x))), float(np.degrees(np.arctan2(z, np.hypot(x, y))))
+
+
+def angle_difference(a_deg: float, b_deg: float) -> float:
+    """a − b wrapped into [−180, 180) degrees."""
+    return (a_deg - b_deg + 180.0) % 360.0 - 180.0
+
+
+def turned_ray(ray: PointingRay, azimuth_deg: float, elevation_deg: float) -> PointingRay:
+    """``ray`` turned about its proximal joint ``p1`` (the eye, elbow or shoulder: where its angles
+    are taken) by ``azimuth_deg`` about the base z axis and raised by ``elevation_deg`` (clamped short
+    of straight up or down); the hand end ``origin`` moves onto the new line, as far from ``p1``."""
+    if azimuth_deg == 0.0 and elevation_deg == 0.0:
+        return ray
+    az, el = direction_angles(ray.direction)
+    az, el = np.radians(az + azimuth_deg), np.radians(np.clip(el + elevation_deg, -89.0, 89.0))
+    d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    origin = ray.p1 + float(np.linalg.norm(ray.origin - ray.p1)) * d
+    return PointingRay(origin, d, ray.p1, ray.p2, ray.kind, ray.arm)
+
+
 def mean_ray(rays: list[PointingRay], weights) -> PointingRay:
     """Weighted mean of rays (origins and unit directions averaged, then renormalised)."""
     w = np.asarray(weights, float)
@@ -295,6 +323,14 @@ def mean_ray(rays: list[PointingRay], weights) -> PointingRay:
 #: an even third would tilt the prior towards the eye), and small in all, so that after a handful of
 #: confirmed targets the person's own ray dominates (docs/pointing.md).
 PROFILE_PRIOR = {"eye_index": 0.45, "forearm": 0.45, "shoulder_wrist": 0.1}
+#: A ray's offset is the mean of its residuals over the confirmed targets, shrunk towards none as if
+#: this many targets with no offset had been seen: the posterior mean for a person's offset drawn
+#: from N(0, τ²) seen through gestures of error σ, n₀ = σ²/τ², with σ ≈ 5° (the gesture error the
+#: bench simulates) and τ ≈ 3° (an assumption: a few degrees, as Mayer et al. CHI 2018 report).
+OFFSET_PRIOR_N = 3.0
+#: A residual larger than this (degrees) says the ray was not aimed at the target (another aiming
+#: style, a glance away): it teaches the weights, not the offset.
+OFFSET_MAX_RESIDUAL_DEG = 12.0
 
 
 @dataclass
@@ -302,10 +338,32 @@ class AimProfile:
     """How one person aims: pseudo-counts of confirmed targets per ray kind (a Dirichlet over
     :data:`MIXTURE_RAYS`, :data:`PROFILE_PRIOR` to start with). :meth:`weights` are the mixture's weights;
     :meth:`observe` adds one confirmed target's evidence, split over the rays by how well each one
-    pointed at it. JSON with :meth:`to_dict` / :meth:`from_dict`."""
+    pointed at it. ``offset_sums``: per ray kind, [Σ azimuth residual (deg), Σ elevation residual
+    (deg), targets] of the confirmed targets (:meth:`observe_offset`); :meth:`offset` is the ray's
+    learned systematic offset. JSON with :meth:`to_dict` / :meth:`from_dict`."""
 
     counts: dict = field(default_factory=lambda: dict(PROFILE_PRIOR))
     confirmed: int = 0
+    offset_sums: dict = field(default_factory=dict)
+
+    def offset(self, kind: str) -> tuple[float, float]:
+        """(azimuth, elevation) degrees to turn this person's ``kind`` ray by (base frame, as
+        :func:`turned_ray`): the shrunk mean of its residuals, (0, 0) before any target."""
+        s = self.offset_sums.get(kind)
+        if not s:
+            return 0.0, 0.0
+        n = s[2] + OFFSET_PRIOR_N
+        return s[0] / n, s[1] / n
+
+    def observe_offset(self, kind: str, azimuth_deg: float, elevation_deg: float) -> bool:
+        """One confirmed target's residual for the ``kind`` ray (the direction to the target minus
+        the uncorrected ray's, degrees); False (and nothing learned) when it is too large to be an
+        aiming offset (:data:`OFFSET_MAX_RESIDUAL_DEG`)."""
+        if not np.hypot(azimuth_deg, elevation_deg) <= OFFSET_MAX_RESIDUAL_DEG:
+            return False
+        s = self.offset_sums.setdefault(kind, [0.0, 0.0, 0])
+        s[0], s[1], s[2] = s[0] + float(azimuth_deg), s[1] + float(elevation_deg), s[2] + 1
+        return True
 
     def weights(self) -> dict:
         total = sum(self.counts.get(k, 0.0) for k in MIXTURE_RAYS)
@@ -324,7 +382,9 @@ class AimProfile:
 
     def to_dict(self) -> dict:
         return {"counts": {k: round(float(v), 4) for k, v in self.counts.items()}, "confirmed": self.confirmed,
-                "weights": {k: round(v, 4) for k, v in self.weights().items()}}
+                "weights": {k: round(v, 4) for k, v in self.weights().items()},
+                "offset_sums": {k: [round(v[0], 4), round(v[1], 4), int(v[2])] for k, v in self.offset_sums.items()},
+                "offsets_deg": {k: [round(a, 2) for a in self.offset(k)] for k in self.offset_sums}}
 
     @classmethod
     def from_dict(cls, data, source: str = "aim profile") -> AimProfile:
@@ -336,7 +396,15 @@ class AimProfile:
         confirmed = data.get("confirmed", 0)
         if isinstance(confirmed, bool) or not isinstance(confirmed, int) or not 0 <= confirmed < 10 ** 9:
             raise ConfigError(f"{source}: confirmed: expected a count of targets, got {confirmed!r}")
-        return cls({k: float(counts.get(k, 0.0)) for k in MIXTURE_RAYS}, confirmed)
+        sums = data.get("offset_sums", {})  # absent in profiles saved before offsets were learned
+        if not isinstance(sums, dict) or set(sums) - set(MIXTURE_RAYS) or not all(
+                isinstance(v, list) and len(v) == 3 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                            and abs(x) < 1e9 for x in v) and v[2] >= 0
+                and float(v[2]).is_integer() for v in sums.values()):
+            raise ConfigError(f"{source}: offset_sums: expected [azimuth sum, elevation sum, count] per ray of "
+                              f"{', '.join(MIXTURE_RAYS)}")
+        return cls({k: float(counts.get(k, 0.0)) for k in MIXTURE_RAYS}, confirmed,
+                   {k: [float(v[0]), float(v[1]), int(v[2])] for k, v in sums.items()})
 
 
 def mixture_angles(angles_by_kind: dict, weights: dict, spread_deg: float) -> dict:
@@ -358,7 +426,8 @@ class TrackerConfig:
 
     ``ray="mixture"``: all of :data:`MIXTURE_RAYS`, weighed by the operator's :class:`AimProfile`
     (angles; ``mixture_spread_deg`` is the soft minimum's width, ``mixture_evidence_deg`` how sharply
-    a confirmed target tells the rays apart). Defaults: the mixture of the extended arm's rays,
+    a confirmed target tells the rays apart; ``learn_offsets``: each ray turned by the operator's
+    learned offset). Defaults: the mixture of the extended arm's rays,
     angular distance, a Gaussian of
     ``sigma_s`` around the approval word over [t − before, t + after], a highlight that changes
     after ``dwell_frames`` consecutive frames, and ambiguity below ``ambiguity_margin``.
@@ -380,6 +449,8 @@ class TrackerConfig:
     history_s: float = 10.0
     mixture_spread_deg: float = 8.0
     mixture_evidence_deg: float = 2.5
+    #: Learn and apply each ray's systematic offset for this operator (ray "mixture").
+    learn_offsets: bool = True
 
     def __post_init__(self) -> None:
         if self.ray not in RAY_CHOICES:
@@ -458,9 +529,11 @@ class TargetTracker:
         out, first_error = {}, None
         for kind in MIXTURE_RAYS:
             try:
-                out[kind] = pointing_ray(skeleton_base, kind, c.arm, c.eye)
+                ray = pointing_ray(skeleton_base, kind, c.arm, c.eye)
             except PerceptionError as exc:
                 first_error = first_error or exc
+                continue
+            out[kind] = turned_ray(ray, *self.profile.offset(kind)) if c.learn_offsets else ray
         if not out:
             raise first_error
         return out
@@ -504,7 +577,18 @@ class TargetTracker:
             est = select_target(r, self.scene, None, float("inf"), t, frozenset(), "angle", 90.0, None)
             if target in est.angles:
                 angles[k] = est.angles[target]
+        # Offsets from the residuals before this target is counted in the weights: the rays were
+        # turned by the offsets learned so far, so the uncorrected residual adds them back.
+        offsets = {k: self.profile.offset(k) for k in rays} if self.config.learn_offsets else {}
         self.profile.observe(angles, self.config.mixture_evidence_deg)
+        if not offsets or target not in {o.index for o in self.scene.objects}:
+            return
+        centre = self.scene.get(target).box_center
+        for k, r in rays.items():
+            want_az, want_el = direction_angles(np.asarray(centre) - r.p1)
+            got_az, got_el = direction_angles(r.direction)
+            self.profile.observe_offset(k, angle_difference(want_az, got_az) + offsets[k][0],
+                                        want_el - got_el + offsets[k][1])
 
     def _mean_rays(self, t: float) -> dict:
         c = self.config

@@ -28,6 +28,11 @@ eye → fingertip ray recovers the aim by construction (up to joint noise) and t
 offset; with ``"forearm"`` the reverse. The accuracy study (``nvp-hri bench --only pointing``)
 reports both, and which one real people follow is a question for the literature above, not for
 this simulator. Every joint gets ``joint_noise_m`` of isotropic noise per frame.
+
+``aim_bias_deg`` is the person's own systematic offset, the same in every gesture: the aim line
+(eye → target, or shoulder → target) turned by (azimuth, elevation) degrees in the base frame. Real
+people's pointing is displaced consistently, each in their own way (Mayer et al. 2015; 2018); the
+default operator has none, the bench's adaptation study draws one per simulated person.
 """
 
 from __future__ import annotations
@@ -73,6 +78,8 @@ class OperatorConfig:
     reaction_s: float = 0.25  # from the arm's arrival, or a wrong highlight appearing, to reacting to it
     reaim_s: float = 0.5  # how much a correction delays the rest of the sequence
     max_corrections: int = 3
+    #: (azimuth, elevation) degrees, base frame: the person's systematic aim offset (module docstring).
+    aim_bias_deg: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         if self.aim_line not in AIM_LINES:
@@ -89,6 +96,10 @@ class OperatorConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= high:  # NaN fails too
                 raise ConfigError(f"OperatorConfig.{name}: expected a number in 0..{high:g}, got {v!r}")
+        bias = self.aim_bias_deg
+        if not isinstance(bias, (tuple, list)) or len(bias) != 2 or not all(isinstance(b, (int, float)) and not isinstance(b, bool) and -30 <= b <= 30
+                                     for b in bias):
+            raise ConfigError(f"OperatorConfig.aim_bias_deg: expected (azimuth, elevation) within ±30°, got {bias!r}")
 
 
 class SimulatedOperator:
@@ -141,6 +152,9 @@ class SimulatedOperator:
             # The aim error and posture are fixed for a gesture; the tremor changes every frame.
             gesture_rng = np.random.default_rng(self._gesture_seed)
             aim_point = np.asarray(target, float) + self.aim_offset
+            if any(c.aim_bias_deg):
+                apex = j[f"{c.dominant_eye}_eye"] if c.aim_line == "eye_index" else j[f"{c.pointing_arm}_shoulder"]
+                aim_point = _biased(aim_point, apex, *c.aim_bias_deg)
             pose = self._eye_index_arm if c.aim_line == "eye_index" else self._forearm_arm
             j.update(pose(j, aim_point, gesture_rng))
         names = list(j)
@@ -197,3 +211,12 @@ class SimulatedOperator:
         d = perturb_direction(d, c.tremor_deg, self.rng)
         return {f"{side}_elbow": elbow, f"{side}_wrist": elbow + c.forearm * d,
                 f"{side}_index": elbow + (c.forearm + c.index_length) * d}
+
+
+def _biased(point: np.ndarray, apex: np.ndarray, azimuth_deg: float, elevation_deg: float) -> np.ndarray:
+    """``point`` turned about ``apex`` by (azimuth, elevation) degrees (base frame), same distance."""
+    v = point - apex
+    r = float(np.linalg.norm(v))
+    az = np.arctan2(v[1], v[0]) + np.radians(azimuth_deg)
+    el = np.clip(np.arctan2(v[2], np.hypot(v[0], v[1])) + np.radians(elevation_deg), -1.55, 1.55)
+    return apex + r * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
