@@ -11,7 +11,7 @@ import pytest
 from nvp_hri.app.run import build_loop
 from nvp_hri.cli import main
 from nvp_hri.config import parse_cell
-from nvp_hri.errors import PerceptionError
+from nvp_hri.errors import ConfigError, PerceptionError
 
 SCRIPT = """
 [pick_then_stop]
@@ -42,6 +42,28 @@ def test_stop_word_during_motion_halts_the_sim_arm_then_home_runs(tmp_path):
     assert first.result["steps_done"] < len(first.plan["steps"])
     assert second.result["ok"] and second.plan["steps"][-1]["action"] == "home"
     assert [r for _, r in report.stops] == ["stop word"]
+
+
+def test_pose_on_every_other_frame_still_locks_the_target_and_stops_the_arm(tmp_path):
+    """[live] pose_stride = 2: the model runs on half the frames, the joints are predicted on the
+    others, and the command sequence goes as with the model on every frame."""
+    from nvp_hri.posture.prediction import StridedPose
+
+    spec = cell(tmp_path, pose_stride=2)
+    # An operator who aims well (σ = 1°): the test is of the wiring, not of a borderline layout.
+    loop = build_loop(replace(spec, sim=replace(spec.sim, sigma_deg=1.0)))
+    pose = loop.stages.pose
+    assert isinstance(pose, StridedPose) and pose.stride == 2
+    report = loop.run()
+    first, second = report.commands
+    assert first.stop_reason == "stop word" and first.result["steps_done"] < len(first.plan["steps"])
+    assert second.result["ok"] and second.plan["steps"][-1]["action"] == "home"
+    # About every other frame predicted (the model also runs at once after a frame with nobody in view).
+    assert 0.3 * (pose.runs + pose.predicted) <= pose.predicted <= pose.runs, (pose.runs, pose.predicted)
+    with pytest.raises(ConfigError, match="pose_prediction"):
+        cell(tmp_path, pose_stride=2, pose_prediction="spline")
+    with pytest.raises(ConfigError, match="pose_stride"):
+        cell(tmp_path, pose_stride=0)
 
 
 @pytest.mark.parametrize("lost", ["person", "camera", "leans in"])

@@ -254,3 +254,74 @@ def test_arm_out_of_the_frame_gives_no_wrist_and_no_ray(mp_pose):
     tracker = TargetTracker(Scene((), 0.085))
     assert tracker.update(skel.to_base(np.eye(4))).target is None
     assert "out of the frame" in tracker.status
+
+
+# -- pose on fewer frames: the joints predicted between runs ----------------------------------------------
+def _moving(t: float, v=(0.3, -0.1, 0.05)) -> Skeleton:
+    """A skeleton whose wrist moves at ``v`` m/s and whose shoulder stays (base frame)."""
+    return Skeleton({"right_wrist": np.array([0.5, 0.1, 0.3]) + t * np.asarray(v),
+                     "right_shoulder": np.array([1.0, 0.2, 0.35])}, "base", t)
+
+
+def test_the_predictor_carries_each_joint_at_its_velocity_and_never_far():
+    from nvp_hri.posture.prediction import JointPredictor
+
+    pred = JointPredictor("velocity", max_gap_s=0.2)
+    assert pred.predict(0.0) is None  # nothing seen yet
+    pred.observe(_moving(0.0))
+    assert np.allclose(pred.predict(0.033).joint("right_wrist"), _moving(0.0).joint("right_wrist"))  # one run: held
+    pred.observe(_moving(1 / 15))
+    got = pred.predict(0.1)
+    assert got.timestamp == 0.1 and got.frame == "base"
+    assert np.allclose(got.joint("right_wrist"), _moving(0.1).joint("right_wrist"))
+    assert np.allclose(got.joint("right_shoulder"), _moving(0.1).joint("right_shoulder"))
+    assert pred.predict(1 / 15 + 0.25) is None  # further than max_gap_s past the last run: no guess
+    assert pred.predict(0.0) is None  # before the last run: not a prediction
+    hold = JointPredictor("hold")
+    for t in (0.0, 1 / 15):
+        hold.observe(_moving(t))
+    assert np.allclose(hold.predict(0.1).joint("right_wrist"), _moving(1 / 15).joint("right_wrist"))
+    pred.observe(None)  # nobody in view: nothing to predict from
+    assert pred.predict(0.1) is None
+    with pytest.raises(ConfigError, match="prediction"):
+        JointPredictor("spline")
+
+
+def test_strided_pose_runs_the_model_on_every_nth_frame_and_at_once_when_nobody_was_there():
+    from nvp_hri.posture.pose import PersonChoice
+    from nvp_hri.posture.prediction import StridedPose
+
+    class Model:
+        name, calls, present = "counting", [], True
+
+        def operator(self, frame):
+            self.calls.append(frame.timestamp)
+            if not self.present:
+                return PersonChoice(None, None, 0, "nobody in view")
+            return PersonChoice(_moving(frame.timestamp), 0, 1, "one person in view")
+
+        def close(self):
+            self.closed = True
+
+    model = Model()
+    pose = StridedPose(model, stride=2)
+    K = CameraIntrinsics.from_fov(64, 48, 45.0)
+    frames = [RGBDFrame(np.zeros((48, 64, 3), np.uint8), np.ones((48, 64), np.float32), K, np.eye(4), k / 30.0)
+              for k in range(12)]
+    got = [pose.operator(f) for f in frames[:6]]
+    assert model.calls == [frames[k].timestamp for k in (0, 2, 4)] and (pose.runs, pose.predicted) == (3, 3)
+    for k, choice in enumerate(got):  # once two runs are seen, a predicted frame is where the model puts the wrist
+        assert choice.skeleton.timestamp == frames[k].timestamp
+        truth = _moving(frames[k if k != 1 else 0].timestamp)  # frame 1 follows a single run: held
+        assert np.allclose(choice.skeleton.joint("right_wrist"), truth.joint("right_wrist"))
+    assert "predicted" in got[1].status and "predicted" not in got[2].status
+    model.present, model.calls[:] = False, []
+    for f in frames[6:10]:
+        assert pose.operator(f).skeleton is None
+    assert len(model.calls) == 4  # with nobody in view the model looks at every frame
+    model.present = True
+    assert pose.operator(frames[10]).skeleton is not None and len(model.calls) == 5
+    pose.close()
+    assert model.closed
+    with pytest.raises(ConfigError, match="stride"):
+        StridedPose(model, stride=0)

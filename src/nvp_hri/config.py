@@ -20,7 +20,8 @@ T_base_cam = [[...4 rows of 4...]]   # camera optical frame -> robot base frame,
 [robot.gripper]         # min_width, max_width (m), close_output, open_output, time_s
 [envelope]              # workspace_min/max, max_tcp_speed, ..., [[envelope.keep_out]] boxes
 [sim]                   # seed, scenario, realtime (simulated cell only)
-[live]                  # camera_timeout_s, person_timeout_s, max_commands, tick_s, plan_attempts
+[live]                  # camera_timeout_s, person_timeout_s, max_commands, tick_s, plan_attempts,
+                        # pose_stride, pose_prediction
 [pointing]              # preset = "default" | "paper", then any TrackerConfig field: ray, arm, eye,
                         # metric, ambiguity_margin (degrees, or false: never ask), filtered, ...
 ```
@@ -126,6 +127,17 @@ class LiveSection:
     max_commands: int = 0  # 0: until the script ends (sim) or Ctrl-C
     tick_s: float = 1.0 / 30.0
     plan_attempts: int = 4  # plans per command (cross-check feedback in between) before giving up
+    #: The pose model on every pose_stride-th frame, the operator's joints predicted between
+    #: (nvp_hri.posture.prediction; "velocity" or "hold"). None: 2 for the mediapipe backend (a
+    #: model run costs most of the pointing loop), 1 for skeletons that come ready (sim, mocap, ROS).
+    pose_stride: int | None = None
+    pose_prediction: str = "velocity"
+
+    def stride_for(self, pose_backend: str) -> int:
+        """The stride the pose stage runs with for ``pose_backend``."""
+        if self.pose_stride is not None:
+            return self.pose_stride
+        return 2 if pose_backend == "mediapipe" else 1
 
 
 @dataclass(frozen=True)
@@ -322,7 +334,11 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
     lv = top.table("live")
     live = LiveSection(lv.number("camera_timeout_s", 1.0, 0.05, 60.0), lv.number("person_timeout_s", 1.0, 0.05, 60.0),
                        int(lv.number("max_commands", 0, 0, 10000, integer=True)), lv.number("tick_s", 1 / 30, 0.005, 1.0),
-                       int(lv.number("plan_attempts", 4, 1, 20, integer=True)))
+                       int(lv.number("plan_attempts", 4, 1, 20, integer=True)),
+                       None if "pose_stride" not in lv.data else int(lv.number("pose_stride", 1, 1, 8, integer=True)),
+                       lv.text("pose_prediction", "velocity"))
+    if live.pose_prediction not in ("velocity", "hold"):
+        raise lv.error("pose_prediction", f"expected 'velocity' or 'hold', got {live.pose_prediction!r}")
     lv.done()
     pointing = _pointing(top.table("pointing"))
     from .distributed.bus import DistributedConfig

@@ -139,6 +139,11 @@ def stages_from_cell(cell_file, clock, log=None, world=None):
         if world is not None:
             world.close()
         raise
+    stride = cell_file.live.stride_for(b.pose)
+    if stride > 1:
+        from ..posture.prediction import StridedPose
+
+        built["pose"] = StridedPose(built["pose"], stride, cell_file.live.pose_prediction)
     robot = built["robot"]
     in_view = world.arm if world is not None else robot
     return Stages(built["camera"], built["pose"], built["asr"], built["tts"], built["segmenter"], built["planner"],

@@ -31,6 +31,25 @@ RAY_KINDS = ("forearm", "eye_index", "shoulder_wrist", "mixture")
 AIM_LINES = ("eye_index", "forearm")
 PAPER = {"S1": 100.0, "S2": 95.0, "S3": 91.0}  # the paper's interaction accuracy, %, for comparison
 MARGINS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
+#: The mixture fed as the live loop feeds it with ``[live] pose_stride = 2``: the skeletons of every
+#: other frame, predicted between (nvp_hri.posture.prediction).
+STRIDED_KINDS = {"mixture@2/velocity": (2, "velocity"), "mixture@2/hold": (2, "hold")}
+
+
+def strided_skeletons(skeletons: list, stride: int, predict: str) -> list:
+    """``skeletons`` (one per frame) as the pose stage hands them on with the model on every
+    ``stride``-th frame: the model's on those frames, predicted from them on the frames between."""
+    from ..posture.prediction import JointPredictor
+
+    pred = JointPredictor(predict)
+    out = []
+    for k, sk in enumerate(skeletons):
+        if k % stride == 0:
+            pred.observe(sk)
+            out.append(sk)
+        else:
+            out.append(pred.predict(sk.timestamp))
+    return out
 
 
 def _count(text: str) -> int:
@@ -133,7 +152,46 @@ def _bench_loop(n_frames: int) -> dict:
     print(f"pointing loop at 640x480 over {n_frames} frames (median ms): pose {med['pose']}, lift {med['lift']}, "
           f"ray+target {med['ray_target']}, total {med['total']} -> {fps:.1f} FPS (goal 30); CPU time "
           f"{med['cpu_total']} ms/frame over all threads; person found in {found}/{n_frames} frames")
-    return {"median_ms": med, "fps": round(fps, 1), "goal_fps": 30, "frames": n_frames, "person_found": found}
+    strided = _bench_strides(rgb, depth, K, cfg.T_base_cam, scene, n_frames, float(np.mean(times["pose"])))
+    return {"median_ms": med, "fps": round(fps, 1), "goal_fps": 30, "frames": n_frames, "person_found": found,
+            "pose_stride": strided}
+
+
+def _bench_strides(rgb, depth, K, T_base_cam, scene, n_frames: int, bare_pose_mean_ms: float,
+                   strides=(1, 2, 3)) -> dict:
+    """The pointing loop as the live loop runs it (pose stage → tracker), the model on every
+    stride-th frame and the joints predicted between (nvp_hri.posture.prediction): ms per frame,
+    passes interleaved twice so that the machine's load falls on every stride alike."""
+    from ..perception.frame import RGBDFrame
+    from ..posture.pointing import TargetTracker
+    from ..posture.pose import build_pose_estimator
+    from ..posture.prediction import StridedPose
+
+    per: dict = {k: [] for k in strides}
+    for _ in range(2):
+        for stride in strides:
+            pose = StridedPose(build_pose_estimator("mediapipe"), stride)
+            tracker = TargetTracker(scene)
+            for k in range(n_frames // 2 + 10):
+                frame = RGBDFrame(rgb, depth, K, T_base_cam, k / 30.0)
+                t0 = time.perf_counter()
+                choice = pose.operator(frame)
+                tracker.update(choice.skeleton, frame.timestamp)
+                if k >= 10:
+                    per[stride].append((time.perf_counter() - t0) * 1000.0)
+            pose.close()
+    out = {}
+    print("  the model on every n-th frame, joints predicted between (ms per frame, the pose stage and the "
+          f"tracker; bare Pose {bare_pose_mean_ms:.1f} ms a frame on average in the same run):")
+    for stride, v in per.items():
+        a = np.asarray(v)
+        row = {"mean_ms": round(float(a.mean()), 2), "median_ms": round(float(np.median(a)), 2),
+               "p90_ms": round(float(np.percentile(a, 90)), 2), "frames": len(a),
+               "mean_to_bare_pose": round(float(a.mean()) / bare_pose_mean_ms, 2)}
+        out[str(stride)] = row
+        print(f"    every {stride}: mean {row['mean_ms']} ms (x{row['mean_to_bare_pose']} bare Pose), median "
+              f"{row['median_ms']}, p90 {row['p90_ms']} over {row['frames']} frames")
+    return out
 
 
 def _synthetic_scene():
@@ -204,8 +262,9 @@ def accuracy_study(n_scenes: int, seed0: int = 1000, margin: float | None = None
     t_start = time.perf_counter()
     for seed, scene, targets in _layouts(n_scenes, seed0):
         n_layouts += 1
-        trackers = {kind: TargetTracker(scene, TrackerConfig(ray=kind, arm="auto", metric="angle",
-                                                             ambiguity_margin=None)) for kind in RAY_KINDS}
+        trackers = {kind: TargetTracker(scene, TrackerConfig(ray=kind.split("@")[0], arm="auto", metric="angle",
+                                                             ambiguity_margin=None))
+                    for kind in (*RAY_KINDS, *STRIDED_KINDS)}
         # The mixture as a new operator meets it: even weights (adaptation is measured by adaptation_study).
         for aim_line in AIM_LINES:
             for sigma in SIGMAS:
@@ -213,9 +272,10 @@ def accuracy_study(n_scenes: int, seed0: int = 1000, margin: float | None = None
                     rng = np.random.default_rng([seed, int(sigma * 10), AIM_LINES.index(aim_line), int(name[1])])
                     op = SimulatedOperator(T, rng, OperatorConfig(sigma_deg=sigma, aim_line=aim_line))
                     skels = [op.skeleton(k / 30.0, point, new_gesture=k == 0).to_base(T) for k in range(30)]
+                    feeds = {kind: strided_skeletons(skels, *how) for kind, how in STRIDED_KINDS.items()}
                     for kind, tr in trackers.items():
                         tr.reset()
-                        shown = [tr.update(s).target for s in skels]
+                        shown = [tr.update(s, k / 30.0).target for k, s in enumerate(feeds.get(kind, skels))]
                         raw = [None if r is None else tr.select(r, None).target for _, r in tr.recent_rays]
                         flicker.setdefault((aim_line, sigma, kind), []).append((_switches(raw), _switches(shown)))
                         records.setdefault((aim_line, sigma, name, kind), []).append(
@@ -333,16 +393,16 @@ def mixed_population(records: dict, margin: float | None, sigma: float = 5.0) ->
     point-to-line), which never asks."""
     out = {}
     print(f"\nmixed population (half eye, half forearm aimers), σ={sigma:g}°, S1+S2+S3, margin {margin}°:")
-    print(f"{'ray':<15} {'answered %':>11} {'correct of answered %':>22} {'correct of all %':>17}")
-    for kind in RAY_KINDS:
+    print(f"{'ray':<18} {'answered %':>11} {'correct of answered %':>22} {'correct of all %':>17}")
+    for kind in (*RAY_KINDS, *STRIDED_KINDS):
         trials = [t for a in AIM_LINES for sc in SCENARIOS for t in records.get((a, sigma, sc, kind), [])]
         r = accuracy_rates(trials, "filtered+ask", margin)
         out[kind] = r
-        print(f"{kind:<15} {r['answered_pct']:>11.1f} {r['correct_of_answered_pct'] or 0:>22.1f} {r['correct_pct']:>17.1f}")
+        print(f"{kind:<18} {r['answered_pct']:>11.1f} {r['correct_of_answered_pct'] or 0:>22.1f} {r['correct_pct']:>17.1f}")
     paper = [t for a in AIM_LINES for sc in SCENARIOS for t in records.get((a, sigma, sc, "forearm"), [])]
     r = accuracy_rates(paper, "single", margin)
     out["paper_forearm_rule"] = r
-    print(f"{'paper forearm':<15} {r['answered_pct']:>11.1f} {r['correct_of_answered_pct'] or 0:>22.1f} {r['correct_pct']:>17.1f}")
+    print(f"{'paper forearm':<18} {r['answered_pct']:>11.1f} {r['correct_of_answered_pct'] or 0:>22.1f} {r['correct_pct']:>17.1f}")
     return out
 
 
