@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -47,6 +48,41 @@ def test_recording_round_trip(tmp_path):
     assert not f.valid_depth()[~ok].any()  # holes stay holes
     assert f.distortion == src.distortion and np.allclose(f.T_base_cam, T_BASE_CAM)
     assert [g.timestamp for g in got] == pytest.approx([0.0, 0.1, 0.2])
+
+
+@pytest.mark.parametrize("prefetch", [0, 1, 3])
+def test_frames_decoded_ahead_are_the_same_frames_and_a_bad_one_is_named(tmp_path, prefetch):
+    """A recording read with its frames decoded ahead on the camera's own thread gives the same
+    frames in the same order as one decoded in read(); a frame that cannot be decoded is the
+    CameraError naming its file when its turn comes (the frames before it are still read), and a
+    camera closed halfway leaves no thread waiting."""
+    import threading
+
+    from nvp_hri.errors import CameraError
+
+    out = tmp_path / "rec"
+    with RecordingWriter(out) as w:
+        for f in frames(5):
+            w.add(f)
+    with build_camera("recording", folder=out, prefetch=0) as cam:
+        want = [cam.read() for _ in range(5)]
+    with build_camera("recording", folder=out, prefetch=prefetch) as cam:
+        got = [cam.read() for _ in range(5)]
+        with pytest.raises(EndOfStream):
+            cam.read()
+    for a, b in zip(want, got):
+        assert a.timestamp == b.timestamp and np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth, True)
+    (out / "rgb" / "000003.png").write_bytes(b"not a png")
+    with build_camera("recording", folder=out, prefetch=prefetch) as cam:
+        assert [cam.read().timestamp for _ in range(3)] == pytest.approx([0.0, 0.1, 0.2])
+        with pytest.raises(CameraError, match="000003.png"):
+            cam.read()
+    with build_camera("recording", folder=out, prefetch=prefetch) as cam:
+        cam.read()
+    time.sleep(0.3)
+    assert not [t for t in threading.enumerate() if t.name == "recording-decode"]
+    with pytest.raises(ConfigError, match="prefetch"):
+        build_camera("recording", folder=out, prefetch=-1)
 
 
 def test_a_failed_recording_leaves_nothing(tmp_path):

@@ -13,7 +13,7 @@ user-supplied weights (SAM, MobileSAM, Vosk, Whisper) has its clear missing-file
 is otherwise skipped; Vosk and Whisper run the whole contract when ``NVP_HRI_VOSK_MODEL`` /
 ``NVP_HRI_WHISPER_MODEL`` name a model folder.
 
-The data are small and made here: a frame of ``recording_fixture`` (a photo behind a table with
+The data are small and made here: a frame of ``nvp_hri.bench.photo_cell`` (a photo behind a table with
 two boxes whose extents are known), the simulated cell's camera, the astronaut photo of
 scikit-image, the scenario texts and (with espeak-ng) speech synthesised from them.
 """
@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from nvp_hri.bench.photo_cell import BOXES, camera_pose, render
 from nvp_hri.errors import (
     ConfigError,
     DependencyMissing,
@@ -50,7 +51,6 @@ from nvp_hri.posture.skeleton import JOINTS, Skeleton
 from nvp_hri.safety.crosscheck import CrossCheckConfig, cross_check
 from nvp_hri.scene import Scene, SceneObject
 from nvp_hri.speech import RECOGNIZERS, AudioChunk, Recognition, TimedText, build_recognizer
-from recording_fixture import BOXES, camera_pose, render
 
 skdata = pytest.importorskip("skimage.data")
 
@@ -97,7 +97,7 @@ def test_an_unknown_backend_is_a_config_error_naming_every_registered_one(regist
 
 # == cameras ==========================================================================================
 def _recording_camera(tmp_path):
-    from recording_fixture import write_recording
+    from nvp_hri.bench.photo_cell import write_recording
 
     write_recording(tmp_path / "rec", skdata.astronaut(), frames=3)
     return build_camera("recording", folder=tmp_path / "rec")

@@ -16,7 +16,7 @@ from nvp_hri.errors import ConfigError
 skdata = pytest.importorskip("skimage.data")
 pytest.importorskip("mediapipe")
 
-from recording_fixture import BOXES, WALL_X, write_recording  # noqa: E402
+from nvp_hri.bench.photo_cell import BOXES, WALL_X, write_recording  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -162,3 +162,19 @@ def test_spoken_feedback_is_on_by_default_in_run_and_quiet_turns_it_off(tmp_path
     assert choose(unnamed, espeak=False) == (False, "print", "print")  # no espeak-ng: printed
     assert choose(unnamed, "--quiet") == (False, "none", "none")
     assert choose(path) == (False, "none", "none")  # the cell file says tts = "none"
+
+
+def test_the_live_bench_runs_the_loop_on_the_photo_at_each_stride():
+    """``bench --only live`` on a short recording: every stride's run handles frames through the
+    loop (pose stage and tracker timed), and the Markdown table is made from its figures. No speed is
+    asserted: speed is the bench's to report."""
+    from argparse import Namespace
+
+    from nvp_hri.bench import live
+
+    out = live.run(Namespace(live_seconds=1.5, live_strides=[1, 2], live_rounds=1, live_records=True, live_view=True))
+    assert out["bare_pose_ms"]["n"] > 0 and set(out["runs"]) == {"1", "2"}
+    for r in out["runs"].values():
+        assert r["frames"] > 10 and 0 < r["fps"] and len(r["fps_each_run"]) == 1
+        assert r["pointing_ms"]["n"] > 10 and r["pose_stage_ms"]["n"] >= r["pointing_ms"]["n"]
+    assert "every 2" in live.markdown(out)

@@ -38,7 +38,7 @@ from ..files import check_output_file
 from .report import markdown, stamp
 
 SECTIONS: tuple[str, ...] = ("core", "robot", "feedback", "perception", "pointing", "speech", "planner", "safety",
-                             "ros", "distributed")
+                             "ros", "distributed", "live")
 
 
 def section_module(name: str):

@@ -1,13 +1,14 @@
-"""A small RGB-D recording of a real photo: scikit-image's astronaut (Eileen Collins, NASA) seated
+"""A small RGB-D cell of a real photo: scikit-image's astronaut (Eileen Collins, NASA) seated
 behind a table, seen by a camera behind the robot; the depth is ray-cast (the table top z = 0, two
-boxes on it, the person and the wall behind at x = 1.5 m), so every depth and Γ is known."""
+boxes on it, the person and the wall behind at x = 1.5 m), so every depth and Γ is known. The live
+loop's tests and its benchmark (``nvp-hri bench --only live``) play it back as a recording."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from nvp_hri.geometry import CameraIntrinsics
-from nvp_hri.perception.frame import RGBDFrame
+from ..geometry import CameraIntrinsics
+from ..perception.frame import RGBDFrame
 
 WALL_X = 1.5  # m, base frame: the person's (and the wall's) distance from the robot base
 TABLE = ((0.15, 1.1), (-0.6, 0.6))  # x, y extent of the table top (z = 0)
@@ -72,14 +73,19 @@ def render(photo: np.ndarray, K: CameraIntrinsics, T: np.ndarray, seed: int = 0)
     return rgb, depth
 
 
-def write_recording(folder, photo: np.ndarray, frames: int = 3, dt: float = 0.3):
-    """A recording folder (camera.json, rgb/, depth/) of ``frames`` frames ``dt`` s apart."""
-    from nvp_hri.perception.cameras.recording import RecordingWriter
+def write_recording(folder, photo: np.ndarray, frames: int = 3, dt: float = 0.3, distinct: int | None = None):
+    """A recording folder (camera.json, rgb/, depth/) of ``frames`` frames ``dt`` s apart (K, T);
+    ``distinct``: render only this many (each with its own noise) and repeat them."""
+    from ..perception.cameras.recording import RecordingWriter
 
     K = CameraIntrinsics(640, 480, 525.0, 525.0, 320.0, 240.0)
     T = camera_pose()
+    renders: dict = {}
     with RecordingWriter(folder) as writer:
         for i in range(frames):
-            rgb, depth = render(photo, K, T, seed=i)
+            key = i if distinct is None else i % distinct
+            if key not in renders:
+                renders[key] = render(photo, K, T, seed=key)
+            rgb, depth = renders[key]
             writer.add(RGBDFrame(rgb, depth, K, T, i * dt))
     return K, T

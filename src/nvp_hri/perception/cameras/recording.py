@@ -29,8 +29,10 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import shutil
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -171,12 +173,20 @@ class RecordingCamera(Camera):
     realtime: 0 hands frames out as fast as they are read; r > 0 paces them as recorded, r times
         faster (a read waits, like a real camera's, until the frame's time since the first read).
     T_base_cam: overrides camera.json's (a recording made before the cell's hand-eye calibration).
+    prefetch: frames decoded ahead on a thread of the camera's own, as a camera driver hands over
+        frames already decoded (the PNG decoding, ~10-18 ms a 640x480 frame here, then runs beside
+        the loop instead of in it); 0: each frame is decoded in ``read``.
     """
 
     name = "recording"
 
-    def __init__(self, folder: str | os.PathLike, realtime: float = 0.0, T_base_cam=None):
+    def __init__(self, folder: str | os.PathLike, realtime: float = 0.0, T_base_cam=None, prefetch: int = 2):
         super().__init__()
+        if isinstance(prefetch, bool) or not isinstance(prefetch, int) or not 0 <= prefetch <= 64:
+            raise ConfigError(f"RecordingCamera.prefetch: expected frames in 0..64, got {prefetch!r}")
+        self.prefetch = prefetch
+        self._ahead = None  # the decoding thread's queue of (index, frame or error)
+        self._stop_ahead = None
         self.folder = Path(folder)
         if isinstance(realtime, bool) or not isinstance(realtime, (int, float)) or not 0 <= realtime < 1e6:
             raise ConfigError(f"RecordingCamera.realtime: expected a pace >= 0 (0: as fast as read), got {realtime!r}")
@@ -216,15 +226,49 @@ class RecordingCamera(Camera):
         if self.T_base_cam is not None:
             info.T_base_cam = self.T_base_cam
         self.info, self._next, self._started = info, 0, None
+        if self.prefetch:
+            self._ahead, self._stop_ahead = queue.Queue(self.prefetch), threading.Event()
+            threading.Thread(target=self._decode_ahead, args=(info, self._ahead, self._stop_ahead),
+                             name="recording-decode", daemon=True).start()
 
     def _close_impl(self) -> None:
-        pass
+        if self._stop_ahead is not None:
+            self._stop_ahead.set()
+            while True:  # unblock the thread if it waits on a full queue
+                try:
+                    self._ahead.get_nowait()
+                except queue.Empty:
+                    break
+        self._ahead = self._stop_ahead = None
+
+    def _load(self, info: RecordingInfo, k: int) -> RGBDFrame:
+        rgb_path, depth_path, ts = info.frames[k]
+        shape = (info.intrinsics.height, info.intrinsics.width)
+        rgb = _load_rgb(rgb_path, shape)
+        depth = _load_depth(depth_path, shape, info.depth_scale)
+        return RGBDFrame(rgb, depth, info.intrinsics, info.T_base_cam, ts, info.distortion)
+
+    def _decode_ahead(self, info: RecordingInfo, ahead, stop) -> None:
+        """Decode the frames in order into ``ahead`` (a frame, or the CameraError reading it gave)."""
+        for k in range(len(info.frames)):
+            try:
+                item = self._load(info, k)
+            except CameraError as exc:
+                item = exc
+            while not stop.is_set():
+                try:
+                    ahead.put(item, timeout=0.1)
+                    break
+                except queue.Full:  # the loop has not taken the frames before it yet
+                    continue
+            if stop.is_set() or isinstance(item, CameraError):
+                return
 
     def _read_impl(self) -> tuple[RGBDFrame, object]:
         info = self.info
         if self._next >= len(info.frames):
             raise EndOfStream(f"recording {self.folder}: no frames after the {len(info.frames)} recorded")
-        rgb_path, depth_path, ts = info.frames[self._next]
+        ts = info.frames[self._next][2]
         if self.realtime > 0:
             now = time.monotonic()
             if self._started is None:
@@ -232,10 +276,13 @@ class RecordingCamera(Camera):
             due = self._started + (ts - info.frames[0][2]) / self.realtime
             if due > now:
                 time.sleep(due - now)
-        shape = (info.intrinsics.height, info.intrinsics.width)
-        rgb = _load_rgb(rgb_path, shape)
-        depth = _load_depth(depth_path, shape, info.depth_scale)
-        frame = RGBDFrame(rgb, depth, info.intrinsics, info.T_base_cam, ts, info.distortion)
+        if self._ahead is not None:
+            frame = self._ahead.get()
+            if isinstance(frame, CameraError):
+                self._next = len(info.frames)  # nothing is read after a frame that cannot be read
+                raise frame
+        else:
+            frame = self._load(info, self._next)
         self._next += 1
         return frame, self._next
 

@@ -1,0 +1,208 @@
+"""``nvp-hri bench --only live``: the whole live loop at camera rate.
+
+``nvp-hri run``'s loop, in this process, on a 640×480 recording of a real photo
+(:mod:`nvp_hri.bench.photo_cell`: the astronaut behind a table with two boxes) paced at 30 FPS.
+It runs with MediaPipe pose, the geometric segmenter, timed text for speech and the dry-run robot,
+with spoken feedback off and the interaction record off unless ``--live-records`` is given. Per pose
+stride (the model on every frame, on every 2nd with the joints predicted between) it gives:
+
+* frames handled per second while the loop listens, from the times it asks the camera for a frame;
+* the interval between those asks (median, p95);
+* how many frames a real camera would have dropped per second: a camera delivers one every 1/30 s
+  whatever the loop does and keeps only the newest, so of the frames delivered between two asks
+  all but one are lost (the recording, paced, waits instead);
+* the pointing path's time per frame (pose stage + tracker, from the loop's own ``frame`` events).
+
+``--live-view`` adds the operator view (a web server, drawing its pictures on a thread of its own).
+
+Bare MediaPipe Pose on the same frames, in the same run, is the peer the figures are compared with.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+SECTION = "live"
+FPS = 30.0
+
+
+def add_arguments(parser) -> None:
+    from ..argtypes import float_in, int_in
+
+    g = parser.add_argument_group("live section")
+    g.add_argument("--live-seconds", type=float_in(1.0, 600.0), default=10.0,
+                   help="seconds of recording per run (default 10)")
+    g.add_argument("--live-strides", type=int_in(1, 8), nargs="+", default=[1, 2], help="pose strides to compare")
+    g.add_argument("--live-rounds", type=int_in(1, 20), default=2, help="runs per stride, interleaved (default 2)")
+    g.add_argument("--live-records", action="store_true", help="also write an interaction record (records on)")
+    g.add_argument("--live-view", action="store_true", help="also serve the operator view (it draws on its own thread)")
+
+
+def run(args) -> dict:
+    try:
+        import skimage.data
+
+        from ..posture.mediapipe_pose import MediaPipePose
+    except ImportError as exc:
+        print(f"live loop: skipped ({exc})")
+        return {"skipped": str(exc)}
+    seconds = float(getattr(args, "live_seconds", 10.0))
+    strides = [int(s) for s in getattr(args, "live_strides", [1, 2])]
+    records = bool(getattr(args, "live_records", False))
+    view = bool(getattr(args, "live_view", False))
+    from .photo_cell import write_recording
+
+    out: dict = {"fps_asked": FPS, "seconds": seconds, "records": records, "view": view, "runs": {}}
+    with tempfile.TemporaryDirectory(prefix="nvp-hri-live-") as tmp:
+        folder = Path(tmp) / "astronaut"
+        n = int(seconds * FPS)
+        print(f"writing a {n}-frame 640x480 recording ...", file=sys.stderr, flush=True)
+        write_recording(folder, skimage.data.astronaut(), frames=n, dt=1.0 / FPS, distinct=10)
+        out["bare_pose_ms"] = _bare_pose(folder, MediaPipePose)
+        rounds = int(getattr(args, "live_rounds", 2))
+        per: dict = {str(s): [] for s in strides}
+        for r in range(rounds):  # interleaved, so that the machine's load falls on every stride alike
+            for stride in strides:
+                print(f"live loop, round {r + 1}/{rounds}, the model on every {stride}: {seconds:g} s at 30 FPS ...",
+                      file=sys.stderr, flush=True)
+                per[str(stride)].append(_one_run(Path(tmp), folder, stride, records, view,
+                                                     out["bare_pose_ms"].get("mean")))
+        for stride, runs in per.items():  # the median run by frames handled, and every run's FPS
+            ranked = sorted(runs, key=lambda x: x["fps"])
+            out["runs"][stride] = dict(ranked[len(ranked) // 2], fps_each_run=[x["fps"] for x in runs])
+    bare = out["bare_pose_ms"]
+    print(f"live loop on a 640x480 recording paced at 30 FPS (bare MediaPipe Pose on the same frames: median "
+          f"{bare['median']:.1f} ms, mean {bare['mean']:.1f}):")
+    for stride, r in out["runs"].items():
+        print(f"  the model on every {stride}: {r['fps']:.1f} FPS handled (runs: {r['fps_each_run']}), frame interval median "
+              f"{r['interval_ms']['median']:.1f} ms (p95 {r['interval_ms']['p95']:.1f}), {r['dropped_per_s']:.2f} "
+              f"frames/s a camera would drop; pointing path {r['pointing_ms']['median']:.1f} ms median, "
+              f"{r['pointing_ms']['mean']:.1f} mean (x{r['pointing_to_bare_pose']:.2f} bare Pose)")
+    return out
+
+
+def _stats(values) -> dict:
+    a = np.asarray(values, float)
+    if not a.size:
+        return {"n": 0}
+    return {"n": int(a.size), "median": round(float(np.median(a)), 2), "mean": round(float(a.mean()), 2),
+            "p95": round(float(np.percentile(a, 95)), 2)}
+
+
+def _bare_pose(folder: Path, MediaPipePose) -> dict:
+    from ..perception.cameras.recording import RecordingCamera
+
+    times = []
+    pose = MediaPipePose()
+    with RecordingCamera(folder) as cam:
+        for k in range(min(len(cam), 150)):
+            frame = cam.read()
+            t0 = time.perf_counter()
+            pose.detect(frame.rgb)
+            if k >= 10:
+                times.append((time.perf_counter() - t0) * 1000.0)
+    pose.close()
+    return _stats(times)
+
+
+def _one_run(tmp: Path, folder: Path, stride: int, records: bool, view: bool, bare_mean_ms: float | None) -> dict:
+    from ..app.run import build_loop
+    from ..config import parse_cell
+
+    speech = tmp / f"speech-{stride}.txt"
+    speech.write_text("3600.0 3600.5 go home\n")  # nothing said while the recording plays
+    cell = parse_cell({"backends": {"camera": "recording", "pose": "mediapipe", "asr": "text", "segmenter": "geometric",
+                                    "robot": "dry-run", "tts": "none"},
+                       "camera": {"options": {"folder": str(folder), "realtime": 1.0}},
+                       "asr": {"options": {"file": str(speech)}},
+                       "live": {"pose_stride": stride}}, str(tmp / "bench-cell.toml"))
+    pointing: list[float] = []
+
+    def watch(event) -> None:
+        if event.kind == "frame" and event.data.get("target_ms") is not None:
+            pointing.append(event.data["target_ms"])
+
+    observers = [watch]
+    closers = []
+    if records:
+        from ..study.records import InteractionRecorder
+
+        observers.append(InteractionRecorder(str(tmp / f"record-{stride}.jsonl"), None, ()))
+    if view:
+        from ..feedback.web.server import OperatorView
+
+        shown = OperatorView(port=0).start()
+        observers.append(shown)
+        closers.append(shown.close)
+    log = open(tmp / f"log-{stride}.txt", "w")  # noqa: SIM115 - closed after the run
+    loop = build_loop(cell, log=log, observers=observers)
+    pose_ms: list[float] = []
+    asked: list[float] = []  # when the loop asked the camera for a frame (s, wall clock)
+    inner, camera = loop.stages.pose, loop.stages.camera
+
+    class TimedPose:  # the pose stage as the loop calls it, timed
+        def operator(self, frame):
+            t0 = time.perf_counter()
+            try:
+                return inner.operator(frame)
+            finally:
+                pose_ms.append((time.perf_counter() - t0) * 1000.0)
+
+        def close(self):
+            inner.close()
+
+    class TimedCamera:  # the camera as the loop calls it: when each frame was asked for
+        def read(self):
+            asked.append(time.perf_counter())
+            return camera.read()
+
+        def __getattr__(self, name):
+            return getattr(camera, name)
+
+    loop.stages.pose, loop.stages.camera = TimedPose(), TimedCamera()
+    try:
+        loop.run()
+    finally:
+        for close in closers:
+            close()
+        log.close()
+    # The listening part (after the scene is built); the first frames open the model.
+    asked = asked[-len(pose_ms):][10:] if len(pose_ms) > 20 else asked
+    gaps = np.diff(asked) * 1000.0 if len(asked) > 1 else np.array([])
+    span = float(asked[-1] - asked[0]) if len(asked) > 1 else 0.0
+    fps = (len(asked) - 1) / span if span > 0 else 0.0
+    # A camera delivers a frame every 1/30 s whatever the loop does, and keeps only the newest: of
+    # the frames delivered between two of the loop's reads, all but one are lost.
+    delivered = np.floor((np.asarray(asked) - asked[0]) * FPS) if len(asked) > 1 else np.array([])
+    lost = int(np.sum(np.maximum(np.diff(delivered) - 1, 0))) if delivered.size > 1 else 0
+    if len(pose_ms) == len(pointing):  # a person in every frame: one pose call and one tracker update each
+        stats = _stats(np.add(pose_ms, pointing))
+    else:
+        stats = _stats(pose_ms)
+        stats["mean"] = round(stats.get("mean", 0.0) + float(np.mean(pointing)) if pointing else 0.0, 2)
+    bare = bare_mean_ms
+    return {"frames": len(asked), "fps": round(fps, 2), "interval_ms": _stats(gaps),
+            "dropped": lost, "dropped_per_s": round(lost / span, 2) if span > 0 else None, "pointing_ms": stats,
+            "pose_stage_ms": _stats(pose_ms), "pointing_to_bare_pose": round(stats.get("mean", 0.0) / bare, 2)
+            if bare else None}
+
+
+def markdown(figures: dict) -> str:
+    from .report import table
+
+    if "skipped" in figures:
+        return f"Live loop: skipped ({figures['skipped']}).\n"
+    rows = []
+    for stride, r in figures["runs"].items():
+        rows.append([f"every {stride}", f"{r['fps']:.1f}", f"{r['interval_ms']['median']:.1f} / {r['interval_ms']['p95']:.1f}",
+                     f"{r['dropped_per_s']:.2f}", f"{r['pointing_ms']['median']:.1f} / {r['pointing_ms']['mean']:.1f}"])
+    bare = figures["bare_pose_ms"]
+    return (f"The live loop on a 640×480 recording paced at 30 FPS ({figures['seconds']:g} s; bare MediaPipe Pose on "
+            f"the same frames: median {bare['median']:.1f} ms, mean {bare['mean']:.1f} ms):\n\n" +
+            table(["pose model on", "FPS handled", "frame interval median / p95 ms", "frames dropped / s",
+                   "pointing path median / mean ms"], rows))
