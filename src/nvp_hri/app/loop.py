@@ -442,8 +442,12 @@ class InteractionLoop:
 
         shown, shown_for, t_listen = None, None, clock.now()
         pointing = (None, None)  # the last skeleton with a pointing ray, and that ray
+        # Ticks on a fixed schedule (each one ``tick`` after the last, not after the work of the
+        # last): a sleep of "tick minus the work" overshoots a little every time, and a loop that
+        # drifts behind a 30 FPS camera loses a frame every few seconds. A late tick starts the
+        # schedule afresh rather than hurrying to catch up.
+        next_tick = time.perf_counter() + tick
         while True:
-            tick_start = time.perf_counter()
             fresh = self._read()
             now = clock.now()
             if fresh is not None:
@@ -492,7 +496,15 @@ class InteractionLoop:
                     self.report.prompts.extend(fuser.current().missing)
                     self.info("the command sequence never completed")
                 return None
-            clock.sleep(tick - (time.perf_counter() - tick_start) if not clock.simulated else tick)
+            if clock.simulated:
+                clock.sleep(tick)
+                continue
+            wait = next_tick - time.perf_counter()
+            if wait > 0:
+                clock.sleep(wait)
+                next_tick += tick
+            else:
+                next_tick = time.perf_counter() + tick
 
     def _hear(self, fuser, utt: Utterance, source: str):
         """Feed one utterance to the fuser; the intent if it finished a command sequence."""

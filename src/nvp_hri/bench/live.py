@@ -6,11 +6,11 @@ It runs with MediaPipe pose, the geometric segmenter, timed text for speech and 
 with spoken feedback off and the interaction record off unless ``--live-records`` is given. Per pose
 stride (the model on every frame, on every 2nd with the joints predicted between) it gives:
 
-* frames handled per second while the loop listens, from the times it asks the camera for a frame;
-* the interval between those asks (median, p95);
+* frames handled per second while the loop listens, from the times the frames reach it;
+* the interval between those times (median, p95);
 * how many frames a real camera would have dropped per second: a camera delivers one every 1/30 s
   whatever the loop does and keeps only the newest, so of the frames delivered between two asks
-  all but one are lost (the recording, paced, waits instead);
+  all but one are lost (the recording, paced, hands them over late instead);
 * the pointing path's time per frame (pose stage + tracker, from the loop's own ``frame`` events).
 
 ``--live-view`` adds the operator view (a web server, drawing its pictures on a thread of its own).
@@ -142,7 +142,7 @@ def _one_run(tmp: Path, folder: Path, stride: int, records: bool, view: bool, ba
     log = open(tmp / f"log-{stride}.txt", "w")  # noqa: SIM115 - closed after the run
     loop = build_loop(cell, log=log, observers=observers)
     pose_ms: list[float] = []
-    asked: list[float] = []  # when the loop asked the camera for a frame (s, wall clock)
+    asked: list[tuple[float, float]] = []  # (when each frame reached the loop, its recorded time), s
     inner, camera = loop.stages.pose, loop.stages.camera
 
     class TimedPose:  # the pose stage as the loop calls it, timed
@@ -156,10 +156,11 @@ def _one_run(tmp: Path, folder: Path, stride: int, records: bool, view: bool, ba
         def close(self):
             inner.close()
 
-    class TimedCamera:  # the camera as the loop calls it: when each frame was asked for
+    class TimedCamera:  # the camera as the loop calls it: when each frame reached the loop
         def read(self):
-            asked.append(time.perf_counter())
-            return camera.read()
+            frame = camera.read()
+            asked.append((time.perf_counter(), frame.timestamp))
+            return frame
 
         def __getattr__(self, name):
             return getattr(camera, name)
@@ -172,21 +173,26 @@ def _one_run(tmp: Path, folder: Path, stride: int, records: bool, view: bool, ba
             close()
         log.close()
     # The listening part (after the scene is built); the first frames open the model.
-    asked = asked[-len(pose_ms):][10:] if len(pose_ms) > 20 else asked
-    gaps = np.diff(asked) * 1000.0 if len(asked) > 1 else np.array([])
-    span = float(asked[-1] - asked[0]) if len(asked) > 1 else 0.0
-    fps = (len(asked) - 1) / span if span > 0 else 0.0
-    # A camera delivers a frame every 1/30 s whatever the loop does, and keeps only the newest: of
-    # the frames delivered between two of the loop's reads, all but one are lost.
-    delivered = np.floor((np.asarray(asked) - asked[0]) * FPS) if len(asked) > 1 else np.array([])
-    lost = int(np.sum(np.maximum(np.diff(delivered) - 1, 0))) if delivered.size > 1 else 0
+    got = np.array(asked[-len(pose_ms):][10:] if len(pose_ms) > 20 else asked, float).reshape(-1, 2)
+    gaps = np.diff(got[:, 0]) * 1000.0 if len(got) > 1 else np.array([])
+    span = float(got[-1, 0] - got[0, 0]) if len(got) > 1 else 0.0
+    fps = (len(got) - 1) / span if span > 0 else 0.0
+    # A camera delivers frame k at its time whatever the loop does and keeps only the newest, so a
+    # read later than frame k+1's time would have skipped frame k. The paced recording hands frame
+    # k over at its time or later, never before: the earliest reads give the camera's schedule,
+    # and each read's lateness against it says how many frames a camera would have delivered.
+    lost = 0
+    if len(got) > 1:
+        late = got[:, 0] - got[:, 1]
+        newest = np.arange(len(got)) + np.floor((late - late.min()) * FPS)  # the newest frame at each read
+        lost = int(np.sum(np.maximum(np.diff(newest) - 1, 0)))
     if len(pose_ms) == len(pointing):  # a person in every frame: one pose call and one tracker update each
         stats = _stats(np.add(pose_ms, pointing))
     else:
         stats = _stats(pose_ms)
         stats["mean"] = round(stats.get("mean", 0.0) + float(np.mean(pointing)) if pointing else 0.0, 2)
     bare = bare_mean_ms
-    return {"frames": len(asked), "fps": round(fps, 2), "interval_ms": _stats(gaps),
+    return {"frames": len(got), "fps": round(fps, 2), "interval_ms": _stats(gaps),
             "dropped": lost, "dropped_per_s": round(lost / span, 2) if span > 0 else None, "pointing_ms": stats,
             "pose_stage_ms": _stats(pose_ms), "pointing_to_bare_pose": round(stats.get("mean", 0.0) / bare, 2)
             if bare else None}
