@@ -168,11 +168,15 @@ def test_the_live_bench_runs_the_loop_on_the_photo_at_each_stride():
     """``bench --only live`` on a short recording: every stride's run handles frames through the
     loop (pose stage and tracker timed), and the Markdown table is made from its figures. No speed is
     asserted: speed is the bench's to report."""
+    import shutil
     from argparse import Namespace
 
     from nvp_hri.bench import live
 
-    out = live.run(Namespace(live_seconds=1.5, live_strides=[1, 2], live_rounds=1, live_records=True, live_view=True))
+    speech = shutil.which("espeak-ng") is not None  # PocketSphinx decoding a spoken WAV beside the loop
+    out = live.run(Namespace(live_seconds=1.5, live_strides=[1, 2], live_rounds=1, live_records=True, live_view=True,
+                             live_speech=speech))
+    assert out["speech"] == speech
     assert out["bare_pose_ms"]["n"] > 0 and set(out["runs"]) == {"1", "2"}
     for r in out["runs"].values():
         assert r["frames"] > 10 and 0 < r["fps"] and len(r["fps_each_run"]) == 1

@@ -13,7 +13,9 @@ stride (the model on every frame, on every 2nd with the joints predicted between
   all but one are lost (the recording, paced, hands them over late instead);
 * the pointing path's time per frame (pose stage + tracker, from the loop's own ``frame`` events).
 
-``--live-view`` adds the operator view (a web server, drawing its pictures on a thread of its own).
+``--live-view`` adds the operator view (a web server, drawing its pictures on a thread of its own);
+``--live-speech`` decodes speech with PocketSphinx beside the loop (commands spoken by espeak-ng
+into a WAV the loop plays on its clock) instead of timed text.
 
 Bare MediaPipe Pose on the same frames, in the same run, is the peer the figures are compared with.
 """
@@ -41,6 +43,9 @@ def add_arguments(parser) -> None:
     g.add_argument("--live-rounds", type=int_in(1, 20), default=2, help="runs per stride, interleaved (default 2)")
     g.add_argument("--live-records", action="store_true", help="also write an interaction record (records on)")
     g.add_argument("--live-view", action="store_true", help="also serve the operator view (it draws on its own thread)")
+    g.add_argument("--live-speech", action="store_true",
+                   help="decode speech with PocketSphinx beside the loop (commands spoken by espeak-ng into a "
+                        "WAV the loop plays on its clock) instead of timed text")
 
 
 def run(args) -> dict:
@@ -55,14 +60,16 @@ def run(args) -> dict:
     strides = [int(s) for s in getattr(args, "live_strides", [1, 2])]
     records = bool(getattr(args, "live_records", False))
     view = bool(getattr(args, "live_view", False))
+    speech = bool(getattr(args, "live_speech", False))
     from .photo_cell import write_recording
 
-    out: dict = {"fps_asked": FPS, "seconds": seconds, "records": records, "view": view, "runs": {}}
+    out: dict = {"fps_asked": FPS, "seconds": seconds, "records": records, "view": view, "speech": speech, "runs": {}}
     with tempfile.TemporaryDirectory(prefix="nvp-hri-live-") as tmp:
         folder = Path(tmp) / "astronaut"
         n = int(seconds * FPS)
         print(f"writing a {n}-frame 640x480 recording ...", file=sys.stderr, flush=True)
         write_recording(folder, skimage.data.astronaut(), frames=n, dt=1.0 / FPS, distinct=10)
+        wav = _speech_wav(Path(tmp), seconds) if speech else None
         out["bare_pose_ms"] = _bare_pose(folder, MediaPipePose)
         rounds = int(getattr(args, "live_rounds", 2))
         per: dict = {str(s): [] for s in strides}
@@ -70,7 +77,7 @@ def run(args) -> dict:
             for stride in strides:
                 print(f"live loop, round {r + 1}/{rounds}, the model on every {stride}: {seconds:g} s at 30 FPS ...",
                       file=sys.stderr, flush=True)
-                per[str(stride)].append(_one_run(Path(tmp), folder, stride, records, view,
+                per[str(stride)].append(_one_run(Path(tmp), folder, stride, records, view, wav,
                                                      out["bare_pose_ms"].get("mean")))
         for stride, runs in per.items():  # the median run by frames handled, and every run's FPS
             ranked = sorted(runs, key=lambda x: x["fps"])
@@ -110,16 +117,36 @@ def _bare_pose(folder: Path, MediaPipePose) -> dict:
     return _stats(times)
 
 
-def _one_run(tmp: Path, folder: Path, stride: int, records: bool, view: bool, bare_mean_ms: float | None) -> dict:
+def _speech_wav(tmp: Path, seconds: float) -> Path:
+    """Commands said while the recording plays (espeak-ng, 16 kHz), padded with the noise floor."""
+    from ..speech.audio import write_wav
+    from ..speech.base import SAMPLE_RATE
+    from ..speech.corpus import make_stream
+
+    texts = ["pick this", "confirm", "done", "put it there", "go home", "stop"]
+    samples, _ = make_stream(texts, np.random.default_rng(0), gap_s=0.6)
+    n = int(seconds * SAMPLE_RATE)
+    samples = np.concatenate([samples, np.zeros(max(0, n - len(samples)), np.int16)])[:n]
+    path = tmp / "commands.wav"
+    write_wav(path, samples)
+    return path
+
+
+def _one_run(tmp: Path, folder: Path, stride: int, records: bool, view: bool, wav: Path | None,
+             bare_mean_ms: float | None) -> dict:
     from ..app.run import build_loop
     from ..config import parse_cell
 
-    speech = tmp / f"speech-{stride}.txt"
-    speech.write_text("3600.0 3600.5 go home\n")  # nothing said while the recording plays
-    cell = parse_cell({"backends": {"camera": "recording", "pose": "mediapipe", "asr": "text", "segmenter": "geometric",
+    if wav is None:
+        speech = tmp / f"speech-{stride}.txt"
+        speech.write_text("3600.0 3600.5 go home\n")  # nothing said while the recording plays
+        asr, asr_options = "text", {"file": str(speech)}
+    else:
+        asr, asr_options = "pocketsphinx", {"wav": str(wav)}
+    cell = parse_cell({"backends": {"camera": "recording", "pose": "mediapipe", "asr": asr, "segmenter": "geometric",
                                     "robot": "dry-run", "tts": "none"},
                        "camera": {"options": {"folder": str(folder), "realtime": 1.0}},
-                       "asr": {"options": {"file": str(speech)}},
+                       "asr": {"options": asr_options},
                        "live": {"pose_stride": stride}}, str(tmp / "bench-cell.toml"))
     pointing: list[float] = []
 
