@@ -246,6 +246,11 @@ def test_stale_joint_states_stop_the_arm_and_nothing_is_sent_after_the_fault():
 def _run_scenario(core, tmp_path, scenario, seed, record_topics=()):
     """sim-node + run on ``core``; (run's report, sim-node's judgement, the bag of ``record_topics``)."""
     cell = cell_file(tmp_path, scenario, seed, max_commands=1)
+    # An operator who aims well (σ = 2°, not the study's 5°): these tests are of the ROS wiring, run in
+    # real time beside other processes, not of pointing at a layout's borderline pair.
+    text = cell.read_text()
+    assert "[sim]" in text
+    cell.write_text(text.replace("[sim]", "[sim]\nsigma_deg = 2.0", 1))
     env = core.env
     sim = nvp_hri("sim-node", "--config", cell, "--report", tmp_path / "sim.json", env=env,
                   stdout=subprocess.DEVNULL, stderr=open(tmp_path / "sim.err", "w"))
@@ -265,6 +270,13 @@ def _run_scenario(core, tmp_path, scenario, seed, record_topics=()):
     return json.loads((tmp_path / "run.json").read_text()), json.loads((tmp_path / "sim.json").read_text()), run
 
 
+def _what_happened(report: dict, judged: dict) -> dict:
+    """What a failed end-to-end run did: the locked targets, each command's result, and the sim's view."""
+    return {"commands": [{"steps": [(st["action"], st.get("target")) for st in c["intent"]["steps"]],
+                          "result": c.get("result"), "stop": c.get("stop_reason")} for c in report.get("commands", [])],
+            "sim": {k: judged.get(k) for k in ("error", "corrections", "stops", "protective_stop", "trajectories")}}
+
+
 def _cli():
     import sys
 
@@ -281,7 +293,7 @@ def _read_bag(path):
 def test_s1_over_ros_picks_the_object_and_rviz_sees_gamma(roscore, tmp_path):
     report, judged, run = _run_scenario(roscore, tmp_path, "S1", 0, ["/nvp_hri/markers", "/nvp_hri/events",
                                                                      "/nvp_hri/view"])
-    assert judged["success"], (judged["criteria"], run.stderr[-3000:])
+    assert judged["success"], (judged["criteria"], _what_happened(report, judged), run.stderr[-3000:])
     assert report["commands"][0]["result"]["ok"] and judged["trajectories"] >= 2
     seen = _read_bag(tmp_path / "seen.bag")
     events = [json.loads(m.data) for t, m in seen if t == "/nvp_hri/events"]
@@ -308,7 +320,7 @@ def test_s1_over_ros_picks_the_object_and_rviz_sees_gamma(roscore, tmp_path):
 
 def test_s3_over_ros_pours_into_the_bowl(roscore, tmp_path):
     report, judged, run = _run_scenario(roscore, tmp_path, "S3", 2)
-    assert judged["success"], (judged["criteria"], run.stderr[-3000:])
+    assert judged["success"], (judged["criteria"], _what_happened(report, judged), run.stderr[-3000:])
     assert report["commands"][0]["result"]["ok"]
 
 
