@@ -337,8 +337,10 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
                        int(lv.number("plan_attempts", 4, 1, 20, integer=True)),
                        None if "pose_stride" not in lv.data else int(lv.number("pose_stride", 1, 1, 8, integer=True)),
                        lv.text("pose_prediction", "velocity"))
-    if live.pose_prediction not in ("velocity", "hold"):
-        raise lv.error("pose_prediction", f"expected 'velocity' or 'hold', got {live.pose_prediction!r}")
+    from .posture.prediction import PREDICTIONS
+
+    if live.pose_prediction not in PREDICTIONS:
+        raise lv.error("pose_prediction", f"expected one of {', '.join(PREDICTIONS)}, got {live.pose_prediction!r}")
     lv.done()
     pointing = _pointing(top.table("pointing"))
     from .distributed.bus import DistributedConfig

@@ -215,14 +215,14 @@ def _one_run(tmp: Path, folder: Path, stride: int, records: bool, view: bool, wa
         lost = int(np.sum(np.maximum(np.diff(newest) - 1, 0)))
     if len(pose_ms) == len(pointing):  # a person in every frame: one pose call and one tracker update each
         stats = _stats(np.add(pose_ms, pointing))
-    else:
+    else:  # frames without a person: the pose stage's figures, its mean plus the tracker's
         stats = _stats(pose_ms)
-        stats["mean"] = round(stats.get("mean", 0.0) + float(np.mean(pointing)) if pointing else 0.0, 2)
-    bare = bare_mean_ms
+        if pointing and stats["n"]:
+            stats["mean"] = round(stats["mean"] + float(np.mean(pointing)), 2)
     return {"frames": len(got), "fps": round(fps, 2), "interval_ms": _stats(gaps),
             "dropped": lost, "dropped_per_s": round(lost / span, 2) if span > 0 else None, "pointing_ms": stats,
-            "pose_stage_ms": _stats(pose_ms), "pointing_to_bare_pose": round(stats.get("mean", 0.0) / bare, 2)
-            if bare else None}
+            "pose_stage_ms": _stats(pose_ms), "pointing_to_bare_pose": round(stats.get("mean", 0.0) / bare_mean_ms, 2)
+            if bare_mean_ms else None}
 
 
 def markdown(figures: dict) -> str:

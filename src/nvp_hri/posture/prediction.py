@@ -1,7 +1,7 @@
 """Pose on fewer frames: run the pose model on every ``stride``-th camera frame and predict the
 operator's joints on the frames between.
 
-MediaPipe Pose is most of the pointing loop's time per frame (docs/pointing.md#speed). People's
+MediaPipe Pose is most of the pointing loop's time per frame (docs/pointing.md#speed-the-model-on-fewer-frames). People's
 arms move slowly next to 30 FPS, and the tracker locks the target from a weighted mean over
 ~0.5 s of frames, so a skeleton predicted from the last two pose runs serves the frames between
 them. ``predict="velocity"`` extrapolates each joint at its velocity between the last two runs;

@@ -185,7 +185,7 @@ class RecordingCamera(Camera):
         if isinstance(prefetch, bool) or not isinstance(prefetch, int) or not 0 <= prefetch <= 64:
             raise ConfigError(f"RecordingCamera.prefetch: expected frames in 0..64, got {prefetch!r}")
         self.prefetch = prefetch
-        self._ahead = None  # the decoding thread's queue of (index, frame or error)
+        self._ahead = None  # the decoding thread's queue: each frame in order, or the CameraError reading it gave
         self._stop_ahead = None
         self.folder = Path(folder)
         if isinstance(realtime, bool) or not isinstance(realtime, (int, float)) or not 0 <= realtime < 1e6:
