@@ -244,3 +244,65 @@ def test_from_dict_names_the_bad_field(patch, message):
     with pytest.raises(InputFileError) as err:
         Intent.from_dict(good)
     assert message in str(err.value)
+
+
+# -- ask, don't drop: words heard with low confidence are asked about, not applied ------------------
+def unsure(fuser, text, t0, t1=None, confidence=0.3):
+    return fuser.feed_utterance(Utterance(text, t0, t0 if t1 is None else t1, confidence=confidence))
+
+
+def test_a_low_confidence_command_is_asked_about_and_yes_applies_it_as_said():
+    pointing = ScriptedPointing([(0.0, 2.0, 3), (2.0, 10.0, 7)])
+    fuser = IntentFuser(pointing)
+    (asked,) = unsure(fuser, "pick this up", 0.5, 1.2)
+    assert asked.state == "idle" and asked.unsure == "pick this up"
+    assert asked.prompt == "I heard 'pick this up' — is that right? Say yes, or no to drop it."
+    assert fuser.unsure == "pick this up" and not fuser.current().steps
+    updates = say(fuser, "yes", 2.5)
+    assert updates[-1].state == "awaiting_target" and fuser.unsure is None
+    assert pointing.calls == []  # the "yes" answered the question: it locked nothing
+    say(fuser, "confirm", 3.0)
+    assert fuser.current().steps[0].target == 7
+
+
+def test_a_low_confidence_approval_never_locks_a_target_by_itself():
+    pointing = ScriptedPointing([(0.0, 2.0, 3), (2.0, 10.0, 7)])
+    fuser = IntentFuser(pointing)
+    say(fuser, "pick this up", 0.2, 0.8)
+    (asked,) = unsure(fuser, "confirm", 1.5)
+    assert asked.unsure == "confirm" and pointing.calls == []
+    assert fuser.current().steps[0].approved_at is None
+    # a sure yes applies it at the time it was said: object 3, under the finger at 1.5 s
+    say(fuser, "okay", 4.0)
+    step = fuser.current().steps[0]
+    assert step.target == 3 and step.approved_at == 1.5 and pointing.calls == [(1.5, "pick")]
+
+
+def test_no_drops_the_held_words_alone_and_an_unsure_answer_asks_again():
+    fuser = IntentFuser(ScriptedPointing([(0.0, 10.0, 3)]))
+    say(fuser, "pick this up", 0.2, 0.8)
+    say(fuser, "confirm", 1.0)
+    unsure(fuser, "and put it there", 2.0, 2.8)
+    (again,) = unsure(fuser, "yes", 3.0, confidence=0.4)
+    assert again.prompt.startswith("Sorry, I did not catch that. I heard 'and put it there'")
+    (dropped,) = say(fuser, "no", 4.0)
+    assert dropped.prompt == "Dropped 'and put it there'. Say it again." and not dropped.cancelled
+    assert [s.action for s in fuser.current().steps] == ["pick"]  # the sequence so far is kept
+    assert fuser.current().steps[0].target == 3
+
+
+def test_saying_it_again_replaces_the_held_words_and_a_stop_is_never_held():
+    fuser = IntentFuser(ScriptedPointing([(0.0, 10.0, 3)]))
+    unsure(fuser, "pour it", 0.2, 0.8)
+    say(fuser, "pick this up", 1.0, 1.6)  # the repeat, heard clearly
+    assert fuser.unsure is None and [s.action for s in fuser.current().steps] == ["pick"]
+    unsure(fuser, "put it there", 2.0)
+    (stop,) = unsure(fuser, "stop", 2.5, confidence=0.1)
+    assert stop.stop and fuser.unsure is None
+
+
+def test_confirm_below_is_checked_and_zero_turns_asking_off():
+    with pytest.raises(ConfigError, match="confirm_below"):
+        IntentFuser(confirm_below=1.5)
+    fuser = IntentFuser(ScriptedPointing([(0.0, 10.0, 3)]), confirm_below=0.0)
+    assert unsure(fuser, "pick this up", 0.2, 0.8, confidence=0.05)[-1].state == "awaiting_target"

@@ -514,6 +514,7 @@ class InteractionLoop:
         updates = fuser.feed_utterance(utt)
         parse_ms = _ms(time.perf_counter() - t0)
         self.events.emit("utterance", utt.t_end, text=utt.text, t_start=utt.t_start, t_end=utt.t_end, source=source,
+                         confidence=round(utt.confidence, 3), unsure=next((e.unsure for e in updates if e.unsure), None),
                          state=updates[-1].state if updates else None,
                          prompt=next((e.prompt for e in reversed(updates) if e.prompt), None), parse_fuse_ms=parse_ms)
         for update in updates:

@@ -1,5 +1,6 @@
 """Bench section "speech": per recogniser, on an espeak-ng corpus of the paper's command sequences
-(several voices and rates, clean and with white noise at 20/10/5 dB SNR), on PocketSphinx's real
+(several voices and rates, clean and with white noise at 20/10/5 dB SNR; and accents held apart from
+all tuning, clean and at 20/15/10 dB), on PocketSphinx's real
 test recordings, and on minutes of noise and babble with no command in them.
 
 Figures: commands exact (the parsed events equal those of the reference text), word error rate,
@@ -17,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 SECTION = "speech"
-GOALS = {"clean_exact": 0.97, "snr10_exact": 0.90, "end_to_command_ms": 100.0, "false_approvals": 0}
+GOALS = {"clean_exact": 0.97, "snr10_exact": 0.90, "end_to_command_ms": 100.0, "false_approvals": 0,
+         "new_voices_clean_exact": 0.90, "new_voices_15dB_exact": 0.80}
 TESTDATA = Path("/usr/share/pocketsphinx/test/data")
 
 
@@ -26,8 +28,11 @@ def add_arguments(parser) -> None:
     g.add_argument("--speech-asr", nargs="+", default=None, help="recognisers to measure (default: those that build)")
     g.add_argument("--speech-noise-minutes", type=float, default=10.0, help="minutes of noise for false accepts")
     g.add_argument("--speech-voices", type=int, default=3, help="how many espeak voices (of 4)")
+    g.add_argument("--speech-new-voices", choices=("held-apart", "tuning", "both", "none"), default="held-apart",
+                   help="espeak accents never used in tuning (corpus.NEW_VOICES_*), clean and at 20/15/10 dB")
     g.add_argument("--vosk-model", default=None, help="Vosk model folder (measures vosk)")
-    g.add_argument("--whisper-model", default=None, help="faster-whisper model folder (measures whisper)")
+    g.add_argument("--whisper-model", default=None,
+                   help="faster-whisper model folder (default: the bundled Whisper base of the whisper extra)")
 
 
 def command_key(text: str) -> list:
@@ -51,6 +56,8 @@ def word_errors(ref: list[str], hyp: list[str]) -> int:
 #: of prompts that are not the test commands, made with the same voice).
 NO_GARBAGE = "pocketsphinx/no-garbage"
 ADAPTED = "pocketsphinx/adapted"
+#: Whisper decoding freely and snapping its words onto the grammar (the way before grammar scoring).
+WHISPER_FREE = "whisper/free"
 
 
 class _Adaptations:
@@ -89,6 +96,8 @@ def _build(name: str, args, voice: str | None = None):
         return build_recognizer(name, model_path=args.vosk_model)
     if name == "whisper":
         return build_recognizer(name, model_path=args.whisper_model)
+    if name == WHISPER_FREE:
+        return build_recognizer("whisper", model_path=args.whisper_model, decode="free")
     return build_recognizer(name)
 
 
@@ -168,19 +177,43 @@ def _real_speech(rec_factory) -> dict:
     return out
 
 
+def _conditions(name: str, args, voices, rates, snrs, rng) -> dict:
+    """Exact commands, WER, RTF and latency of ``name`` per noise condition, over ``voices`` × ``rates``."""
+    from ..speech.corpus import command_texts, make_stream
+
+    per: dict = {}
+    for snr in snrs:
+        acc = {"n": 0, "exact": 0, "word_errors": 0, "words": 0, "latency": [], "decode": []}
+        cpu = audio = 0.0
+        for voice in voices:
+            for rate in rates:
+                samples, segs = make_stream(command_texts(), rng, voice, rate, snr)
+                recs, c = _run(_build(name, args, voice), samples)
+                cpu, audio = cpu + c, audio + len(samples) / 16000
+                sc = score_stream(recs, segs)
+                for k in acc:
+                    acc[k] += sc[k]
+        cond = "clean" if snr is None else f"{snr} dB"
+        per[cond] = {"utterances": acc["n"], "exact": round(acc["exact"] / acc["n"], 3),
+                     "wer": round(acc["word_errors"] / max(1, acc["words"]), 3), "rtf": round(cpu / audio, 3),
+                     "end_to_command_ms_median": _ms(acc["latency"]), "end_to_command_ms_p95": _ms(acc["latency"], 95),
+                     "decode_ms_median": _ms(acc["decode"])}
+    return per
+
+
 def _ms(xs, q=50):
     return round(float(np.percentile(xs, q)) * 1000, 1) if xs else None
 
 
 def run(args) -> dict:
     from ..speech import RECOGNIZERS
-    from ..speech.corpus import RATES, VOICES, command_texts, have_espeak, make_stream
+    from ..speech.corpus import NEW_VOICES_HELD_APART, NEW_VOICES_TUNING, RATES, VOICES, have_espeak
 
     if not have_espeak():
         print("speech: espeak-ng missing (apt-get install espeak-ng); skipped")
         return {"skipped": "espeak-ng missing"}
     names = args.speech_asr or (["pocketsphinx", NO_GARBAGE, ADAPTED]
-                                + [n for n in RECOGNIZERS if n not in ("text", "pocketsphinx")])
+                                + [n for n in RECOGNIZERS if n not in ("text", "pocketsphinx")] + [WHISPER_FREE])
     results: dict = {"goals": GOALS}
     args.speech_adaptations = _Adaptations()
     for name in names:
@@ -195,26 +228,16 @@ def run(args) -> dict:
             results[name] = {"skipped": str(exc)}
             continue
         rng = np.random.default_rng(0)
-        texts = command_texts()
-        per: dict = {}
-        for snr in (None, 20, 10, 5):
-            acc = {"n": 0, "exact": 0, "word_errors": 0, "words": 0, "latency": [], "decode": []}
-            cpu = audio = 0.0
-            for voice in VOICES[: args.speech_voices]:
-                for rate in RATES:
-                    samples, segs = make_stream(texts, rng, voice, rate, snr)
-                    recs, c = _run(_build(name, args, voice), samples)
-                    cpu, audio = cpu + c, audio + len(samples) / 16000
-                    sc = score_stream(recs, segs)
-                    for k in acc:
-                        acc[k] += sc[k]
-            cond = "clean" if snr is None else f"{snr} dB"
-            per[cond] = {"utterances": acc["n"], "exact": round(acc["exact"] / acc["n"], 3),
-                         "wer": round(acc["word_errors"] / max(1, acc["words"]), 3), "rtf": round(cpu / audio, 3),
-                         "end_to_command_ms_median": _ms(acc["latency"]), "end_to_command_ms_p95": _ms(acc["latency"], 95),
-                         "decode_ms_median": _ms(acc["decode"])}
+        per = _conditions(name, args, VOICES[: args.speech_voices], RATES, (None, 20, 10, 5), rng)
         results[name] = {"corpus": per, "real_speech": _real_speech(lambda n=name: _build(n, args)),
                          "false_accepts": _false_accepts(lambda n=name: _build(n, args), args.speech_noise_minutes, rng)}
+        groups = {"tuning": NEW_VOICES_TUNING, "held_apart": NEW_VOICES_HELD_APART}
+        chosen = {"both": list(groups), "none": []}.get(args.speech_new_voices, [args.speech_new_voices.replace("-", "_")])
+        if chosen and name != ADAPTED:  # adapted per voice: the corpus voices only
+            results[name]["new_voices"] = {
+                g: {"voices": list(groups[g]),
+                    **_conditions(name, args, groups[g], (175,), (None, 20, 15, 10), np.random.default_rng(1))}
+                for g in chosen}
         if name == ADAPTED:  # real speech and noise go through the first voice's adaptation
             results[name]["adaptation"] = {"method": args.speech_adaptations.methods,
                                            "voice_for_real_speech_and_noise": VOICES[0],
@@ -233,6 +256,13 @@ def _print(results: dict) -> None:
             print(f"{name:<23} {cond:<9} {c['utterances']:>4} {100 * c['exact']:>5.1f}% {100 * c['wer']:>5.1f}% "
                   f"{c['rtf']:>6.3f} {c['end_to_command_ms_median']:>10} {c['end_to_command_ms_p95']:>7} "
                   f"{c['decode_ms_median']:>9}")
+        for group, conds in r.get("new_voices", {}).items():
+            print(f"  new voices, {group} ({', '.join(conds['voices'])}):")
+            for cond, c in conds.items():
+                if cond != "voices":
+                    print(f"  {'':<21} {cond:<9} {c['utterances']:>4} {100 * c['exact']:>5.1f}% {100 * c['wer']:>5.1f}% "
+                          f"{c['rtf']:>6.3f} {c['end_to_command_ms_median']:>10} {c['end_to_command_ms_p95']:>7} "
+                          f"{c['decode_ms_median']:>9}")
         rs = r["real_speech"]
         if "goforward" in rs:
             print(f"  real speech: goforward.raw heard {rs['goforward']['heard']!r} "

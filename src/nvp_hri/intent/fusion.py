@@ -173,6 +173,9 @@ class FusionUpdate:
     cancelled: bool = False
     #: the candidates when the approval could not tell which object was meant (the prompt asks)
     ambiguous: tuple[int, ...] = ()
+    #: the words of an utterance heard with too little confidence: held, not applied, until the
+    #: person says yes (the prompt asks "is that right?")
+    unsure: str | None = None
 
 
 @dataclass
@@ -205,6 +208,12 @@ class IntentFuser:
     "right", "nearer", "farther", a colour word, ("number", N)) and the step's action, it returns the
     object meant, or None when the answer does not pick one out. The answer binds the step as the
     approval would have, at the approval's time; pointing again and confirming still works.
+
+    Ask, don't drop: an utterance whose ``confidence`` is below ``confirm_below`` is held and asked
+    about ("I heard 'pick this' — is that right?"). A sure yes (an approval word) applies it as it
+    was said, its approval at the time it was said; a sure no ("no", "cancel", "never mind") drops
+    it alone; anything else drops it and is taken as said (saying the command again is the
+    repeat). A stop is never held. So a low-confidence approval never locks a target by itself.
     """
 
     def __init__(
@@ -215,6 +224,7 @@ class IntentFuser:
         default_pour_angle_deg: float = 90.0,
         default_move_distance_m: float = 0.10,
         max_steps: int = 4,
+        confirm_below: float = 0.6,
     ) -> None:
         if not 0 < default_pour_angle_deg <= 180:
             raise ConfigError("IntentFuser.default_pour_angle_deg must be in (0, 180] degrees")
@@ -227,6 +237,9 @@ class IntentFuser:
         self.default_pour_angle_deg = float(default_pour_angle_deg)
         self.default_move_distance_m = float(default_move_distance_m)
         self.max_steps = max_steps
+        if not 0 <= confirm_below <= 1:
+            raise ConfigError("IntentFuser.confirm_below must be a confidence in [0, 1]")
+        self.confirm_below = float(confirm_below)
         self.choose: Callable[[Any, Any, str], int | None] | None = None
         self.reset()
 
@@ -236,6 +249,7 @@ class IntentFuser:
         self._metrics = _Metrics()
         self._stopped = False
         self._asked: tuple[int, Any, float] | None = None  # (step, question, approval time) awaiting "which one"
+        self._unsure: Utterance | None = None  # heard with low confidence, awaiting yes / no
 
     # -- requirements -------------------------------------------------------------------------
     def _held_before(self, k: int) -> bool:
@@ -346,7 +360,34 @@ class IntentFuser:
         """Parse and feed ``utt``; a stop anywhere in it wins and nothing else of it is applied."""
         events = parse_utterance(utt)
         stops = [e for e in events if e.kind == "stop"]
-        return [self.feed(stops[0])] if stops else [self.feed(e) for e in events]
+        if stops:
+            self._unsure = None
+            return [self.feed(stops[0])]
+        sure = utt.confidence >= self.confirm_below
+        if self._unsure is not None and events:
+            kinds = {e.kind for e in events}
+            if kinds <= {"approval", "cancel"} and not sure:
+                return [self._update(f"Sorry, I did not catch that. {self._question(self._unsure)}",
+                                     unsure=self._unsure.text)]
+            held, self._unsure = self._unsure, None
+            if kinds == {"approval"}:
+                return [self.feed(e) for e in parse_utterance(held)] or [self._update()]
+            if kinds == {"cancel"}:
+                return [self._update(f"Dropped '{held.text}'. Say it again.")]
+            # anything else: the held words are dropped and these are taken as said
+        if events and not sure:
+            self._unsure = utt
+            return [self._update(self._question(utt), unsure=utt.text)]
+        return [self.feed(e) for e in events]
+
+    @staticmethod
+    def _question(utt: Utterance) -> str:
+        return f"I heard '{utt.text}' — is that right? Say yes, or no to drop it."
+
+    @property
+    def unsure(self) -> str | None:
+        """The words held for a yes / no, or None."""
+        return None if self._unsure is None else self._unsure.text
 
     def _deictic(self, event: CommandEvent) -> FusionUpdate:
         k = len(self._steps) - 1

@@ -20,12 +20,15 @@ class Utterance:
 
     ``word_times``: optional start time of each word (as :func:`tokenize` splits ``text``), from a
     recogniser's alignment; without them the parser spreads the words evenly over the utterance.
+    ``confidence``: the recogniser's belief in ``text`` (0..1; typed text and the simulated
+    operator: 1.0). Below the fusion's ``confirm_below`` it asks before it applies the words.
     """
 
     text: str
     t_start: float
     t_end: float
     word_times: tuple[float, ...] | None = None
+    confidence: float = 1.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.t_start) and math.isfinite(self.t_end)):

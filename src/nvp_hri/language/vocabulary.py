@@ -34,7 +34,7 @@ FINISHES: dict[str, tuple[str, ...]] = {
 }
 
 CANCELS: dict[str, tuple[str, ...]] = {
-    "cancel": ("cancel", "never mind", "forget it"),
+    "cancel": ("cancel", "never mind", "forget it", "no"),
 }
 
 STOPS: dict[str, tuple[str, ...]] = {

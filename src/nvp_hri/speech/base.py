@@ -65,6 +65,8 @@ class Recognition:
     decided the speaker had stopped (stream time, the same clock). ``decode_s``: wall seconds the
     recogniser then took to produce this result; end of speech → command is
     ``t_endpoint - t_end + decode_s``. ``early``: a stop word reported before the utterance ended.
+    ``confidence``: the recogniser's belief in ``text`` among what it weighed (0..1; 1.0 from a
+    recogniser that gives none); ``alternatives``: the next best texts it weighed, best first.
     """
 
     text: str
@@ -78,6 +80,8 @@ class Recognition:
     backend: str = ""
     words: tuple[tuple[str, float, float], ...] = field(default=())
     early: bool = False
+    confidence: float = 1.0
+    alternatives: tuple[str, ...] = ()
 
     @property
     def latency_s(self) -> float:
@@ -90,21 +94,25 @@ class Recognition:
 
         return {"text": self.text, "t_start": round(self.t_start, 3), "t_end": round(self.t_end, 3),
                 "backend": self.backend, "dropped": self.dropped, "early": self.early,
-                "latency_ms": round(self.latency_s * 1000.0, 1),
+                "latency_ms": round(self.latency_s * 1000.0, 1), "confidence": round(self.confidence, 3),
+                "alternatives": list(self.alternatives),
                 "events": [{"kind": e.kind, "value": value(e.value), "unit": e.unit, "words": e.words,
                             "t": round(e.t, 3)} for e in self.events]}
 
 
 def make_recognition(text: str, t_start: float, t_end: float, *, backend: str, t_endpoint: float | None = None,
-                     decode_s: float = 0.0, words=(), early: bool = False) -> Recognition:
+                     decode_s: float = 0.0, words=(), early: bool = False, confidence: float = 1.0,
+                     alternatives: tuple[str, ...] = ()) -> Recognition:
     """Parse ``text`` into events; an utterance with no command word is dropped with a log line."""
     t_endpoint = t_end if t_endpoint is None else t_endpoint
-    common = dict(backend=backend, t_endpoint=t_endpoint, decode_s=decode_s, words=tuple(words), early=early)
+    common = dict(backend=backend, t_endpoint=t_endpoint, decode_s=decode_s, words=tuple(words), early=early,
+                  confidence=float(confidence), alternatives=tuple(alternatives))
     if not tokenize(text):
         return Recognition(text, t_start, t_end, dropped="nothing recognised", **common)
     starts = tuple(w[1] for w in words)
     aligned = len(starts) == len(tokenize(text)) and all(tokenize(w[0]) == [w[0]] for w in words)
-    utt = Utterance(text, t_start, max(t_start, t_end), starts if aligned else None)
+    utt = Utterance(text, t_start, max(t_start, t_end), starts if aligned else None,
+                    confidence=min(1.0, max(0.0, float(confidence))))
     events = tuple(parse_utterance(utt))
     if not events:
         log.info("dropped out-of-grammar speech %.2f-%.2f s: %r", t_start, t_end, text)
@@ -230,6 +238,11 @@ class AudioRecognizer(Recognizer):
     def _end(self) -> tuple[str, list[tuple[str, float, float]]]:
         """Finish the utterance: its text and (word, start, end) in seconds from the utterance start."""
 
+    def _details(self) -> dict:
+        """Extra :class:`Recognition` fields for the utterance :meth:`_end` just finished
+        (``confidence``, ``alternatives``); none by default."""
+        return {}
+
     def _complete(self) -> str | None:
         """Whether the words decoded so far already form a whole command sentence: "final" when no
         word can follow, "open" when more may ("go forward" → "go forward ten metres"), None if not."""
@@ -316,7 +329,7 @@ class AudioRecognizer(Recognizer):
         if words:
             t_start, t_end = words[0][1], words[-1][2]
         return make_recognition(text, t_start, t_end, backend=self.name, t_endpoint=t_endpoint,
-                                decode_s=decode_s, words=words)
+                                decode_s=decode_s, words=words, **self._details())
 
     def flush(self) -> list[Recognition]:
         if self._origin is None:

@@ -31,7 +31,8 @@ def register(subparsers) -> None:
     p.add_argument("--device", default=None, help="microphone index or name (default: the system's)")
     p.add_argument("--t0", type=float, default=0.0, help="session time of a file's first sample (s)")
     p.add_argument("--vosk-model", default=None, help="folder of an unpacked Vosk model")
-    p.add_argument("--whisper-model", default=None, help="folder of a faster-whisper (CTranslate2) model")
+    p.add_argument("--whisper-model", default=None,
+                   help="folder of a faster-whisper (CTranslate2) model (default: the whisper extra's Whisper base)")
     p.add_argument("--vad-mode", type=int, default=2, help="voice activity strictness 0 (loose) .. 3 (strict)")
     p.add_argument("--endpoint-window", type=float, default=0.3,
                    help="seconds of non-speech that end any utterance (window of the endpointer)")
@@ -55,7 +56,7 @@ def recognizer_from_args(args):
         kwargs["model_path"] = args.vosk_model
     elif name == "whisper":
         kwargs["model_path"] = args.whisper_model
-    if name == "pocketsphinx":
+    if name in ("pocketsphinx", "whisper"):
         kwargs["final_silence_s"] = args.final_silence if args.final_silence >= 0 else None
     if name == "pocketsphinx" and args.no_garbage:
         kwargs["garbage_weight"] = 0

@@ -26,6 +26,10 @@ from ..errors import DependencyMissing
 from .base import SAMPLE_RATE
 
 VOICES = ("en-us", "en-gb", "en+f3", "en-us+m3")
+#: espeak-ng English accents the corpus and the adaptation prompts never use: two to tune new-voice
+#: settings on, four held apart from all tuning and reported on their own (accents and pitch variants).
+NEW_VOICES_TUNING = ("en-gb-x-rp", "en-gb-scotland")
+NEW_VOICES_HELD_APART = ("en-029", "en-us-nyc+f2", "en-gb-x-gbcwmd+m3", "en-gb-x-gbclan+f4")
 RATES = (150, 175)  # words per minute
 SPEECH_RMS = 0.3 * 3000.0 / 32768.0  # full-scale fraction
 FLOOR_RMS = 20.0 / 32768.0
