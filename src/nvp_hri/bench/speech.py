@@ -56,29 +56,36 @@ def word_errors(ref: list[str], hyp: list[str]) -> int:
 #: of prompts that are not the test commands, made with the same voice).
 NO_GARBAGE = "pocketsphinx/no-garbage"
 ADAPTED = "pocketsphinx/adapted"
+#: The same from the one-minute enrolment (``nvp-hri adapt --one-minute``: 12 prompts).
+ADAPTED_MINUTE = "pocketsphinx/adapted-1min"
 #: Whisper decoding freely and snapping its words onto the grammar (the way before grammar scoring).
 WHISPER_FREE = "whisper/free"
 
 
 class _Adaptations:
-    """One adaptation per espeak voice, made on first use in a temporary folder."""
+    """One adaptation per espeak voice, made on first use in a temporary folder, from ``prompts``
+    (None: the full enrolment, about 60 prompts) read by that voice."""
 
-    def __init__(self):
+    def __init__(self, prompts: list[str] | None = None):
         import tempfile
 
         self._tmp = tempfile.TemporaryDirectory(prefix="nvp-hri-bench-adapt-")
+        self.prompts = prompts
         self.options: dict[str, dict] = {}
         self.seconds: dict[str, float] = {}
         self.methods: dict[str, str] = {}
+        self.speech_s: dict[str, float] = {}
 
     def __call__(self, voice: str) -> dict:
         if voice not in self.options:
             from ..speech.adapt import adapt, read_enrolment, synthesize_enrolment
 
             root = Path(self._tmp.name)
-            synthesize_enrolment(root / f"enrol-{voice}", voice)
+            synthesize_enrolment(root / f"enrol-{voice}", voice, self.prompts)
             t0 = time.perf_counter()
-            result = adapt(read_enrolment(root / f"enrol-{voice}"), root / f"adapted-{voice}")
+            enrolment = read_enrolment(root / f"enrol-{voice}")
+            self.speech_s[voice] = round(sum(u.seconds for u in enrolment), 1)
+            result = adapt(enrolment, root / f"adapted-{voice}")
             self.seconds[voice] = round(time.perf_counter() - t0, 1)
             self.options[voice] = result.options
             self.methods[voice] = result.method
@@ -92,6 +99,8 @@ def _build(name: str, args, voice: str | None = None):
         return build_recognizer("pocketsphinx", garbage_weight=0)
     if name == ADAPTED:
         return build_recognizer("pocketsphinx", **args.speech_adaptations(voice or "en-us"))
+    if name == ADAPTED_MINUTE:
+        return build_recognizer("pocketsphinx", **args.speech_minute_adaptations(voice or "en-us"))
     if name == "vosk":
         return build_recognizer(name, model_path=args.vosk_model)
     if name == "whisper":
@@ -111,15 +120,22 @@ def _run(rec, samples: np.ndarray):
 
 def score_stream(recs, segments) -> dict:
     """Match recognitions to the spoken segments by time; count exact commands and word errors."""
+    from ..intent.fusion import CONFIRM_BELOW
     from ..language.grammar import tokenize
 
-    exact, errors, words, lat, dec = 0, 0, 0, [], []
+    exact, errors, words, lat, dec, asked, sure_wrong = 0, 0, 0, [], [], 0, 0
     used = set()
     for s in segments:
         hits = [k for k, r in enumerate(recs) if r.t_start < s.t_end + 0.3 and r.t_end > s.t_start - 0.3]
         used.update(hits)
         hyp = " ".join(recs[k].text for k in hits)
-        exact += command_key(hyp) == command_key(s.text)
+        right = command_key(hyp) == command_key(s.text)
+        exact += right
+        heard = [recs[k] for k in hits if recs[k].events]
+        if heard and min(r.confidence for r in heard) < CONFIRM_BELOW:
+            asked += 1  # the loop asks "is that right?" before it applies these words
+        elif heard and not right:
+            sure_wrong += 1
         ref = tokenize(s.text)
         errors += word_errors(ref, tokenize(hyp))
         words += len(ref)
@@ -130,10 +146,13 @@ def score_stream(recs, segments) -> dict:
             dec.append(r.decode_s)
     extra = [r for k, r in enumerate(recs) if k not in used and r.events]
     return {"n": len(segments), "exact": exact, "word_errors": errors + sum(len(tokenize(r.text)) for r in extra),
-            "words": words, "latency": lat, "decode": dec}
+            "words": words, "latency": lat, "decode": dec, "asked": asked, "sure_wrong": sure_wrong}
 
 
 def _false_accepts(rec_factory, minutes: float, rng) -> dict:
+    """Minutes of silence, white, pink noise and babble with no command in them: the commands the loop
+    would apply (confidence at or above the fusion's ``CONFIRM_BELOW``) and those it would ask about."""
+    from ..intent.fusion import CONFIRM_BELOW
     from ..speech.corpus import FLOOR_RMS, SPEECH_RMS, noise
 
     n = int(minutes * 60 * 16000 / 4)
@@ -144,15 +163,17 @@ def _false_accepts(rec_factory, minutes: float, rng) -> dict:
             x = x + SPEECH_RMS * noise(kind, n, rng)  # noise as loud as the speech
         samples = np.clip(np.round(x * 32768), -32768, 32767).astype(np.int16)
         recs, cpu = _run(rec_factory(), samples)
-        kinds = [e.kind for r in recs for e in r.events]
+        sure = [r for r in recs if r.events and r.confidence >= CONFIRM_BELOW]  # what the loop would apply
+        kinds = [e.kind for r in sure for e in r.events]
         out[kind] = {"minutes": round(n / 16000 / 60, 2), "utterances": len(recs),
-                     "commands": sum(1 for r in recs if r.events),
+                     "commands": len(sure), "asked": sum(1 for r in recs if r.events) - len(sure),
                      "approvals": kinds.count("approval"), "finishes": kinds.count("finish"),
                      "stops": kinds.count("stop"), "texts": sorted({r.text for r in recs if r.events})[:8]}
     return out
 
 
 def _real_speech(rec_factory) -> dict:
+    from ..intent.fusion import CONFIRM_BELOW
     from ..speech.audio import read_raw, read_wav
 
     out: dict = {}
@@ -165,15 +186,17 @@ def _real_speech(rec_factory) -> dict:
     out["goforward"] = {"reference": "go forward ten meters", "heard": text,
                         "exact": command_key(text) == command_key("go forward ten meters"), "rtf": round(cpu / (len(go) / 16000), 3)}
     oog = sorted((TESTDATA / "librivox").glob("*.wav")) + sorted((TESTDATA / "cards").glob("*.wav"))
-    commands, approvals, heard = 0, 0, []
+    commands, approvals, asked, heard = 0, 0, 0, []
     for path in oog:
         recs, _ = _run(rec_factory(), np.concatenate([read_wav(path), pad]))
-        kinds = [e.kind for r in recs for e in r.events]
-        commands += sum(1 for r in recs if r.events)
+        sure = [r for r in recs if r.events and r.confidence >= CONFIRM_BELOW]
+        kinds = [e.kind for r in sure for e in r.events]
+        commands += len(sure)
+        asked += sum(1 for r in recs if r.events) - len(sure)
         approvals += kinds.count("approval") + kinds.count("finish")
-        heard += [r.text for r in recs if r.events]
+        heard += [r.text for r in sure]
     out["out_of_grammar"] = {"files": len(oog), "commands": commands, "approvals_or_finishes": approvals,
-                             "heard": heard[:10]}
+                             "asked": asked, "heard": heard[:10]}
     return out
 
 
@@ -183,7 +206,8 @@ def _conditions(name: str, args, voices, rates, snrs, rng) -> dict:
 
     per: dict = {}
     for snr in snrs:
-        acc = {"n": 0, "exact": 0, "word_errors": 0, "words": 0, "latency": [], "decode": []}
+        acc = {"n": 0, "exact": 0, "word_errors": 0, "words": 0, "latency": [], "decode": [], "asked": 0,
+               "sure_wrong": 0}
         cpu = audio = 0.0
         for voice in voices:
             for rate in rates:
@@ -197,7 +221,8 @@ def _conditions(name: str, args, voices, rates, snrs, rng) -> dict:
         per[cond] = {"utterances": acc["n"], "exact": round(acc["exact"] / acc["n"], 3),
                      "wer": round(acc["word_errors"] / max(1, acc["words"]), 3), "rtf": round(cpu / audio, 3),
                      "end_to_command_ms_median": _ms(acc["latency"]), "end_to_command_ms_p95": _ms(acc["latency"], 95),
-                     "decode_ms_median": _ms(acc["decode"])}
+                     "decode_ms_median": _ms(acc["decode"]), "asked": round(acc["asked"] / acc["n"], 3),
+                     "wrong_unasked": round(acc["sure_wrong"] / acc["n"], 3)}
     return per
 
 
@@ -212,13 +237,16 @@ def run(args) -> dict:
     if not have_espeak():
         print("speech: espeak-ng missing (apt-get install espeak-ng); skipped")
         return {"skipped": "espeak-ng missing"}
-    names = args.speech_asr or (["pocketsphinx", NO_GARBAGE, ADAPTED]
+    names = args.speech_asr or (["pocketsphinx", NO_GARBAGE, ADAPTED, ADAPTED_MINUTE]
                                 + [n for n in RECOGNIZERS if n not in ("text", "pocketsphinx")] + [WHISPER_FREE])
     results: dict = {"goals": GOALS}
     args.speech_adaptations = _Adaptations()
+    from ..speech.adapt import ONE_MINUTE, enrolment_prompts
+
+    args.speech_minute_adaptations = _Adaptations(enrolment_prompts(ONE_MINUTE[0], n_sentences=ONE_MINUTE[1]))
     for name in names:
         try:
-            if name == ADAPTED:
+            if name in (ADAPTED, ADAPTED_MINUTE):
                 from ..speech.adapt import find_tools
 
                 find_tools()  # SphinxTrain missing: reported below, not measured
@@ -233,36 +261,39 @@ def run(args) -> dict:
                          "false_accepts": _false_accepts(lambda n=name: _build(n, args), args.speech_noise_minutes, rng)}
         groups = {"tuning": NEW_VOICES_TUNING, "held_apart": NEW_VOICES_HELD_APART}
         chosen = {"both": list(groups), "none": []}.get(args.speech_new_voices, [args.speech_new_voices.replace("-", "_")])
-        if chosen and name != ADAPTED:  # adapted per voice: the corpus voices only
+        if chosen:  # an adapted recogniser: adapted to each new voice from that voice's own enrolment
             results[name]["new_voices"] = {
                 g: {"voices": list(groups[g]),
                     **_conditions(name, args, groups[g], (175,), (None, 20, 15, 10), np.random.default_rng(1))}
                 for g in chosen}
-        if name == ADAPTED:  # real speech and noise go through the first voice's adaptation
-            results[name]["adaptation"] = {"method": args.speech_adaptations.methods,
-                                           "voice_for_real_speech_and_noise": VOICES[0],
-                                           "seconds_to_adapt": args.speech_adaptations.seconds}
+        if name in (ADAPTED, ADAPTED_MINUTE):  # real speech and noise go through the first voice's adaptation
+            made = args.speech_adaptations if name == ADAPTED else args.speech_minute_adaptations
+            results[name]["adaptation"] = {"method": made.methods, "voice_for_real_speech_and_noise": VOICES[0],
+                                           "seconds_to_adapt": made.seconds, "enrolment_speech_s": made.speech_s}
     _print(results)
     return results
 
 
+def _row(label: str, cond: str, c: dict) -> str:
+    return (f"{label:<23} {cond:<9} {c['utterances']:>4} {100 * c['exact']:>5.1f}% {100 * c['asked']:>5.1f}% "
+            f"{100 * c['wrong_unasked']:>5.1f}% {100 * c['wer']:>5.1f}% {c['rtf']:>6.3f} "
+            f"{c['end_to_command_ms_median']:>10} {c['end_to_command_ms_p95']:>7} {c['decode_ms_median']:>9}")
+
+
 def _print(results: dict) -> None:
-    print(f"{'backend':<23} {'condition':<9} {'n':>4} {'exact':>6} {'WER':>6} {'RTF':>6} {'end→cmd ms':>10} "
-          f"{'p95':>7} {'decode ms':>9}")
+    print(f"{'backend':<23} {'condition':<9} {'n':>4} {'exact':>6} {'asked':>6} {'wrong':>6} {'WER':>6} {'RTF':>6} "
+          f"{'end→cmd ms':>10} {'p95':>7} {'decode ms':>9}")
+    print("  (asked: heard with low confidence, the loop asks before acting; wrong: wrong and not asked)")
     for name, r in results.items():
         if name == "goals" or "corpus" not in r:
             continue
         for cond, c in r["corpus"].items():
-            print(f"{name:<23} {cond:<9} {c['utterances']:>4} {100 * c['exact']:>5.1f}% {100 * c['wer']:>5.1f}% "
-                  f"{c['rtf']:>6.3f} {c['end_to_command_ms_median']:>10} {c['end_to_command_ms_p95']:>7} "
-                  f"{c['decode_ms_median']:>9}")
+            print(_row(name, cond, c))
         for group, conds in r.get("new_voices", {}).items():
             print(f"  new voices, {group} ({', '.join(conds['voices'])}):")
             for cond, c in conds.items():
                 if cond != "voices":
-                    print(f"  {'':<21} {cond:<9} {c['utterances']:>4} {100 * c['exact']:>5.1f}% {100 * c['wer']:>5.1f}% "
-                          f"{c['rtf']:>6.3f} {c['end_to_command_ms_median']:>10} {c['end_to_command_ms_p95']:>7} "
-                          f"{c['decode_ms_median']:>9}")
+                    print(_row("", cond, c))
         rs = r["real_speech"]
         if "goforward" in rs:
             print(f"  real speech: goforward.raw heard {rs['goforward']['heard']!r} "
@@ -270,5 +301,5 @@ def _print(results: dict) -> None:
                   f"{rs['out_of_grammar']['commands']} commands, {rs['out_of_grammar']['approvals_or_finishes']} approvals/finishes")
         for kind, f in r["false_accepts"].items():
             print(f"  {kind:<8} {f['minutes']:>5} min: {f['utterances']} utterances, {f['commands']} commands, "
-                  f"{f['approvals']} approvals, {f['finishes']} finishes, {f['stops']} stops")
+                  f"{f['approvals']} approvals, {f['finishes']} finishes, {f['stops']} stops, {f['asked']} asked about")
     print(f"goals (default): {GOALS}")

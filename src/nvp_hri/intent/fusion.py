@@ -30,6 +30,8 @@ _NO_ACTION = "say what to do (pick, place, pour, give, move, home or drop)"
 _NO_DIRECTION = ("say which way to move (up, down, left, right, forward, back) "
                  "or point at where to move and say 'confirm'")
 _NEXT = object()  # prompt sentinel: tell the user the next missing part
+#: Recogniser confidence below which the fusion asks "is that right?" before it applies the words.
+CONFIRM_BELOW = 0.6
 _NOT_SEEN = "I don't see what you are pointing at — point at the object and say 'confirm' again."
 
 
@@ -224,7 +226,7 @@ class IntentFuser:
         default_pour_angle_deg: float = 90.0,
         default_move_distance_m: float = 0.10,
         max_steps: int = 4,
-        confirm_below: float = 0.6,
+        confirm_below: float = CONFIRM_BELOW,
     ) -> None:
         if not 0 < default_pour_angle_deg <= 180:
             raise ConfigError("IntentFuser.default_pour_angle_deg must be in (0, 180] degrees")

@@ -116,10 +116,15 @@ class Adaptation:
 
 
 # -- prompts and enrolment folders ----------------------------------------------------------------
-def enrolment_prompts(n_commands: int = 40, seed: int = 0) -> list[str]:
+#: The one-minute enrolment: this many command prompts and general sentences (about 35 s of speech,
+#: a minute with the reading between them).
+ONE_MINUTE = (10, 2)
+
+
+def enrolment_prompts(n_commands: int = 40, seed: int = 0, n_sentences: int | None = None) -> list[str]:
     """Prompts to read for an enrolment: ``n_commands`` commands made from the vocabulary (each one
-    chosen for the command words not said yet, so that they cover most of them), then
-    :data:`GENERAL_PROMPTS`.
+    chosen for the command words not said yet, so that they cover most of them), then the first
+    ``n_sentences`` of :data:`GENERAL_PROMPTS` (default: all of them).
 
     None of them is a sentence of the speech benchmark's corpus (``corpus.command_texts()``), so a
     measurement after adaptation is not made on the very sentences the model was adapted to.
@@ -188,7 +193,11 @@ def enrolment_prompts(n_commands: int = 40, seed: int = 0) -> list[str]:
             best = max(candidates, key=lambda t: (len(set(t.split()) & unseen) / len(t.split()), len(t)))
             out.append(best)
             unseen -= set(best.split())
-    return out + list(GENERAL_PROMPTS)
+    n_sentences = len(GENERAL_PROMPTS) if n_sentences is None else n_sentences
+    if not 0 <= n_sentences <= len(GENERAL_PROMPTS) or n_commands < 0:
+        raise ConfigError(f"enrolment prompts: n_commands={n_commands} must be >= 0 and n_sentences={n_sentences} "
+                          f"0..{len(GENERAL_PROMPTS)}")
+    return out + list(GENERAL_PROMPTS[:n_sentences])
 
 
 def write_prompts(folder: str | Path, prompts: list[str] | None = None) -> list[Path]:

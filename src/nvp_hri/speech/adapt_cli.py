@@ -3,6 +3,7 @@
 Examples::
 
     nvp-hri adapt enrol/ --prompts              # write enrol/eNNN.txt prompts (record each as eNNN.wav)
+    nvp-hri adapt enrol/ --prompts --one-minute # 12 prompts: a minute of reading
     nvp-hri adapt enrol/ --out speaker/         # adapt on enrol/*.wav + *.txt → speaker/
     nvp-hri adapt enrol/ --out speaker-mllr/ --method mllr
     nvp-hri adapt enrol/ --espeak en-gb --out speaker/   # a synthetic speaker, for testing
@@ -29,7 +30,10 @@ def register(subparsers) -> None:
     p.add_argument("--prompts", action="store_true", help="write the prompts to record as NAME.txt and exit")
     p.add_argument("--espeak", metavar="VOICE", default=None,
                    help="speak the prompts with espeak-ng into the enrolment folder first (testing)")
-    p.add_argument("--commands", type=int, default=40, help="how many command prompts (plus 20 sentences)")
+    p.add_argument("--commands", type=int, default=40, help="how many command prompts (default 40)")
+    p.add_argument("--sentences", type=int, default=20, help="how many general sentences after them (0..20, default 20)")
+    p.add_argument("--one-minute", action="store_true",
+                   help="the one-minute enrolment: 10 commands and 2 sentences (about 35 s of speech)")
     p.add_argument("--augment-snr", type=float, default=10.0, metavar="DB",
                    help="also adapt on each recording with pink noise DB below the speech (default 10)")
     p.add_argument("--no-augment", action="store_true", help="adapt on the recordings alone")
@@ -41,7 +45,8 @@ def cmd_adapt(args) -> int:
     from ..errors import ConfigError
     from . import adapt as A
 
-    prompts = A.enrolment_prompts(args.commands)
+    commands, sentences = A.ONE_MINUTE if args.one_minute else (args.commands, args.sentences)
+    prompts = A.enrolment_prompts(commands, n_sentences=sentences)
     if args.prompts:
         for path in A.write_prompts(args.enrolment, prompts):
             print(f"{path.with_suffix('.wav').name}\t{path.read_text().strip()}")
