@@ -179,6 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out", help="folder for the feedback images ('' for none)")
     p.add_argument("--json", default=None, help="write every run's record to this file")
     p.add_argument("--scenarios-file", default=None, help="a scenario TOML instead of the paper's")
+    p.add_argument("--language", choices=["en", "ko"], default="en",
+                   help="the paper's scenarios spoken in this language (ko: Korean; the prompts too)")
     p.add_argument("--sigma", type=_sigma, default=5.0, help="operator's pointing error, degrees (1-sigma, 0..45)")
     p.add_argument("--no-feedback", action="store_true",
                    help="the operator does not watch the highlighted target (no re-aiming)")

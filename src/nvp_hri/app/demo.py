@@ -211,7 +211,8 @@ class DemoSession:
             images = InteractionImages(self.out_dir, cfg.tracker.ray)
             observers.append(images)
         loop_config = LoopConfig(tuple(cfg.cell.home_tcp), cfg.cell.gripper_max_opening, cfg.tracker,
-                                 cfg.max_attempts, end_on_failure=True, person_keep_out=cfg.person_keep_out)
+                                 cfg.max_attempts, end_on_failure=True, person_keep_out=cfg.person_keep_out,
+                                 language=scenario.language)
         self._loop = loop = InteractionLoop(stages, loop_config, clock, observers=[*observers, *self.observers],
                                             run_info={"scenario": scenario.name, "seed": seed},
                                             outcome=scorer.finish)
@@ -227,7 +228,7 @@ class DemoSession:
 
 
 def run_demo(args) -> int:
-    scenarios = load_scenarios(args.scenarios_file)
+    scenarios = load_scenarios(args.scenarios_file, getattr(args, "language", "en"))
     names = args.scenario or list(scenarios)
     unknown = [n for n in names if n not in scenarios]
     if unknown:

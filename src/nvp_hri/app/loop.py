@@ -123,13 +123,17 @@ class LoopConfig:
     person_keep_out: bool = True
     workspace_min: tuple[float, float, float] = (-1.0, -1.0, -0.05)
     workspace_max: tuple[float, float, float] = (1.0, 1.0, 1.1)
+    #: The language of the prompts the loop speaks (a language pack's code; each utterance is parsed
+    #: in the language it says it is in).
+    language: str = "en"
 
     @classmethod
     def from_cell(cls, cell_file) -> LoopConfig:
         lv, env = cell_file.live, cell_file.envelope
         return cls(tuple(cell_file.home_tcp), env.gripper_max_width, cell_file.pointing or TrackerConfig(),
                    lv.plan_attempts, lv.tick_s, lv.camera_timeout_s, lv.person_timeout_s, lv.max_commands,
-                   workspace_min=tuple(env.workspace_min), workspace_max=tuple(env.workspace_max))
+                   workspace_min=tuple(env.workspace_min), workspace_max=tuple(env.workspace_max),
+                   language=getattr(cell_file, "language", "en"))
 
 
 @dataclass
@@ -417,7 +421,7 @@ class InteractionLoop:
         None when the listener says the sequence is over without one."""
         st, clock, tick = self.stages, self.clock, self.config.tick_s
         tracker = self._tracker = TargetTracker(scene, self.config.pointing, profile=self.aim_profile)
-        fuser = IntentFuser(None, holding=carried_index is not None)
+        fuser = IntentFuser(None, holding=carried_index is not None, language=self.config.language)
 
         def taken() -> frozenset:
             return fuser.in_hand(carried_index)

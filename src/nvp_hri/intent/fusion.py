@@ -19,20 +19,9 @@ from ..language.vocabulary import ACTIONS, SPEEDS
 ACTIONS_NEEDING_TARGET = frozenset({"pick", "place", "pour"})
 STATES = ("idle", "awaiting_target", "awaiting_finish", "stopped")
 
-_SLOT_PROMPTS = {
-    "pick": "point at the object to pick and say 'confirm'",
-    "place": "point at where to put it and say 'confirm'",
-    "pour": "point at the container to pour into and say 'confirm'",
-    "give": "point at the object to hand over and say 'confirm'",
-    "move": "point at where to move and say 'confirm'",
-}
-_NO_ACTION = "say what to do (pick, place, pour, give, move, home or drop)"
-_NO_DIRECTION = ("say which way to move (up, down, left, right, forward, back) "
-                 "or point at where to move and say 'confirm'")
 _NEXT = object()  # prompt sentinel: tell the user the next missing part
 #: Recogniser confidence below which the fusion asks "is that right?" before it applies the words.
 CONFIRM_BELOW = 0.6
-_NOT_SEEN = "I don't see what you are pointing at — point at the object and say 'confirm' again."
 
 
 @dataclass(frozen=True)
@@ -216,6 +205,9 @@ class IntentFuser:
     was said, its approval at the time it was said; a sure no ("no", "cancel", "never mind") drops
     it alone; anything else drops it and is taken as said (saying the command again is the
     repeat). A stop is never held. So a low-confidence approval never locks a target by itself.
+
+    ``language``: the language pack whose prompts the fuser speaks (None: English); each utterance is
+    parsed by the pack it names.
     """
 
     def __init__(
@@ -227,6 +219,7 @@ class IntentFuser:
         default_move_distance_m: float = 0.10,
         max_steps: int = 4,
         confirm_below: float = CONFIRM_BELOW,
+        language: str | None = None,
     ) -> None:
         if not 0 < default_pour_angle_deg <= 180:
             raise ConfigError("IntentFuser.default_pour_angle_deg must be in (0, 180] degrees")
@@ -242,6 +235,9 @@ class IntentFuser:
         if not 0 <= confirm_below <= 1:
             raise ConfigError("IntentFuser.confirm_below must be a confidence in [0, 1]")
         self.confirm_below = float(confirm_below)
+        from ..language.packs import language_pack
+
+        self.pack = language_pack(language)  # its prompts; utterances are parsed by their own pack
         self.choose: Callable[[Any, Any, str], int | None] | None = None
         self.reset()
 
@@ -273,17 +269,16 @@ class IntentFuser:
 
     def _missing(self) -> list[str]:
         if not self._steps:
-            return [_NO_ACTION]
+            return [self.pack.message("no_action")]
         missing = []
         for k, step in enumerate(self._steps):
             if step.action in ("place", "pour") and not self._held_before(k):
-                verb = "put down" if step.action == "place" else "pour"
-                missing.append(f"pick something first (e.g. 'pick this and {step.action} it there'): "
-                               f"nothing is held to {verb}")
+                verb = self.pack.message(f"verb.{step.action}")
+                missing.append(self.pack.message("hold_first", action=step.action, verb=verb))
             if self._needs_target(k) and step.approved_at is None:
-                missing.append(_SLOT_PROMPTS[step.action])
+                missing.append(self.pack.message(f"slot.{step.action}"))
             elif step.action == "move" and step.direction is None and not self._needs_target(k):
-                missing.append(_NO_DIRECTION)
+                missing.append(self.pack.message("no_direction"))
         return missing
 
     def _state(self) -> str:
@@ -331,19 +326,18 @@ class IntentFuser:
         if kind == "stop":
             self.reset()
             self._stopped = True
-            return self._update("Stopping.", stop=True)
+            return self._update(self.pack.message("stopping"), stop=True)
         if kind == "cancel":
             self.reset()
-            return self._update("Cancelled.", cancelled=True)
+            return self._update(self.pack.message("cancelled"), cancelled=True)
         if kind == "action":
             if len(self._steps) >= self.max_steps:
-                return self._update(f"At most {self.max_steps} steps per command: I ignored "
-                                    f"'{event.words}'. Say 'done' to run the others or 'cancel'.")
+                return self._update(self.pack.message("too_many", n=self.max_steps, words=event.words))
             self._stopped = False
             self._steps.append(_Step(str(event.value)))
             return self._update()
         if not self._steps and kind in ("deictic", "approval", "direction", "finish"):
-            return self._update(_sentence(_NO_ACTION))
+            return self._update(_sentence(self.pack.message("no_action")))
         if kind == "deictic":
             return self._deictic(event)
         if kind == "approval":
@@ -369,22 +363,21 @@ class IntentFuser:
         if self._unsure is not None and events:
             kinds = {e.kind for e in events}
             if kinds <= {"approval", "cancel"} and not sure:
-                return [self._update(f"Sorry, I did not catch that. {self._question(self._unsure)}",
+                return [self._update(self.pack.message("unsure_again", question=self._question(self._unsure)),
                                      unsure=self._unsure.text)]
             held, self._unsure = self._unsure, None
             if kinds == {"approval"}:
                 return [self.feed(e) for e in parse_utterance(held)] or [self._update()]
             if kinds == {"cancel"}:
-                return [self._update(f"Dropped '{held.text}'. Say it again.")]
+                return [self._update(self.pack.message("dropped", text=held.text))]
             # anything else: the held words are dropped and these are taken as said
         if events and not sure:
             self._unsure = utt
             return [self._update(self._question(utt), unsure=utt.text)]
         return [self.feed(e) for e in events]
 
-    @staticmethod
-    def _question(utt: Utterance) -> str:
-        return f"I heard '{utt.text}' — is that right? Say yes, or no to drop it."
+    def _question(self, utt: Utterance) -> str:
+        return self.pack.message("unsure", text=utt.text)
 
     @property
     def unsure(self) -> str | None:
@@ -405,12 +398,12 @@ class IntentFuser:
     def _approve(self, event: CommandEvent) -> FusionUpdate:
         waiting = [k for k, s in enumerate(self._steps) if self._needs_target(k) and s.approved_at is None]
         if not waiting:
-            return self._update("Nothing is waiting for a confirmation; say 'done' to go ahead.")
+            return self._update(self.pack.message("nothing_to_confirm"))
         step = self._steps[waiting[0]]
         if self.target_at is not None:
             target = self.target_at(event.t, step.action)
             if target is None:
-                return self._update(_NOT_SEEN)
+                return self._update(self.pack.message("not_seen"))
             if not isinstance(target, numbers.Integral):  # two candidates too close to call: ask
                 self._asked = (waiting[0], target, event.t)
                 return self._update(target.question, ambiguous=tuple(target.candidates))
@@ -430,7 +423,7 @@ class IntentFuser:
         step = self._steps[k]
         chosen = self.choose(question, event.value, step.action)
         if chosen is None:
-            return self._update(f"I could not tell which one from '{event.words}'. {question.question}")
+            return self._update(self.pack.message("which_unclear", words=event.words, question=question.question))
         step.target, step.approved_at = int(chosen), t
         self._asked = None
         return self._update()
@@ -453,23 +446,22 @@ class IntentFuser:
             self._metrics.speed = str(event.value)
         elif event.unit == "deg":
             if not 0 < float(event.value) <= 180:
-                return self._update(f"The tilt angle must be between 0 and 180 degrees; I ignored "
-                                    f"'{event.words}'.")
+                return self._update(self.pack.message("bad_angle", words=event.words))
             self._metrics.angle_deg = float(event.value)
         elif event.unit == "m":
             if not float(event.value) > 0:
-                return self._update(f"A distance must be more than zero; I ignored '{event.words}'.")
+                return self._update(self.pack.message("bad_distance", words=event.words))
             self._metrics.distance_m = float(event.value)
         return self._update()
 
     def _finish(self, event: CommandEvent) -> FusionUpdate:
         missing = self._missing()
         if missing:
-            return self._update("Not yet: " + "; ".join(missing) + ".")
+            return self._update(self.pack.message("not_yet", missing="; ".join(missing)))
         intent = self._intent(True, event.t)
         self.reset()
         return self._update(None, intent=intent)
 
 
 def _sentence(text: str) -> str:
-    return text[0].upper() + text[1:] + ("" if text.endswith(".") else ".")
+    return text[0].upper() + text[1:] + ("" if text.endswith(".") else ".")  # Hangul has no case: unchanged

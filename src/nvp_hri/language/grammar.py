@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
+from functools import lru_cache
 
 from ..errors import ConfigError
 from .vocabulary import DIRECTION_VECTORS, NUMBER_WORDS, UNIT_SCALE, phrase_table
@@ -22,6 +23,7 @@ class Utterance:
     recogniser's alignment; without them the parser spreads the words evenly over the utterance.
     ``confidence``: the recogniser's belief in ``text`` (0..1; typed text and the simulated
     operator: 1.0). Below the fusion's ``confirm_below`` it asks before it applies the words.
+    ``language``: the language pack that parses it (:mod:`nvp_hri.language.packs`: "en", "ko").
     """
 
     text: str
@@ -29,6 +31,7 @@ class Utterance:
     t_end: float
     word_times: tuple[float, ...] | None = None
     confidence: float = 1.0
+    language: str = "en"
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.t_start) and math.isfinite(self.t_end)):
@@ -54,30 +57,41 @@ class CommandEvent:
     t: float
 
 
-_PHRASES = phrase_table()
-_MAX_PHRASE = max(len(k) for k in _PHRASES)
 _SMALL = {w: v for v, forms in NUMBER_WORDS.items() if v < 20 for w in forms}
 _TENS = {w: v for v, forms in NUMBER_WORDS.items() if 20 <= v < 100 for w in forms}
 _HUNDRED = set(NUMBER_WORDS[100])
-_TOKEN = re.compile(r"\d+(?:\.\d+)?|[a-z]+|°")
+_TOKEN = re.compile(r"\d+(?:\.\d+)?|[a-z]+|[\uac00-\ud7a3]+|°")
 
 
 def tokenize(text: str) -> list[str]:
-    """Lower-case words, digit numbers and ``°``; other punctuation (and hyphens) separate words."""
+    """Lower-case words (Latin or Hangul), digit numbers and ``°``; other punctuation (and hyphens)
+    separate words. A Korean numeral written together with its unit ("구십도") is two words."""
+    from .korean import split_attached
+
     # Apostrophes are dropped, not split on, so "don't" stays one (unknown) word.
     text = text.lower().replace("'", "").replace("\u2019", "").replace("\u00ba", "°")
-    return _TOKEN.findall(text)
+    return [w for tok in _TOKEN.findall(text) for w in (split_attached(tok) if tok[0] >= "\uac00" else (tok,))]
 
 
-def _match_phrase(tokens: list[str], i: int, longest: int = _MAX_PHRASE) -> tuple[str, object, int] | None:
-    for length in range(min(longest, len(tokens) - i), 0, -1):
-        hit = _PHRASES.get(tuple(tokens[i : i + length]))
+@lru_cache(maxsize=8)
+def _phrases(language: str) -> tuple[dict, int]:
+    from .packs import language_pack
+
+    table = phrase_table(language_pack(language).word_classes)
+    return table, max(len(k) for k in table)
+
+
+def _match_phrase(tokens: list[str], i: int, longest: int | None = None,
+                  language: str = "en") -> tuple[str, object, int] | None:
+    table, most = _phrases(language)
+    for length in range(min(most if longest is None else longest, len(tokens) - i), 0, -1):
+        hit = table.get(tuple(tokens[i : i + length]))
         if hit is not None:
             return hit[0], hit[1], i + length
     return None
 
 
-def _read_number(tokens: list[str], i: int) -> tuple[float, int] | None:
+def read_number_en(tokens: list[str], i: int) -> tuple[float, int] | None:
     """Read a number at ``tokens[i]``: digits, or words like "forty five", "a hundred and eighty"."""
     if tokens[i][0].isdigit():
         return float(tokens[i]), i + 1
@@ -103,7 +117,18 @@ def _read_number(tokens: list[str], i: int) -> tuple[float, int] | None:
 
 
 def parse_utterance(utt: Utterance) -> list[CommandEvent]:
-    """Events of ``utt`` in spoken order, each timed by linear interpolation over the word positions."""
+    """Events of ``utt``, each timed by linear interpolation over the word positions (or the
+    recogniser's word times), in spoken order, or the order its language pack puts them in for the
+    fusion (Korean: each verb before its object)."""
+    from .packs import language_pack
+
+    pack = language_pack(utt.language)
+    lang = pack.code
+    read_number = pack.read_number
+
+    def match(tokens, i, longest=None):
+        return _match_phrase(tokens, i, longest, lang)
+
     tokens = tokenize(utt.text)
     span = utt.t_end - utt.t_start
 
@@ -118,13 +143,13 @@ def parse_utterance(utt: Utterance) -> list[CommandEvent]:
     last_action: str | None = None
     i = 0
     while i < len(tokens):
-        hit = _match_phrase(tokens, i)
+        hit = match(tokens, i)
         if hit is not None and hit[0] == "choice" and hit[1] != "number" and hit[2] < len(tokens):
-            after = _match_phrase(tokens, hit[2])
+            after = match(tokens, hit[2])
             if after is not None and after[0] == "unit":  # "move left one metre": not "the left one"
-                hit = _match_phrase(tokens, i, hit[2] - i - 1)
+                hit = match(tokens, i, hit[2] - i - 1)
         if hit is not None and hit[0] == "choice" and hit[1] == "number":
-            number = _read_number(tokens, hit[2]) if hit[2] < len(tokens) else None
+            number = read_number(tokens, hit[2]) if hit[2] < len(tokens) else None
             if number is not None and number[0] == int(number[0]):
                 events.append(CommandEvent("choice", ("number", int(number[0])), None,
                                            " ".join(tokens[i:number[1]]), when(i)))
@@ -142,7 +167,7 @@ def parse_utterance(utt: Utterance) -> list[CommandEvent]:
                 events.append(CommandEvent("deictic", canonical, None, words, t))
             elif kind == "direction":
                 # "pick this up", "put it down": only after "move" is up/down a direction.
-                if last_action == "move":
+                if last_action == "move" or not pack.direction_after_move:
                     events.append(CommandEvent("direction", DIRECTION_VECTORS[canonical], None, words, t))
             elif kind == "speed":
                 events.append(CommandEvent("metric", canonical, "speed", words, t))
@@ -154,12 +179,12 @@ def parse_utterance(utt: Utterance) -> list[CommandEvent]:
                 events.append(CommandEvent(kind, None, None, words, t))
             i = j
             continue
-        number = _read_number(tokens, i)
+        number = read_number(tokens, i)
         if number is None:
             i += 1
             continue
         value, j = number
-        unit_hit = _match_phrase(tokens, j) if j < len(tokens) else None
+        unit_hit = match(tokens, j) if j < len(tokens) else None
         if unit_hit is not None and unit_hit[0] == "unit":
             unit, factor = UNIT_SCALE[unit_hit[1]]
             value, j = value * factor, unit_hit[2]
@@ -171,9 +196,9 @@ def parse_utterance(utt: Utterance) -> list[CommandEvent]:
             unit = "deg"  # the only unit-less metric of the command language is the pour angle
         events.append(CommandEvent("metric", value, unit, " ".join(tokens[i:j]), when(i)))
         i = j
-    return events
+    return pack.reorder(events) if pack.reorder else events
 
 
-def parse_text(text: str, t: float = 0.0) -> list[CommandEvent]:
-    """Parse ``text`` as an utterance said in an instant at ``t`` seconds."""
-    return parse_utterance(Utterance(text, t, t))
+def parse_text(text: str, t: float = 0.0, language: str = "en") -> list[CommandEvent]:
+    """Parse ``text`` (in ``language``) as an utterance said in an instant at ``t`` seconds."""
+    return parse_utterance(Utterance(text, t, t, language=language))

@@ -169,14 +169,15 @@ def spoken_phrases() -> dict[str, list[str]]:
     return out
 
 
-def phrase_table() -> dict[tuple[str, ...], tuple[str, object]]:
+def phrase_table(word_classes: dict | None = None) -> dict[tuple[str, ...], tuple[str, object]]:
     """Map each phrase (as a token tuple) to ``(word class, canonical)``; number words are left out.
+    ``word_classes``: a language pack's (default: English, :data:`WORD_CLASSES`).
 
     Raises ``ValueError`` if one surface form belongs to two classes, because the parser could then
     not tell which one was meant.
     """
     table: dict[tuple[str, ...], tuple[str, object]] = {}
-    for kind, words in WORD_CLASSES.items():
+    for kind, words in (WORD_CLASSES if word_classes is None else word_classes).items():
         if kind == "number":
             continue
         for canonical, forms in words.items():

@@ -31,13 +31,21 @@ class Scenario:
     roles: dict
     segments: tuple[tuple[Cue, ...], ...]
     success: tuple[dict, ...]
+    language: str = "en"  # the language pack the operator's words are in (nvp_hri.language.packs)
 
 
-def load_scenarios(path: str | Path | None = None) -> dict[str, Scenario]:
-    """Read a scenario TOML (default: the paper's, shipped with the package); errors name the field."""
+#: The paper's scenarios shipped per language: the same scenes and timing, the words in that language.
+SHIPPED = {"en": "scenarios/paper.toml", "ko": "scenarios/paper_ko.toml"}
+
+
+def load_scenarios(path: str | Path | None = None, language: str = "en") -> dict[str, Scenario]:
+    """Read a scenario TOML (default: the paper's in ``language``, shipped with the package); errors
+    name the field."""
     if path is None:
-        text = resources.files("nvp_hri").joinpath("scenarios/paper.toml").read_text(encoding="utf-8")
-        data, source = tomllib.loads(text), "scenarios/paper.toml"
+        if language not in SHIPPED:
+            raise InputFileError(f"no shipped scenarios in {language!r}; shipped: {', '.join(SHIPPED)}")
+        text = resources.files("nvp_hri").joinpath(SHIPPED[language]).read_text(encoding="utf-8")
+        data, source = tomllib.loads(text), SHIPPED[language]
     else:
         data, source = read_toml(path), str(path)
     if not data:
@@ -54,9 +62,15 @@ def _number(value, where: str, low: float = 0.0, high: float = 3600.0) -> float:
 def _scenario(name: str, s, where: str) -> Scenario:
     if not isinstance(s, dict):
         raise InputFileError(f"{where}: expected a table of roles, segments and success, got {type(s).__name__}")
-    unknown = sorted(set(s) - {"description", "roles", "segments", "success"})
+    unknown = sorted(set(s) - {"description", "roles", "segments", "success", "language"})
     if unknown:
-        raise InputFileError(f"{where}: unknown field(s) {unknown}; known: description, roles, segments, success")
+        raise InputFileError(f"{where}: unknown field(s) {unknown}; known: description, roles, segments, success, "
+                             "language")
+    from ..language.packs import LANGUAGES
+
+    language = s.get("language", "en")
+    if language not in LANGUAGES:
+        raise InputFileError(f"{where}.language: {language!r}; known: {', '.join(sorted(LANGUAGES))}")
     description = s.get("description", "")
     if not isinstance(description, str):
         raise InputFileError(f"{where}.description: expected text")
@@ -108,4 +122,4 @@ def _scenario(name: str, s, where: str) -> Scenario:
             shape = "true" if needs == 0 else '"ROLE"' if needs == 1 else '["ROLE", "ROLE"]'
             raise InputFileError(f"{where}.success[{k}].{kind}: expected {shape} (roles: {', '.join(roles) or 'none'}),"
                                  f" got {arg!r}")
-    return Scenario(name, description, dict(roles), tuple(segments), tuple(success))
+    return Scenario(name, description, dict(roles), tuple(segments), tuple(success), language)

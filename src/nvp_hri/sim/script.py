@@ -120,12 +120,13 @@ class OperatorScript:
             self._fired.add(k)
             said = c.at + self._delay
             self._last_said = (c, said)
-            if any(e.kind == "approval" for e in parse_utterance(Utterance(c.say, 0.0, c.dur))):
+            lang = self.scenario.language
+            if any(e.kind == "approval" for e in parse_utterance(Utterance(c.say, 0.0, c.dur, language=lang))):
                 # An approval heard now may have been said while pointing at the previous object.
                 self._approved_before = self._approved
                 self._approved = self._approved or not self._point_log or self._point_log[-1][0] <= said
                 self.slots[-1].append(self._role_at(said))
-            out.append(Utterance(c.say, self._t0 + said, self._t0 + said + c.dur))
+            out.append(Utterance(c.say, self._t0 + said, self._t0 + said + c.dur, language=lang))
         return out
 
     def close(self) -> None: ...

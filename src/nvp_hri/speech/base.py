@@ -102,8 +102,8 @@ class Recognition:
 
 def make_recognition(text: str, t_start: float, t_end: float, *, backend: str, t_endpoint: float | None = None,
                      decode_s: float = 0.0, words=(), early: bool = False, confidence: float = 1.0,
-                     alternatives: tuple[str, ...] = ()) -> Recognition:
-    """Parse ``text`` into events; an utterance with no command word is dropped with a log line."""
+                     alternatives: tuple[str, ...] = (), language: str = "en") -> Recognition:
+    """Parse ``text`` (in ``language``) into events; an utterance with no command word is dropped with a log line."""
     t_endpoint = t_end if t_endpoint is None else t_endpoint
     common = dict(backend=backend, t_endpoint=t_endpoint, decode_s=decode_s, words=tuple(words), early=early,
                   confidence=float(confidence), alternatives=tuple(alternatives))
@@ -112,7 +112,7 @@ def make_recognition(text: str, t_start: float, t_end: float, *, backend: str, t
     starts = tuple(w[1] for w in words)
     aligned = len(starts) == len(tokenize(text)) and all(tokenize(w[0]) == [w[0]] for w in words)
     utt = Utterance(text, t_start, max(t_start, t_end), starts if aligned else None,
-                    confidence=min(1.0, max(0.0, float(confidence))))
+                    confidence=min(1.0, max(0.0, float(confidence))), language=language)
     events = tuple(parse_utterance(utt))
     if not events:
         log.info("dropped out-of-grammar speech %.2f-%.2f s: %r", t_start, t_end, text)
@@ -174,6 +174,8 @@ class AudioRecognizer(Recognizer):
     """
 
     quiet_min_db = 6.0
+    #: The language pack of what this recogniser hears (its utterances are parsed in it).
+    language = "en"
     quiet_fraction = 0.3
     clear_db = 30.0
     noisy_final_silence_s = 0.2
@@ -311,9 +313,10 @@ class AudioRecognizer(Recognizer):
 
     def _decode(self, pcm: bytes) -> list[Recognition]:
         partial = self._feed(pcm)
-        if partial and not self._early_sent and _has_stop(partial):
+        if partial and not self._early_sent and _has_stop(partial, self.language):
             self._early_sent = True
-            return [make_recognition(partial, self._speech_from, self._now(), backend=self.name, early=True)]
+            return [make_recognition(partial, self._speech_from, self._now(), backend=self.name, early=True,
+                                     language=self.language)]
         return []
 
     def _close(self, t_end: float) -> Recognition:
@@ -329,7 +332,7 @@ class AudioRecognizer(Recognizer):
         if words:
             t_start, t_end = words[0][1], words[-1][2]
         return make_recognition(text, t_start, t_end, backend=self.name, t_endpoint=t_endpoint,
-                                decode_s=decode_s, words=words, **self._details())
+                                decode_s=decode_s, words=words, language=self.language, **self._details())
 
     def flush(self) -> list[Recognition]:
         if self._origin is None:
@@ -344,8 +347,9 @@ class AudioRecognizer(Recognizer):
         return out
 
 
-def _has_stop(text: str) -> bool:
-    from ..language.vocabulary import STOPS
+def _has_stop(text: str, language: str = "en") -> bool:
+    from ..language.packs import language_pack
 
     words = set(tokenize(text))
-    return any(form in words for forms in STOPS.values() for form in forms)
+    stops = language_pack(language).word_classes["stop"]
+    return any(form in words for forms in stops.values() for form in forms)

@@ -49,9 +49,18 @@ OUT_OF_GRAMMAR = (
 )
 
 
-def scenario_utterances() -> list[str]:
-    """Every distinct thing the operator says in the paper's scenarios, in scenario order."""
-    data = tomllib.loads(resources.files("nvp_hri").joinpath("scenarios/paper.toml").read_text())
+#: Korean words said beside the paper's scenarios (``command_texts("ko")``).
+EXTRA_COMMANDS_KO = (
+    "사십오 도", "천천히 부어", "위로 오 센티 옮겨", "왼쪽으로 십 센티 옮겨", "빨리 부어", "취소", "정지", "네",
+    "끝", "그만", "백팔십 도", "반 바퀴", "왼쪽 거", "빨간 거",
+)
+
+
+def scenario_utterances(language: str = "en") -> list[str]:
+    """Every distinct thing the operator says in the paper's scenarios (in ``language``), in scenario order."""
+    from ..sim.scenarios import SHIPPED
+
+    data = tomllib.loads(resources.files("nvp_hri").joinpath(SHIPPED[language]).read_text(encoding="utf-8"))
     out: list[str] = []
     for scen in data.values():
         for seg in scen["segments"]:
@@ -61,8 +70,11 @@ def scenario_utterances() -> list[str]:
     return out
 
 
-def command_texts() -> list[str]:
-    return scenario_utterances() + [t for t in EXTRA_COMMANDS if t not in scenario_utterances()]
+def command_texts(language: str = "en") -> list[str]:
+    """The corpus's commands: the scenarios' utterances, then the extra ones (in ``language``)."""
+    said = scenario_utterances(language)
+    extra = EXTRA_COMMANDS if language == "en" else EXTRA_COMMANDS_KO
+    return said + [t for t in extra if t not in said]
 
 
 def have_espeak() -> bool:

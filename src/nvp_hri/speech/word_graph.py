@@ -102,3 +102,15 @@ def command_graph(jsgf_text: str | None = None) -> WordGraph:
         jsgf.build_fsg(rule, LogMath(), 1.0).writefile(fsg)
         with open(fsg) as f:
             return WordGraph.from_fsg_text(f.read())
+
+
+def language_graph(language: str | None = None) -> WordGraph:
+    """The word graph of a language pack's spoken grammar (None: English)."""
+    from ..language.packs import language_pack
+
+    return command_graph(language_pack(language).jsgf())
+
+
+def graph_words(graph: WordGraph) -> list[str]:
+    """Every word on the graph's arcs, sorted (what a recogniser's vocabulary must hold)."""
+    return sorted({w for arcs in graph.words.values() for w, _ in arcs})
