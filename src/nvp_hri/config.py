@@ -21,9 +21,10 @@ T_base_cam = [[...4 rows of 4...]]   # camera optical frame -> robot base frame,
 [envelope]              # workspace_min/max, max_tcp_speed, ..., [[envelope.keep_out]] boxes
 [sim]                   # seed, scenario, realtime (simulated cell only)
 [live]                  # camera_timeout_s, person_timeout_s, max_commands, tick_s, plan_attempts,
-                        # pose_stride, pose_prediction
+                        # pose_stride, pose_prediction, confirm_below
 [pointing]              # preset = "default" | "paper", then any TrackerConfig field: ray, arm, eye,
                         # metric, ambiguity_margin (degrees, or false: never ask), filtered, ...
+language = "en"         # top level: the operator's language ("en", "ko"): words, grammar, prompts, voice
 ```
 Units: metres, seconds, degrees (radians only inside ``robot.tcp_offset``'s rotation vector, as
 the UR controller takes it); frames as in docs/perception.md (base: x forward, y left, z up).
@@ -132,6 +133,8 @@ class LiveSection:
     #: model run costs most of the pointing loop), 1 for skeletons that come ready (sim, mocap, ROS).
     pose_stride: int | None = None
     pose_prediction: str = "velocity"
+    #: Recogniser confidence below which the loop asks "is that right?" before it applies the words.
+    confirm_below: float = 0.6
 
     def stride_for(self, pose_backend: str) -> int:
         """The stride the pose stage runs with for ``pose_backend``."""
@@ -157,6 +160,7 @@ class CellFile:
     options: dict = field(default_factory=dict)
     pointing: Any = None  # nvp_hri.posture.pointing.TrackerConfig
     distributed: Any = None  # nvp_hri.distributed.bus.DistributedConfig (the [distributed] table)
+    language: str = "en"  # the language pack the operator speaks and the prompts are in (nvp_hri.language.packs)
 
 
 def _named(source: str, exc: Exception) -> ConfigError:
@@ -336,7 +340,7 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
                        int(lv.number("max_commands", 0, 0, 10000, integer=True)), lv.number("tick_s", 1 / 30, 0.005, 1.0),
                        int(lv.number("plan_attempts", 4, 1, 20, integer=True)),
                        None if "pose_stride" not in lv.data else int(lv.number("pose_stride", 1, 1, 8, integer=True)),
-                       lv.text("pose_prediction", "velocity"))
+                       lv.text("pose_prediction", "velocity"), lv.number("confirm_below", 0.6, 0.0, 1.0))
     from .posture.prediction import PREDICTIONS
 
     if live.pose_prediction not in PREDICTIONS:
@@ -351,9 +355,17 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
             t = top.table(stage)
             options[stage] = _options(t)
             t.done()
+    from .language.packs import LANGUAGES
+
+    language = top.text("language", "en")
+    if language not in LANGUAGES:
+        raise top.error("language", f"unknown language {language!r}; known: {', '.join(sorted(LANGUAGES))}")
+    if language != "en" and backends.asr == "pocketsphinx":
+        raise b.error("asr", f"pocketsphinx hears English only; with language = {language!r} use asr = \"whisper\" "
+                             "or \"vosk\"")
     top.done(allowed_extra=("distributed",))
     return CellFile(source, backends, intrinsics, T, ur, home, record, envelope, sim, live, options, pointing,
-                    distributed)
+                    distributed, language)
 
 
 def _options(t: _Reader) -> dict:

@@ -126,6 +126,8 @@ class LoopConfig:
     #: The language of the prompts the loop speaks (a language pack's code; each utterance is parsed
     #: in the language it says it is in).
     language: str = "en"
+    #: Recogniser confidence below which the fusion asks "is that right?" (``[live] confirm_below``).
+    confirm_below: float = 0.6
 
     @classmethod
     def from_cell(cls, cell_file) -> LoopConfig:
@@ -133,7 +135,7 @@ class LoopConfig:
         return cls(tuple(cell_file.home_tcp), env.gripper_max_width, cell_file.pointing or TrackerConfig(),
                    lv.plan_attempts, lv.tick_s, lv.camera_timeout_s, lv.person_timeout_s, lv.max_commands,
                    workspace_min=tuple(env.workspace_min), workspace_max=tuple(env.workspace_max),
-                   language=getattr(cell_file, "language", "en"))
+                   language=getattr(cell_file, "language", "en"), confirm_below=lv.confirm_below)
 
 
 @dataclass
@@ -421,7 +423,8 @@ class InteractionLoop:
         None when the listener says the sequence is over without one."""
         st, clock, tick = self.stages, self.clock, self.config.tick_s
         tracker = self._tracker = TargetTracker(scene, self.config.pointing, profile=self.aim_profile)
-        fuser = IntentFuser(None, holding=carried_index is not None, language=self.config.language)
+        fuser = IntentFuser(None, holding=carried_index is not None, language=self.config.language,
+                            confirm_below=self.config.confirm_below)
 
         def taken() -> frozenset:
             return fuser.in_hand(carried_index)

@@ -90,6 +90,17 @@ class EspeakSpeaker(Speaker):
         self.wav_path = wav_path
         self.said: list[str] = []
 
+    @classmethod
+    def from_cell(cls, cell_file, context=None) -> Speaker:
+        """From ``[tts.options]``; the voice defaults to the cell's language's (Korean: "ko")."""
+        from ..language.packs import language_pack
+        from ..registry import build_from_options
+
+        voice = language_pack(getattr(cell_file, "language", "en")).espeak_voice
+        if "voice" in cell_file.options.get("tts", {}):
+            return build_from_options(cls, cell_file, "tts", (TypeError, ValueError))
+        return build_from_options(cls, cell_file, "tts", (TypeError, ValueError), voice=voice)
+
     def say(self, text: str) -> None:
         cmd = self.cmd + (["-w", self.wav_path] if self.wav_path else []) + ["--", text]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=30)

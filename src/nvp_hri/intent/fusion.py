@@ -406,11 +406,20 @@ class IntentFuser:
                 return self._update(self.pack.message("not_seen"))
             if not isinstance(target, numbers.Integral):  # two candidates too close to call: ask
                 self._asked = (waiting[0], target, event.t)
-                return self._update(target.question, ambiguous=tuple(target.candidates))
+                return self._update(self._which(target), ambiguous=tuple(target.candidates))
             step.target = int(target)
         step.approved_at = event.t
         self._asked = None
         return self._update()
+
+    def _which(self, question) -> str:
+        """The "which one?" question in this fuser's language (the tracker asks it in English)."""
+        from ..posture.pointing import PAIR_QUESTIONS
+
+        for axis, text in PAIR_QUESTIONS.items():
+            if question.question == text:
+                return self.pack.message(f"which.{axis}")
+        return question.question
 
     def _choice(self, event: CommandEvent) -> FusionUpdate:
         """ "The left one", "the red one", "number two": the answer to a pending "which one?"."""
@@ -423,7 +432,7 @@ class IntentFuser:
         step = self._steps[k]
         chosen = self.choose(question, event.value, step.action)
         if chosen is None:
-            return self._update(self.pack.message("which_unclear", words=event.words, question=question.question))
+            return self._update(self.pack.message("which_unclear", words=event.words, question=self._which(question)))
         step.target, step.approved_at = int(chosen), t
         self._asked = None
         return self._update()

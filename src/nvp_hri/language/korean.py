@@ -100,6 +100,40 @@ def split_attached(token: str) -> list[str]:
     return [token]
 
 
+def written_forms(word: str) -> tuple[tuple[str, bool], ...]:
+    """Other ways ``word`` is written: a numeral in digits ("구십" → "90"), a unit written onto its
+    numeral ("90도", "구십도"). (text, attached) pairs; ``attached``: no space before it."""
+    out: list[tuple[str, bool]] = []
+    number = read_number([word], 0)
+    if number is not None:
+        out.append((str(int(number[0])), False))
+    if word in ATTACHED_UNITS:
+        out.append((word, True))
+    return tuple(out)
+
+
+#: Endings a recogniser's vocabulary may hold apart from their word ("왼쪽으로" → "왼쪽" + "으로").
+ENDINGS = ("으로", "한테", "줘", "놔")
+
+
+def pieces(word: str) -> list[str] | None:
+    """``word`` in smaller written pieces that join back into it, for a recogniser whose vocabulary
+    lacks it: a numeral by its places ("백팔십오" → "백", "팔십", "오"), a word and its ending
+    ("왼쪽으로" → "왼쪽", "으로"). None: no smaller pieces."""
+    value = read_number([word], 0)
+    if value is not None and len(word) > 1:
+        v, out = int(value[0]), []
+        for unit in (100, 10, 1):
+            d, v = divmod(v, unit)
+            if d:
+                out.append(numeral(d * unit))
+        return out if len(out) > 1 else None
+    for ending in ENDINGS:
+        if word.endswith(ending) and len(word) > len(ending):
+            return [word[: -len(ending)], ending]
+    return None
+
+
 def verb_first(events: list) -> list:
     """Korean clauses end in their verb ("이거 집어": this, pick). The fusion binds an object, a place
     and metrics to the action before them, so each action moves before the run of object, place,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache
 
 from ..errors import ConfigError
 
@@ -44,6 +44,12 @@ class LanguagePack:
     reorder: Callable | None = None
     direction_after_move: bool = True
     colour_words: dict = field(default_factory=dict)
+    #: word → other ways it is written: (text, attached) pairs, ``attached`` True for a form written
+    #: onto the word before it without a space (Korean "구십" → ("90", False); "도" → ("도", True)).
+    written_forms: Callable | None = None
+    #: word → smaller written pieces that join back into it (no space), for a recogniser vocabulary
+    #: that lacks the word (Vosk's Korean model: "왼쪽" + "으로"); None: none.
+    pieces: Callable | None = None
 
     def message(self, key: str, **values) -> str:
         """The prompt ``key`` in this language, with ``values`` filled in."""
@@ -73,6 +79,8 @@ MESSAGES_EN = {
     "bad_angle": "The tilt angle must be between 0 and 180 degrees; I ignored '{words}'.",
     "bad_distance": "A distance must be more than zero; I ignored '{words}'.",
     "not_yet": "Not yet: {missing}.",
+    "which.lateral": "Which one: the left one or the right one? Say which, or point again and say 'confirm'.",
+    "which.depth": "Which one: the nearer one or the farther one? Say which, or point again and say 'confirm'.",
 }
 
 MESSAGES_KO = {
@@ -98,12 +106,15 @@ MESSAGES_KO = {
     "bad_angle": "기울기는 0도에서 180도 사이여야 합니다. '{words}'는 무시했습니다.",
     "bad_distance": "거리는 0보다 커야 합니다. '{words}'는 무시했습니다.",
     "not_yet": "아직입니다: {missing}.",
+    "which.lateral": "어느 것입니까: 왼쪽 거, 오른쪽 거? 말하거나, 다시 가리키고 '확인'이라고 말하세요.",
+    "which.depth": "어느 것입니까: 가까운 거, 먼 거? 말하거나, 다시 가리키고 '확인'이라고 말하세요.",
 }
 
 
 def _english() -> LanguagePack:
     from ..speech.jsgf import build_jsgf
-    from . import grammar, vocabulary as v
+    from . import grammar
+    from . import vocabulary as v
 
     return LanguagePack(
         code="en", name="English", word_classes=v.WORD_CLASSES, fillers=v.FILLERS, read_number=grammar.read_number_en,
@@ -127,14 +138,15 @@ def _korean() -> LanguagePack:
         code="ko", name="Korean", word_classes=classes, fillers=k.FILLERS, read_number=k.read_number,
         jsgf=build_jsgf_ko, messages=MESSAGES_KO, espeak_voice="ko", whisper_language="ko",
         whisper_context="이거 집어. 확인. 거기 놔. 구십 도 천천히 부어. 사십오 도. 원위치. 완료. 멈춰.",
-        reorder=k.verb_first, direction_after_move=False, colour_words=k.COLOURS)
+        reorder=k.verb_first, direction_after_move=False, colour_words=k.COLOURS, written_forms=k.written_forms,
+        pieces=k.pieces)
 
 
 LANGUAGES: dict[str, Callable[[], LanguagePack]] = {"en": _english, "ko": _korean}
 DEFAULT_LANGUAGE = "en"
 
 
-@lru_cache(maxsize=None)
+@cache
 def language_pack(code: str | None = None) -> LanguagePack:
     """The pack of ``code`` ("en", "ko"; None: English)."""
     code = code or DEFAULT_LANGUAGE

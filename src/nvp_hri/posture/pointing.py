@@ -239,14 +239,25 @@ def _user_axes(ray: PointingRay | None) -> tuple[np.ndarray, np.ndarray]:
     return fwd, np.cross(fwd, [0.0, 0.0, 1.0])  # the user's right, facing along the ray
 
 
-def describe_pair(ray: PointingRay, scene: Scene, a: int, b: int) -> str:
-    """Ask which of two objects is meant, in the user's terms (their left/right, nearer/farther)."""
+#: The question per axis the two candidates lie apart along (the language packs' ``which.*`` messages).
+PAIR_QUESTIONS = {
+    "lateral": "Which one: the left one or the right one? Say which, or point again and say 'confirm'.",
+    "depth": "Which one: the nearer one or the farther one? Say which, or point again and say 'confirm'.",
+}
+
+
+def pair_axis(ray: PointingRay, scene: Scene, a: int, b: int) -> str:
+    """Whether two objects lie apart across the user's view ("lateral": their left/right) or along it
+    ("depth": nearer/farther)."""
     pa, pb = scene.get(a).box_center, scene.get(b).box_center
     fwd, right = _user_axes(ray)
     lateral, depth = (pb - pa) @ right, (pb - pa) @ fwd
-    if abs(lateral) >= abs(depth):
-        return "Which one: the left one or the right one? Say which, or point again and say 'confirm'."
-    return "Which one: the nearer one or the farther one? Say which, or point again and say 'confirm'."
+    return "lateral" if abs(lateral) >= abs(depth) else "depth"
+
+
+def describe_pair(ray: PointingRay, scene: Scene, a: int, b: int) -> str:
+    """Ask which of two objects is meant, in the user's terms (their left/right, nearer/farther)."""
+    return PAIR_QUESTIONS[pair_axis(ray, scene, a, b)]
 
 
 def resolve_choice(question: AmbiguousTarget, scene: Scene, choice, action: str | None = None,

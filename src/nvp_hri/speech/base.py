@@ -224,9 +224,18 @@ class AudioRecognizer(Recognizer):
         """The live loop's speech stage: a :class:`~nvp_hri.speech.listener.SpeechListener` running this
         recogniser on the microphone (``[asr.options]`` ``device``) or a ``wav`` file; the other
         ``[asr.options]`` keys are this recogniser's keyword arguments."""
+        import inspect
+
         from .listener import SpeechListener
 
-        return SpeechListener.from_options(cls, cell_file.options.get("asr", {}))
+        options = dict(cell_file.options.get("asr", {}))
+        language = getattr(cell_file, "language", "en")
+        if language != "en":
+            if "language" not in inspect.signature(cls.__init__).parameters:
+                raise ConfigError(f"{cell_file.source}: backends.asr: {cls.name!r} hears English only; with "
+                                  f"language = {language!r} use asr = \"whisper\" or \"vosk\"")
+            options.setdefault("language", language)
+        return SpeechListener.from_options(cls, options)
 
     # -- subclass hooks ---------------------------------------------------------------------------
     @abstractmethod

@@ -27,7 +27,10 @@ def register(subparsers) -> None:
     src.add_argument("--mic", action="store_true", help="the microphone (16 kHz mono); Ctrl-C ends")
     src.add_argument("--text", help="timed text: lines 'T_START T_END words' (use with --asr text)")
     src.add_argument("--list-devices", action="store_true", help="list the audio input devices and exit")
-    p.add_argument("--asr", default=None, help="recogniser: pocketsphinx (default), vosk, whisper, text")
+    p.add_argument("--asr", default=None,
+                   help="recogniser: pocketsphinx (default in English), whisper (default in Korean), vosk, text")
+    p.add_argument("--language", default="en", choices=("en", "ko"),
+                   help="the speaker's language (ko: Korean, with whisper or vosk)")
     p.add_argument("--device", default=None, help="microphone index or name (default: the system's)")
     p.add_argument("--t0", type=float, default=0.0, help="session time of a file's first sample (s)")
     p.add_argument("--vosk-model", default=None, help="folder of an unpacked Vosk model")
@@ -46,12 +49,16 @@ def register(subparsers) -> None:
 
 
 def recognizer_from_args(args):
+    from ..errors import ConfigError
     from . import build_recognizer
 
-    name = args.asr or ("text" if args.text else "pocketsphinx")
-    kwargs: dict = {}
+    language = getattr(args, "language", "en")
+    name = args.asr or ("text" if args.text else "pocketsphinx" if language == "en" else "whisper")
+    if language != "en" and name not in ("whisper", "vosk", "text"):
+        raise ConfigError(f"--asr {name} hears English only; with --language {language} use whisper or vosk")
+    kwargs: dict = {"language": language} if language != "en" else {}
     if name != "text":
-        kwargs = {"vad_mode": args.vad_mode, "window": args.endpoint_window}
+        kwargs.update(vad_mode=args.vad_mode, window=args.endpoint_window)
     if name == "vosk":
         kwargs["model_path"] = args.vosk_model
     elif name == "whisper":
@@ -84,7 +91,7 @@ def cmd_listen(args) -> int:
     recognizer = recognizer_from_args(args)
     if (recognizer.name == "text") != bool(args.text):
         raise ConfigError("--text goes with --asr text, and --asr text with --text")
-    fuser = IntentFuser(None)
+    fuser = IntentFuser(None, language=getattr(args, "language", "en"))
     mic = None
     if args.text:
         from .text import read_text_stream
@@ -112,7 +119,7 @@ def cmd_listen(args) -> int:
                                    "intent": u.intent.to_dict() if u.intent is not None else None} for u in updates]
             else:
                 print(f"dropped ({rec.dropped}): {rec.text!r}", file=sys.stderr)
-            print(json.dumps(out), flush=True)
+            print(json.dumps(out, ensure_ascii=False), flush=True)
     except KeyboardInterrupt:
         pass
     finally:

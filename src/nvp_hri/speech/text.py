@@ -13,9 +13,14 @@ from .base import Recognition, Recognizer, TimedText, make_recognition
 
 
 class TextRecognizer(Recognizer):
-    """``text``: each :class:`TimedText` is one utterance, heard exactly as written."""
+    """``text``: each :class:`TimedText` is one utterance, heard exactly as written (in ``language``)."""
 
     name = "text"
+
+    def __init__(self, language: str = "en"):
+        from ..language.packs import language_pack
+
+        self.language = language_pack(language).code
 
     @classmethod
     def from_cell(cls, cell_file, context=None):
@@ -30,7 +35,7 @@ class TextRecognizer(Recognizer):
     def accept(self, item) -> list[Recognition]:
         if not isinstance(item, TimedText):
             raise ConfigError(f"the text recogniser takes TimedText, got {type(item).__name__}")
-        return [make_recognition(item.text, item.t_start, item.t_end, backend=self.name)]
+        return [make_recognition(item.text, item.t_start, item.t_end, backend=self.name, language=self.language)]
 
 
 def read_text_stream(path: str | Path) -> Iterator[TimedText]:
@@ -71,12 +76,12 @@ class TimedTextListener:
 
     ended = "speech: the timed text is over"
 
-    def __init__(self, file, base_dir="."):
+    def __init__(self, file, base_dir=".", language: str = "en"):
         path = Path(file)
         if not path.is_absolute():
             path = Path(base_dir) / path
         self._items = sorted(read_text_stream(path), key=lambda i: i.t_end)
-        self._recognizer = TextRecognizer()
+        self._recognizer = TextRecognizer(language)
         self._t0: float | None = None
         self._last_end = -float("inf")
 
@@ -87,6 +92,7 @@ class TimedTextListener:
             raise ConfigError(f"{cell_file.source}: asr.options.file: asr = \"text\" beside a real camera needs "
                               "a file of timed text ('T_START T_END words' lines)")
         try:
+            opts.setdefault("language", getattr(cell_file, "language", "en"))
             return cls(opts.pop("file"), Path(cell_file.source).parent, **opts)
         except TypeError as exc:
             raise ConfigError(f"{cell_file.source}: asr.options: {exc}") from None

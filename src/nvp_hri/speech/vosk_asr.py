@@ -13,6 +13,10 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import logging
+import os
+import re
+import tempfile
 from pathlib import Path
 
 from ..errors import ConfigError, DependencyMissing
@@ -20,6 +24,7 @@ from .base import AudioRecognizer
 from .jsgf import grammar_words
 
 MODELS_URL = "https://alphacephei.com/vosk/models"
+log = logging.getLogger(__name__)
 
 
 def bundled_model(language: str) -> Path | None:
@@ -63,13 +68,62 @@ class VoskRecognizer(AudioRecognizer):
         self._model = vosk.Model(str(path))
         self.language = pack.code
         self._graph = language_graph(pack.code)
-        words = grammar_words() if pack.code == "en" else graph_words(self._graph)
-        # "[unk]" lets out-of-vocabulary speech fall out instead of onto a command word.
-        self._grammar = json.dumps(words + ["[unk]"], ensure_ascii=False)
         self._vosk = vosk
+        words = grammar_words() if pack.code == "en" else graph_words(self._graph)
+        self._words = set(words)
+        said, self.unheard = self._vocabulary(words, pack.pieces)
+        if self.unheard:
+            log.warning("vosk model %s lacks %d grammar words (they cannot be heard): %s", path, len(self.unheard),
+                        ", ".join(self.unheard[:12]))
+        # "[unk]" lets out-of-vocabulary speech fall out instead of onto a command word.
+        self._grammar = json.dumps(sorted(said) + ["[unk]"], ensure_ascii=False)
         self._rec = None
         self.alternatives = int(alternatives)
         self._confidence = 1.0
+
+    def _missing(self, words) -> set[str]:
+        """Which of ``words`` the model's vocabulary lacks: Vosk names each on stderr as it builds a
+        grammar ("Ignoring word missing in vocabulary"), read here from a redirected stderr."""
+        with tempfile.TemporaryFile() as tmp:
+            saved = os.dup(2)
+            os.dup2(tmp.fileno(), 2)
+            try:
+                self._vosk.SetLogLevel(0)
+                self._vosk.KaldiRecognizer(self._model, self.sample_rate, json.dumps(sorted(words), ensure_ascii=False))
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+                self._vosk.SetLogLevel(-1)
+            tmp.seek(0)
+            log_text = tmp.read().decode("utf-8", "replace")
+        return set(re.findall(r"Ignoring word missing in vocabulary: '(.*?)'", log_text)) - {"[unk]"}
+
+    def _vocabulary(self, words, split) -> tuple[set[str], list[str]]:
+        """The words to give Vosk: each grammar word it knows, else its pieces (``split``) where it
+        knows them all; and the grammar words it can hear neither way."""
+        missing = self._missing(words)
+        parts = {w: (split(w) if split else None) for w in missing}
+        missing_parts = self._missing({p for ps in parts.values() if ps for p in ps}) if any(parts.values()) else set()
+        said = set(words) - missing
+        unheard = []
+        for w, ps in sorted(parts.items()):
+            if ps and not set(ps) & missing_parts:
+                said.update(ps)
+            else:
+                unheard.append(w)
+        return said, unheard
+
+    def _join(self, words: list[tuple[str, float, float]]) -> list[tuple[str, float, float]]:
+        """Vosk's words with pieces joined back into grammar words ("왼쪽" "으로" → "왼쪽으로")."""
+        out, i = [], 0
+        while i < len(words):
+            for j in range(min(len(words), i + 4), i, -1):
+                joined = "".join(w for w, _, _ in words[i:j])
+                if j == i + 1 or joined in self._words:
+                    out.append((joined, words[i][1], words[j - 1][2]))
+                    i = j
+                    break
+        return out
 
     def _begin(self) -> None:
         self._rec = self._vosk.KaldiRecognizer(self._model, self.sample_rate, self._grammar)
@@ -86,10 +140,11 @@ class VoskRecognizer(AudioRecognizer):
         hypotheses = result.get("alternatives") or [result]
         self._confidence = 1.0
         for k, hyp in enumerate(hypotheses):
-            words = [(w["word"], float(w["start"]), float(w["end"])) for w in hyp.get("result", [])
-                     if w.get("word") != "[unk]"]
+            words = self._join([(w["word"], float(w["start"]), float(w["end"])) for w in hyp.get("result", [])
+                                if w.get("word") != "[unk]"])
             text = " ".join(w for w, _, _ in words)
-            if len(words) == len(hyp.get("result", [])) and text and self._graph.accepts(text):
+            unknown = any(w.get("word") == "[unk]" for w in hyp.get("result", []))
+            if not unknown and text and self._graph.accepts(text):
                 # Below the best, a hypothesis the grammar needed is less sure: the loop asks.
                 self._confidence = 1.0 if k == 0 else 0.5
                 # Vosk's word times count from the recogniser's start, which is this utterance's start.

@@ -147,6 +147,7 @@ class GrammarDecoding:
     tokens: int = 0
 
     fit: float = 1.0
+    fast: bool = False  # Whisper's own decoding was already a sure sentence of the grammar (no beam)
 
     @property
     def confidence(self) -> float:
@@ -179,14 +180,16 @@ class GrammarScorer:
     asks). Both were set on the tuning voices and synthetic out-of-grammar speech and babble
     (correct commands mostly above -1.15, babble and other sentences all below -1.18). ``context``: Whisper's
     previous text (None: none). ``lookahead``: greedy tokens decoded past each prefix (see
-    :meth:`_step_logprobs`). ``frame_step_s``: the
+    :meth:`_step_logprobs`). ``fast_per_token``: Whisper's own decoding is taken as it is when it is
+    already a sentence of the grammar at this many nats a token or better (None: always the beam). ``frame_step_s``: the
     encoder's input is the audio padded to a multiple of this (seconds; at least ``min_frames_s``).
     """
 
     def __init__(self, model_path: str | Path | None = None, *, beam_size: int = 4, language: str = "en",
                  reject_margin: float = 8.0, max_no_speech: float = 0.9, frame_step_s: float = 1.0,
                  reject_per_token: float = -1.6, sure_per_token: float = -1.15, min_frames_s: float = 3.0, cpu_threads: int = 0, compute_type: str = "int8", graph=None,
-                 vocabulary: list[str] | None = None, context: str | None = PACK_CONTEXT, lookahead: int = 6):
+                 vocabulary: list[str] | None = None, context: str | None = PACK_CONTEXT, lookahead: int = 6,
+                 fast_per_token: float | None = -0.5):
         try:
             import ctranslate2
             import tokenizers
@@ -211,8 +214,11 @@ class GrammarScorer:
         self.tokenizer = Tokenizer(hf, self.model.is_multilingual, task="transcribe", language=pack.whisper_language)
         self.features = FeatureExtractor(feature_size=self.model.n_mels)
         self.language = pack.code
+        self._written_forms = pack.written_forms
         self.graph = graph or language_graph(pack.code)
         self.vocabulary = vocabulary or (grammar_words() if pack.code == "en" else graph_words(self.graph))
+        self._vocabulary_set = set(self.vocabulary)
+        self.fast_per_token = None if fast_per_token is None else float(fast_per_token)
         if context == PACK_CONTEXT:
             context = pack.whisper_context
         self.beam_size = int(beam_size)
@@ -232,9 +238,12 @@ class GrammarScorer:
 
     # -- the grammar as tokens ----------------------------------------------------------------------
     def spellings(self, word: str) -> tuple[tuple[int, ...], ...]:
-        """The token sequences Whisper writes ``word`` with, mid-sentence and capitalised."""
+        """The token sequences Whisper writes ``word`` with: mid-sentence and capitalised, and the
+        language pack's other written forms (Korean numerals in digits, units written onto them)."""
         if word not in self._spellings:
             forms = {tuple(self.tokenizer.encode(" " + word)), tuple(self.tokenizer.encode(" " + word.capitalize()))}
+            for text, attached in self._written_forms(word) if self._written_forms else ():
+                forms.add(tuple(self.tokenizer.encode(text if attached else " " + text)))
             self._spellings[word] = tuple(sorted(forms))
         return self._spellings[word]
 
@@ -304,10 +313,28 @@ class GrammarScorer:
                                 return_no_speech_prob=True, suppress_blank=False, suppress_tokens=[])[0]
         return self.tokenizer.decode(r.sequences_ids[0]).strip(), float(r.scores[0]), float(r.no_speech_prob)
 
+    def _already_a_sentence(self, free_text: str, free_lp: float, no_speech: float) -> GrammarDecoding | None:
+        """The fast path: Whisper's own decoding is already a sentence of the grammar, word for word
+        (no snapping, no digits), and a sure one (at least ``fast_per_token`` nats a token): the beam
+        would find the same, so it is skipped. None: decode with the beam."""
+        if self.fast_per_token is None or no_speech > self.max_no_speech:
+            return None
+        words = tokenize(free_text)
+        if not words or any(w not in self._vocabulary_set for w in words):
+            return None
+        text = " ".join(words)
+        n = len(self.tokenizer.encode(" " + free_text)) + 1
+        if free_lp / n < self.fast_per_token or not self.graph.accepts(text):
+            return None
+        return GrammarDecoding(text, ((text, 1.0),), free_lp, free_text, free_lp, no_speech, tokens=n, fast=True)
+
     def decode(self, audio: np.ndarray) -> GrammarDecoding:
         """The best sentence of the grammar for ``audio`` (float32 at 16 kHz), with the checks above."""
         encoded = self.encode(audio)
         free_text, free_lp, no_speech = self.free(encoded, len(audio) / 16000)
+        fast = self._already_a_sentence(free_text, free_lp, no_speech)
+        if fast is not None:
+            return fast
         enc = np.asarray(encoded)
         eot = self.tokenizer.eot
         # A hypothesis: (log prob, tokens, states, prefix of the word being spelled, the words before it,
