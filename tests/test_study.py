@@ -412,3 +412,18 @@ def test_simulated_participants_aim_in_both_styles_drawn_apart_from_their_other_
     rng = np.random.default_rng([3, 7])
     first_sigma = people[0][1]["sigma_deg"]
     assert first_sigma == pytest.approx(4.5 * np.exp(rng.normal(0.0, 0.08)))
+
+
+def test_simulated_participants_each_have_a_systematic_aiming_offset_of_their_own():
+    import numpy as np
+
+    from nvp_hri.app.participants import AIM_BIAS_SD_DEG, participants
+
+    people = participants(60, seed=4)
+    biases = np.array([p["aim_bias_deg"] for _, p in people])
+    assert biases.shape == (60, 2) and len({tuple(b) for b in biases}) == 60
+    assert 0.6 * AIM_BIAS_SD_DEG < biases.std() < 1.4 * AIM_BIAS_SD_DEG
+    assert [p["aim_line"] for _, p in people] == [p["aim_line"] for _, p in participants(60, seed=4)]
+    # drawn from a stream of its own: the aiming styles are those the same seed drew before
+    aim_rng = np.random.default_rng([4, 11])
+    assert [p["aim_line"] == "eye_index" for _, p in people] == [aim_rng.uniform() < 0.5 for _ in range(60)]

@@ -14,7 +14,9 @@ The simulation has no order effect by construction, so the ANOVA should find non
 How each participant aims is drawn too: through the eye (the fingertip on the line of sight) or
 along the forearm, half and half (``AIM_SHARE``), from a stream of its own, so that the other draws
 stay as they were. People do both (see :mod:`nvp_hri.sim.operator`); a study of one aiming style
-would measure the tracker on the operator it was tuned for.
+would measure the tracker on the operator it was tuned for. Each participant also has a systematic
+aiming offset of their own (``aim_bias_deg``: azimuth and elevation, each N(0, ``AIM_BIAS_SD_DEG``)),
+the same in every gesture, from a third stream.
 """
 
 from __future__ import annotations
@@ -47,6 +49,9 @@ AGE_PROFILES = {
 SPREAD = 0.08  # log-normal sd of a participant's own values around the group's
 #: Share of participants who aim through the eye; the others aim along the forearm.
 AIM_SHARE = 0.5
+#: Spread of a participant's own systematic aiming offset, per axis (degrees; as the pointing bench's
+#: adaptation study draws it).
+AIM_BIAS_SD_DEG = 3.0
 METHOD_ORDERS = 4  # NVP-HRI, gesture, NLP, VLM in the paper
 
 
@@ -59,6 +64,7 @@ def participants(n: int, seed: int = 0) -> list[tuple[Participant, dict]]:
 
     rng = np.random.default_rng([seed, 7])
     aim_rng = np.random.default_rng([seed, 11])
+    bias_rng = np.random.default_rng([seed, 13])
     groups = list(AGE_GROUPS)
     out = []
     seen = dict.fromkeys(groups, 0)
@@ -70,7 +76,8 @@ def participants(n: int, seed: int = 0) -> list[tuple[Participant, dict]]:
         f = lambda v: float(v * math.exp(rng.normal(0.0, SPREAD)))  # noqa: E731
         params = {"sigma_deg": f(prof.sigma_deg), "tremor_deg": f(prof.tremor_deg),
                   "reaction_s": f(prof.reaction_s), "reaim_s": f(prof.reaim_s), "speech_rate": f(prof.speech_rate),
-                  "aim_line": AIM_LINES[0] if aim_rng.uniform() < AIM_SHARE else AIM_LINES[1]}
+                  "aim_line": AIM_LINES[0] if aim_rng.uniform() < AIM_SHARE else AIM_LINES[1],
+                  "aim_bias_deg": tuple(float(b) for b in bias_rng.normal(0.0, AIM_BIAS_SD_DEG, 2))}
         out.append((Participant(f"P{i + 1:02d}", g, "NVP-HRI", order), params))
     return out
 

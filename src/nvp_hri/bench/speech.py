@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 
 SECTION = "speech"
+#: Event kinds said alone whose latency counts apart (goal 150 ms): approval, finish, cancel, stop.
+CONTROL_KINDS = ("approval", "finish", "cancel", "stop")
 GOALS = {"clean_exact": 0.97, "snr10_exact": 0.90, "end_to_command_ms": 100.0, "false_approvals": 0,
          "new_voices_clean_exact": 0.90, "new_voices_15dB_exact": 0.80, "korean_clean_exact": 0.90}
 TESTDATA = Path("/usr/share/pocketsphinx/test/data")
@@ -128,6 +130,8 @@ def score_stream(recs, segments, language: str = "en") -> dict:
     from ..language.grammar import tokenize
 
     exact, errors, words, lat, dec, asked, sure_wrong = 0, 0, 0, [], [], 0, 0
+    control: list[float] = []  # approval, finish, cancel, stop said alone
+    actions: list[float] = []  # everything else (commands, metrics, choices)
     used = set()
     for s in segments:
         hits = [k for k, r in enumerate(recs) if r.t_start < s.t_end + 0.3 and r.t_end > s.t_start - 0.3]
@@ -148,9 +152,12 @@ def score_stream(recs, segments, language: str = "en") -> dict:
             r = recs[commands[-1]]
             lat.append(max(0.0, r.t_endpoint - s.t_end) + r.decode_s)
             dec.append(r.decode_s)
+            said = command_key(s.text, language)
+            (control if said and said[0][0] in CONTROL_KINDS else actions).append(lat[-1])
     extra = [r for k, r in enumerate(recs) if k not in used and r.events]
     return {"n": len(segments), "exact": exact, "word_errors": errors + sum(len(tokenize(r.text)) for r in extra),
-            "words": words, "latency": lat, "decode": dec, "asked": asked, "sure_wrong": sure_wrong}
+            "words": words, "latency": lat, "decode": dec, "asked": asked, "sure_wrong": sure_wrong,
+            "control": control, "actions": actions}
 
 
 def _false_accepts(rec_factory, minutes: float, rng) -> dict:
@@ -212,7 +219,7 @@ def _conditions(name: str, args, voices, rates, snrs, rng, language: str = "en")
     per: dict = {}
     for snr in snrs:
         acc = {"n": 0, "exact": 0, "word_errors": 0, "words": 0, "latency": [], "decode": [], "asked": 0,
-               "sure_wrong": 0}
+               "sure_wrong": 0, "control": [], "actions": []}
         cpu = audio = 0.0
         for voice in voices:
             for rate in rates:
@@ -227,6 +234,7 @@ def _conditions(name: str, args, voices, rates, snrs, rng, language: str = "en")
                      "wer": round(acc["word_errors"] / max(1, acc["words"]), 3), "rtf": round(cpu / audio, 3),
                      "end_to_command_ms_median": _ms(acc["latency"]), "end_to_command_ms_p95": _ms(acc["latency"], 95),
                      "decode_ms_median": _ms(acc["decode"]), "asked": round(acc["asked"] / acc["n"], 3),
+                     "control_ms_median": _ms(acc["control"]), "action_ms_median": _ms(acc["actions"]),
                      "wrong_unasked": round(acc["sure_wrong"] / acc["n"], 3)}
     return per
 
@@ -303,13 +311,15 @@ def _korean(args) -> dict:
 def _row(label: str, cond: str, c: dict) -> str:
     return (f"{label:<23} {cond:<9} {c['utterances']:>4} {100 * c['exact']:>5.1f}% {100 * c['asked']:>5.1f}% "
             f"{100 * c['wrong_unasked']:>5.1f}% {100 * c['wer']:>5.1f}% {c['rtf']:>6.3f} "
-            f"{c['end_to_command_ms_median']:>10} {c['end_to_command_ms_p95']:>7} {c['decode_ms_median']:>9}")
+            f"{c['end_to_command_ms_median']:>10} {c['end_to_command_ms_p95']:>7} {c['decode_ms_median']:>9} "
+            f"{c['control_ms_median']!s:>8} {c['action_ms_median']!s:>8}")
 
 
 def _print(results: dict) -> None:
     print(f"{'backend':<23} {'condition':<9} {'n':>4} {'exact':>6} {'asked':>6} {'wrong':>6} {'WER':>6} {'RTF':>6} "
-          f"{'end→cmd ms':>10} {'p95':>7} {'decode ms':>9}")
-    print("  (asked: heard with low confidence, the loop asks before acting; wrong: wrong and not asked)")
+          f"{'end→cmd ms':>10} {'p95':>7} {'decode ms':>9} {'control':>8} {'action':>8}")
+    print("  (asked: heard with low confidence, the loop asks before acting; wrong: wrong and not asked;\n"
+          "   control / action: end of speech → command, median ms, for approval/finish/cancel/stop said alone / the rest)")
     for name, r in results.items():
         if name == "goals" or "corpus" not in r:
             continue

@@ -177,8 +177,10 @@ class GrammarScorer:
     ``max_no_speech``: no-speech probability above which nothing was said. ``reject_per_token``:
     mean log probability per token (nats) below which the best sentence does not explain the speech
     (dropped); between it and ``sure_per_token`` the result comes with a lowered confidence (the loop
-    asks). Both were set on the tuning voices and synthetic out-of-grammar speech and babble
-    (correct commands mostly above -1.15, babble and other sentences all below -1.18). ``context``: Whisper's
+    asks). Both were set on the two tuning accents and synthetic out-of-grammar speech and babble
+    (correct commands mostly above -0.9, babble and other sentences all below -1.18; -0.8 rather than
+    -1.15 turned the one approval heard in a real out-of-grammar recording into a question, at one
+    command of 58 more asked on the tuning accents). ``context``: Whisper's
     previous text (None: none). ``lookahead``: greedy tokens decoded past each prefix (see
     :meth:`_step_logprobs`). ``fast_per_token``: Whisper's own decoding is taken as it is when it is
     already a sentence of the grammar at this many nats a token or better (None: always the beam). ``frame_step_s``: the
@@ -187,7 +189,8 @@ class GrammarScorer:
 
     def __init__(self, model_path: str | Path | None = None, *, beam_size: int = 4, language: str = "en",
                  reject_margin: float = 8.0, max_no_speech: float = 0.9, frame_step_s: float = 1.0,
-                 reject_per_token: float = -1.6, sure_per_token: float = -1.15, min_frames_s: float = 3.0, cpu_threads: int = 0, compute_type: str = "int8", graph=None,
+                 reject_per_token: float = -1.6, sure_per_token: float = -0.8, min_frames_s: float = 3.0,
+                 cpu_threads: int = 0, compute_type: str = "int8", graph=None,
                  vocabulary: list[str] | None = None, context: str | None = PACK_CONTEXT, lookahead: int = 6,
                  fast_per_token: float | None = -0.5):
         try:
@@ -426,7 +429,7 @@ class WhisperRecognizer(PocketSphinxRecognizer):
 
     def __init__(self, model_path: str | Path | None = None, decode: str = "grammar", beam_size: int = 4,
                  reject_margin: float = 8.0, max_no_speech: float = 0.9, frame_step_s: float = 1.0,
-                 reject_per_token: float = -1.6, sure_per_token: float = -1.15, cpu_threads: int = 0,
+                 reject_per_token: float = -1.6, sure_per_token: float = -0.8, cpu_threads: int = 0,
                  compute_type: str = "int8", language: str = "en", **pocketsphinx_options):
         if decode not in ("grammar", "free"):
             raise ConfigError(f"whisper: decode must be 'grammar' or 'free', got {decode!r}")
