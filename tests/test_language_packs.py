@@ -105,9 +105,10 @@ def test_a_scenario_names_a_known_language(tmp_path):
 
 
 def test_which_one_is_asked_and_answered_in_korean():
-    from nvp_hri.posture.pointing import PAIR_QUESTIONS, AmbiguousTarget
+    from nvp_hri.language.packs import language_pack
+    from nvp_hri.posture.pointing import AmbiguousTarget
 
-    question = AmbiguousTarget((3, 5), PAIR_QUESTIONS["lateral"], 0.5)
+    question = AmbiguousTarget((3, 5), language_pack("en").message("which.lateral"), 0.5, axis="lateral")
     fuser = IntentFuser(lambda t, action: question, language="ko")
     fuser.choose = lambda q, choice, action: {"left": 3, "right": 5}.get(choice)
     fuser.feed_utterance(Utterance("이거 집어", 0.0, 0.5, language="ko"))

@@ -414,12 +414,8 @@ class IntentFuser:
 
     def _which(self, question) -> str:
         """The "which one?" question in this fuser's language (the tracker asks it in English)."""
-        from ..posture.pointing import PAIR_QUESTIONS
-
-        for axis, text in PAIR_QUESTIONS.items():
-            if question.question == text:
-                return self.pack.message(f"which.{axis}")
-        return question.question
+        axis = getattr(question, "axis", None)
+        return self.pack.message(f"which.{axis}") if axis else question.question
 
     def _choice(self, event: CommandEvent) -> FusionUpdate:
         """ "The left one", "the red one", "number two": the answer to a pending "which one?"."""

@@ -46,7 +46,9 @@ CHOICES = {
     **{c: (f"{k} 거",) for c, k in COLOURS.items()},
 }
 CONNECTORS = {"and": ("그리고",), "then": ("그 다음",)}
-FILLERS = ("좀", "다시", "물", "우유", "컵", "그릇", "접시", "로봇", "나한테", "에")
+#: Things named in a clause instead of pointed at ("물 여기 부어", pour water here): the grammar hears
+#: them; the parser skips them, as it skips every word that is not a command word.
+OBJECTS = ("물", "우유", "컵", "그릇", "접시")
 
 #: Sino-Korean numerals.
 DIGITS = {"일": 1, "이": 2, "삼": 3, "사": 4, "오": 5, "육": 6, "칠": 7, "팔": 8, "구": 9}

@@ -10,7 +10,7 @@ which language it is in (``language``), so it is parsed by its own pack wherever
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cache
 
 from ..errors import ConfigError
@@ -33,17 +33,14 @@ class LanguagePack:
     code: str
     name: str
     word_classes: dict
-    fillers: tuple[str, ...]
     read_number: Callable
     jsgf: Callable[[], str]
     messages: dict[str, str]
     espeak_voice: str
     whisper_language: str
     whisper_context: str
-    written_only: frozenset = frozenset()
     reorder: Callable | None = None
     direction_after_move: bool = True
-    colour_words: dict = field(default_factory=dict)
     #: word → other ways it is written: (text, attached) pairs, ``attached`` True for a form written
     #: onto the word before it without a space (Korean "구십" → ("90", False); "도" → ("도", True)).
     written_forms: Callable | None = None
@@ -117,11 +114,10 @@ def _english() -> LanguagePack:
     from . import vocabulary as v
 
     return LanguagePack(
-        code="en", name="English", word_classes=v.WORD_CLASSES, fillers=v.FILLERS, read_number=grammar.read_number_en,
+        code="en", name="English", word_classes=v.WORD_CLASSES, read_number=grammar.read_number_en,
         jsgf=build_jsgf, messages=MESSAGES_EN, espeak_voice="en", whisper_language="en",
         whisper_context=("Pick this up. Confirm. Put it there. Pour it, ninety degrees, slowly. Forty five degrees. "
-                         "Move it left ten centimetres. Go home. Done. Stop."),
-        written_only=v.WRITTEN_ONLY, colour_words={c: c for c in v.COLOUR_WORDS})
+                         "Move it left ten centimetres. Go home. Done. Stop."))
 
 
 def _korean() -> LanguagePack:
@@ -135,11 +131,10 @@ def _korean() -> LanguagePack:
         "number": {v: (w,) for w, v in k.DIGITS.items()} | {10: (k.TEN,), 100: (k.HUNDRED,)},
     }
     return LanguagePack(
-        code="ko", name="Korean", word_classes=classes, fillers=k.FILLERS, read_number=k.read_number,
+        code="ko", name="Korean", word_classes=classes, read_number=k.read_number,
         jsgf=build_jsgf_ko, messages=MESSAGES_KO, espeak_voice="ko", whisper_language="ko",
         whisper_context="이거 집어. 확인. 거기 놔. 구십 도 천천히 부어. 사십오 도. 원위치. 완료. 멈춰.",
-        reorder=k.verb_first, direction_after_move=False, colour_words=k.COLOURS, written_forms=k.written_forms,
-        pieces=k.pieces)
+        reorder=k.verb_first, direction_after_move=False, written_forms=k.written_forms, pieces=k.pieces)
 
 
 LANGUAGES: dict[str, Callable[[], LanguagePack]] = {"en": _english, "ko": _korean}

@@ -176,13 +176,16 @@ class TargetEstimate:
 
 @dataclass(frozen=True)
 class AmbiguousTarget:
-    """Two candidates too close to call; ``question`` is what to ask the user; ``ray``: the pointing
-    ray the question was asked about (base frame), what "the left one" is said against."""
+    """Two candidates too close to call; ``question`` is what to ask the user (in English); ``ray``: the
+    pointing ray the question was asked about (base frame), what "the left one" is said against;
+    ``axis``: "lateral" or "depth", how the two lie apart for the user (:func:`pair_axis`; the fusion
+    asks in its own language by it)."""
 
     candidates: tuple[int, int]
     question: str
     margin: float
     ray: PointingRay | None = None
+    axis: str | None = None
 
 
 def select_target(ray: PointingRay, scene: Scene, action: str | None = None, max_distance: float = 0.25,
@@ -239,13 +242,6 @@ def _user_axes(ray: PointingRay | None) -> tuple[np.ndarray, np.ndarray]:
     return fwd, np.cross(fwd, [0.0, 0.0, 1.0])  # the user's right, facing along the ray
 
 
-#: The question per axis the two candidates lie apart along (the language packs' ``which.*`` messages).
-PAIR_QUESTIONS = {
-    "lateral": "Which one: the left one or the right one? Say which, or point again and say 'confirm'.",
-    "depth": "Which one: the nearer one or the farther one? Say which, or point again and say 'confirm'.",
-}
-
-
 def pair_axis(ray: PointingRay, scene: Scene, a: int, b: int) -> str:
     """Whether two objects lie apart across the user's view ("lateral": their left/right) or along it
     ("depth": nearer/farther)."""
@@ -255,9 +251,12 @@ def pair_axis(ray: PointingRay, scene: Scene, a: int, b: int) -> str:
     return "lateral" if abs(lateral) >= abs(depth) else "depth"
 
 
-def describe_pair(ray: PointingRay, scene: Scene, a: int, b: int) -> str:
-    """Ask which of two objects is meant, in the user's terms (their left/right, nearer/farther)."""
-    return PAIR_QUESTIONS[pair_axis(ray, scene, a, b)]
+def describe_pair(ray: PointingRay, scene: Scene, a: int, b: int, language: str | None = None) -> str:
+    """Ask which of two objects is meant, in the user's terms (their left/right, nearer/farther), in
+    ``language`` (a language pack's ``which.lateral`` / ``which.depth``; None: English)."""
+    from ..language.packs import language_pack
+
+    return language_pack(language).message(f"which.{pair_axis(ray, scene, a, b)}")
 
 
 def resolve_choice(question: AmbiguousTarget, scene: Scene, choice, action: str | None = None,
@@ -679,8 +678,8 @@ class TargetTracker:
         if est is None or est.target is None:
             return None
         if est.ambiguous:
-            frames = self.window(t)
+            ray = self.window(t)[-1][1]
+            axis = pair_axis(ray, self.scene, est.target, est.runner_up)
             return AmbiguousTarget((est.target, est.runner_up),
-                                   describe_pair(frames[-1][1], self.scene, est.target, est.runner_up), est.margin,
-                                   frames[-1][1])
+                                   describe_pair(ray, self.scene, est.target, est.runner_up), est.margin, ray, axis)
         return est.target

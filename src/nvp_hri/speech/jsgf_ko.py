@@ -43,7 +43,7 @@ def build_jsgf_ko() -> str:
         "object": "<pointed> | <thing>",
         "pointed": _alt(f for k in ("this", "that", "it") for f in deictic[k]),
         "where": _alt(f for k in ("here", "there") for f in deictic[k]),
-        "thing": _alt(("물", "우유", "컵", "그릇", "접시")),
+        "thing": _alt(K.OBJECTS),
         "setting": "<metric> [<speed>] | <speed>",
         "metric": "<measure> | <angle_number>",
         "measure": "<angle> | <length> | <turn>",

@@ -30,7 +30,6 @@ import importlib.util
 import logging
 import math
 import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -446,7 +445,6 @@ class WhisperRecognizer(PocketSphinxRecognizer):
         self.decode_mode = decode
         self._buf: list[bytes] = []
         self.last: GrammarDecoding | None = None
-        self.whisper_s = 0.0
 
     def _begin(self) -> None:
         if self._sphinx:
@@ -463,7 +461,6 @@ class WhisperRecognizer(PocketSphinxRecognizer):
     def _end(self) -> tuple[str, list[tuple[str, float, float]]]:
         sphinx_text, sphinx_words = super()._end() if self._sphinx else ("", [])
         audio = np.frombuffer(b"".join(self._buf), "<i2").astype(np.float32) / 32768.0
-        t0 = time.perf_counter()
         if self.decode_mode == "free":
             text, _, _ = self.scorer.free(self.scorer.encode(audio), len(audio) / self.sample_rate)
             self.last = None
@@ -473,7 +470,6 @@ class WhisperRecognizer(PocketSphinxRecognizer):
             text = self.last.text
             if self.last.rejected:
                 log.info("whisper dropped the utterance: %s", self.last.rejected)
-        self.whisper_s = time.perf_counter() - t0
         # The two agree: PocketSphinx's alignment times the words (the approval word locks the target).
         return text, sphinx_words if text and text == sphinx_text else []
 
