@@ -243,14 +243,20 @@ def test_stale_joint_states_stop_the_arm_and_nothing_is_sent_after_the_fault():
 
 
 # == end to end: sim-node and run as processes ======================================================
-def _run_scenario(core, tmp_path, scenario, seed, record_topics=()):
-    """sim-node + run on ``core``; (run's report, sim-node's judgement, the bag of ``record_topics``)."""
+def _wiring_cell(tmp_path, scenario, seed):
+    """The cell file of one command, with an operator who aims well (σ = 2°, not the study's 5°): the
+    end-to-end tests are of the ROS wiring, run in real time beside other processes, not of pointing
+    at a layout's borderline pair."""
     cell = cell_file(tmp_path, scenario, seed, max_commands=1)
-    # An operator who aims well (σ = 2°, not the study's 5°): these tests are of the ROS wiring, run in
-    # real time beside other processes, not of pointing at a layout's borderline pair.
     text = cell.read_text()
     assert "[sim]" in text
     cell.write_text(text.replace("[sim]", "[sim]\nsigma_deg = 2.0", 1))
+    return cell
+
+
+def _run_scenario(core, tmp_path, scenario, seed, record_topics=()):
+    """sim-node + run on ``core``; (run's report, sim-node's judgement, the bag of ``record_topics``)."""
+    cell = _wiring_cell(tmp_path, scenario, seed)
     env = core.env
     sim = nvp_hri("sim-node", "--config", cell, "--report", tmp_path / "sim.json", env=env,
                   stdout=subprocess.DEVNULL, stderr=open(tmp_path / "sim.err", "w"))
@@ -325,7 +331,7 @@ def test_s3_over_ros_pours_into_the_bowl(roscore, tmp_path):
 
 
 def test_killing_roscore_mid_plan_stops_the_arm_and_nothing_more_is_sent(roscore, tmp_path):
-    cell = cell_file(tmp_path, "S1", 0, max_commands=1)
+    cell = _wiring_cell(tmp_path, "S1", 0)
     env = roscore.env
     sim = nvp_hri("sim-node", "--config", cell, "--report", tmp_path / "sim.json", env=env,
                   stdout=subprocess.DEVNULL, stderr=open(tmp_path / "sim.err", "w"))
