@@ -493,3 +493,55 @@ def test_a_bad_timed_text_file_is_one_line_naming_the_line(tmp_path, capsys, tex
     assert main(["listen", "--text", str(path)]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err and message in err
+
+
+# -- the default recogniser: the best one installed --------------------------------------------------
+@pytest.mark.parametrize("whisper, vosk_ko, language, expected", [
+    (True, True, "en", "whisper"), (False, True, "en", "pocketsphinx"),
+    (True, True, "ko", "whisper"), (False, True, "ko", "vosk"), (False, False, "ko", "whisper"),
+])
+def test_default_recogniser_is_the_best_installed(monkeypatch, whisper, vosk_ko, language, expected):
+    import importlib.util
+
+    import nvp_hri.speech.vosk_asr as vosk_asr
+    import nvp_hri.speech.whisper_asr as whisper_asr
+    from nvp_hri.speech import default_recognizer
+
+    monkeypatch.setattr(whisper_asr, "bundled_available", lambda: whisper)
+    monkeypatch.setattr(vosk_asr, "bundled_model", lambda lang: Path("/m") if vosk_ko and lang == "ko" else None)
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda n, *a: object() if n == "vosk" and vosk_ko else real(n, *a))
+    assert default_recognizer(language) == expected
+
+
+@pytest.mark.parametrize("whisper", [True, False])
+def test_cell_file_asr_auto_names_the_recogniser_it_builds(monkeypatch, whisper):
+    import nvp_hri.speech.whisper_asr as whisper_asr
+    from nvp_hri.config import parse_cell
+
+    monkeypatch.setattr(whisper_asr, "bundled_available", lambda: whisper)
+    cell = parse_cell({"backends": {"asr": "auto"}}, "cell.toml")
+    assert cell.backends.asr == ("whisper" if whisper else "pocketsphinx")
+    with pytest.raises(ConfigError, match="pocketsphinx hears English only"):
+        parse_cell({"backends": {"asr": "pocketsphinx"}, "language": "ko"}, "cell.toml")
+
+
+def test_listen_without_asr_takes_the_default_and_the_pocketsphinx_flags_keep_pocketsphinx(monkeypatch, tmp_path):
+    import argparse
+
+    import nvp_hri.speech as speech
+    import nvp_hri.speech.whisper_asr as whisper_asr
+    from nvp_hri.speech.cli import recognizer_from_args
+
+    built = []
+    monkeypatch.setattr(whisper_asr, "bundled_available", lambda: True)
+    monkeypatch.setattr(speech, "build_recognizer", lambda name, **kw: built.append((name, kw)))
+    args = dict(asr=None, text=None, language="en", vad_mode=2, endpoint_window=0.3, vosk_model=None,
+                whisper_model=None, final_silence=0.06, no_garbage=False, adaptation=None)
+    recognizer_from_args(argparse.Namespace(**args))
+    recognizer_from_args(argparse.Namespace(**{**args, "no_garbage": True}))
+    recognizer_from_args(argparse.Namespace(**{**args, "asr": "pocketsphinx"}))
+    assert [b[0] for b in built] == ["whisper", "pocketsphinx", "pocketsphinx"]
+    assert built[1][1]["garbage_weight"] == 0
+    with pytest.raises(ConfigError, match="--adaptation adapts the English PocketSphinx"):
+        recognizer_from_args(argparse.Namespace(**{**args, "language": "ko", "adaptation": str(tmp_path)}))

@@ -6,7 +6,8 @@ error naming the file and the field (``cell.toml: robot.gripper.max_width: ...``
 [backends]              # one name per stage, checked against the stage registries
 camera = "sim"          # nvp_hri.perception.cameras.CAMERAS ("sim": the simulated cell)
 pose = "skeleton"       # nvp_hri.posture.pose.POSE_ESTIMATORS ("skeleton": the simulated operator)
-asr = "text"            # nvp_hri.speech.RECOGNIZERS ("text": the scenario's timed utterances)
+asr = "text"            # nvp_hri.speech.RECOGNIZERS ("text": the scenario's timed utterances; "auto": the best
+                        # recogniser installed for the cell's language, nvp_hri.speech.default_recognizer)
 segmenter = "geometric" # nvp_hri.perception.segmentation.SEGMENTERS
 planner = "grammar"     # nvp_hri.planning.PLANNERS
 robot = "sim"           # nvp_hri.robots.base.ROBOTS: sim, ur, ros, dry-run
@@ -34,7 +35,7 @@ from __future__ import annotations
 
 import importlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -231,7 +232,7 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
     names = {}
     for stage in STAGES:
         name = b.get(stage, getattr(Backends(), stage))
-        known = known_backends(stage)
+        known = known_backends(stage) + (["auto"] if stage == "asr" else [])
         if name not in known:
             raise b.error(stage, f"unknown {stage} backend {name!r}; known: {', '.join(known)}")
         names[stage] = name
@@ -360,6 +361,10 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
     language = top.text("language", "en")
     if language not in LANGUAGES:
         raise top.error("language", f"unknown language {language!r}; known: {', '.join(sorted(LANGUAGES))}")
+    if backends.asr == "auto":  # the best recogniser installed for the language (nvp_hri.speech.default_recognizer)
+        from .speech import default_recognizer
+
+        backends = replace(backends, asr=default_recognizer(language))
     if language != "en" and backends.asr == "pocketsphinx":
         raise b.error("asr", f"pocketsphinx hears English only; with language = {language!r} use asr = \"whisper\" "
                              "or \"vosk\"")

@@ -14,8 +14,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import sys
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -28,7 +31,8 @@ def register(subparsers) -> None:
     src.add_argument("--text", help="timed text: lines 'T_START T_END words' (use with --asr text)")
     src.add_argument("--list-devices", action="store_true", help="list the audio input devices and exit")
     p.add_argument("--asr", default=None,
-                   help="recogniser: pocketsphinx (default in English), whisper (default in Korean), vosk, text")
+                   help="recogniser: whisper, pocketsphinx, vosk, text; default: the best installed (whisper with "
+                        "the whisper extra, else pocketsphinx in English and vosk in Korean; --no-garbage: pocketsphinx)")
     p.add_argument("--language", default="en", choices=("en", "ko"),
                    help="the speaker's language (ko: Korean, with whisper or vosk)")
     p.add_argument("--device", default=None, help="microphone index or name (default: the system's)")
@@ -44,16 +48,23 @@ def register(subparsers) -> None:
                         "negative: off, wait for the window)")
     p.add_argument("--no-garbage", action="store_true",
                    help="pocketsphinx without its out-of-grammar model: more commands heard, more false ones")
-    p.add_argument("--adaptation", default=None, help="pocketsphinx adapted to a speaker: a folder from `nvp-hri adapt`")
+    p.add_argument("--adaptation", default=None,
+                   help="pocketsphinx adapted to a speaker: a folder from `nvp-hri adapt` (with whisper: the "
+                        "PocketSphinx that ends utterances, hears stop and times the words)")
     p.set_defaults(func=cmd_listen)
 
 
 def recognizer_from_args(args):
     from ..errors import ConfigError
-    from . import build_recognizer
+    from . import build_recognizer, default_recognizer
 
     language = getattr(args, "language", "en")
-    name = args.asr or ("text" if args.text else "pocketsphinx" if language == "en" else "whisper")
+    name = args.asr or ("text" if args.text else "pocketsphinx" if args.no_garbage and language == "en"
+                        else default_recognizer(language))
+    log.info("recogniser: %s%s", name, "" if args.asr else " (the best installed; --asr to choose)")
+    if language != "en" and args.adaptation:
+        raise ConfigError("--adaptation adapts the English PocketSphinx; it does not apply with --language "
+                          f"{language}")
     if language != "en" and name not in ("whisper", "vosk", "text"):
         raise ConfigError(f"--asr {name} hears English only; with --language {language} use whisper or vosk")
     kwargs: dict = {"language": language} if language != "en" else {}
@@ -67,7 +78,7 @@ def recognizer_from_args(args):
         kwargs["final_silence_s"] = args.final_silence if args.final_silence >= 0 else None
     if name == "pocketsphinx" and args.no_garbage:
         kwargs["garbage_weight"] = 0
-    if name == "pocketsphinx" and args.adaptation:
+    if name in ("pocketsphinx", "whisper") and args.adaptation:
         from .adapt import load_adaptation
 
         kwargs.update(load_adaptation(args.adaptation).options)
