@@ -185,3 +185,28 @@ def test_whispers_own_sure_sentence_skips_the_beam_and_agrees_with_it():
     assert scorer._already_a_sentence("Pour it 90 degrees.", -1.0, 0.0) is None
     assert scorer._already_a_sentence("Confirm.", -0.2, 0.0).text == "confirm"
     assert scorer._already_a_sentence("Confirm.", -9.0, 0.0) is None  # not sure enough: the beam decides
+
+
+def test_pocketsphinx_and_whispers_first_sentence_agreeing_skip_the_beam():
+    scorer = _scorer()
+    from nvp_hri.speech.whisper_asr import resolve_model, shared_scorer
+
+    beam_only = shared_scorer(str(resolve_model(None)), fast_per_token=None, agree=False)
+    # Whisper says a short word again on padded audio ("Stop. Stop. Stop"): its first sentence is
+    # what was said, scored as if Whisper had ended there.
+    enc = scorer.encode(_said("stop"))
+    text, _, _, first, first_lp, n = scorer._free(enc, 0.6)
+    assert text.lower().startswith("stop") and first.rstrip(".!?").lower() == "stop" and n >= 2
+    assert np.isfinite(first_lp) and first_lp < 0
+    for said in ("stop", "cancel", "yes"):
+        audio = _said(said, "en-gb-x-rp")
+        agreed, slow = scorer.decode(audio, heard=said), beam_only.decode(audio, heard=said)
+        assert agreed.text == slow.text == said and not slow.agreed
+        assert agreed.agreed or agreed.fast or agreed.alternatives
+        if agreed.agreed:  # the fit alone: a sentence Whisper found unlikely is asked about, as the beam's is
+            assert agreed.confidence == pytest.approx(agreed.fit) and agreed.fit >= slow.fit - 0.35
+    # PocketSphinx heard something else, or nothing: the beam decides
+    assert scorer._agreed("done", ("Stop.", -0.5, 3), "Stop.", -0.5, 0.0) is None
+    assert scorer._agreed("stop", ("Stop.", -0.5, 3), "Stop.", -0.5, 0.95) is None  # no speech
+    assert scorer._agreed("stop", ("Stop.", -9.0, 3), "Stop.", -9.0, 0.0) is None  # explains nothing
+    assert scorer._agreed("stop", ("Stop.", -1.5, 3), "Stop. Stop.", -2.0, 0.0).text == "stop"

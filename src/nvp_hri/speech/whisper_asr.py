@@ -147,6 +147,7 @@ class GrammarDecoding:
 
     fit: float = 1.0
     fast: bool = False  # Whisper's own decoding was already a sure sentence of the grammar (no beam)
+    agreed: bool = False  # Whisper's own decoding and PocketSphinx's said the same sentence (no beam)
 
     @property
     def confidence(self) -> float:
@@ -191,7 +192,7 @@ class GrammarScorer:
                  reject_per_token: float = -1.6, sure_per_token: float = -0.8, min_frames_s: float = 3.0,
                  cpu_threads: int = 0, compute_type: str = "int8", graph=None,
                  vocabulary: list[str] | None = None, context: str | None = PACK_CONTEXT, lookahead: int = 6,
-                 fast_per_token: float | None = -0.5):
+                 fast_per_token: float | None = -0.5, agree: bool = True):
         try:
             import ctranslate2
             import tokenizers
@@ -221,6 +222,7 @@ class GrammarScorer:
         self.vocabulary = vocabulary or (grammar_words() if pack.code == "en" else graph_words(self.graph))
         self._vocabulary_set = set(self.vocabulary)
         self.fast_per_token = None if fast_per_token is None else float(fast_per_token)
+        self.agree = bool(agree)
         if context == PACK_CONTEXT:
             context = pack.whisper_context
         self.beam_size = int(beam_size)
@@ -237,6 +239,7 @@ class GrammarScorer:
         self._spellings: dict[str, tuple[tuple[int, ...], ...]] = {}
         self._arcs: dict[frozenset, dict[tuple[int, ...], list[tuple[str, tuple[int, ...], int]]]] = {}
         self._punct = {t for p in PUNCTUATION for t in self.tokenizer.encode(p)[:1]}
+        self._stops = {t for p in (".", "!", "?") for t in self.tokenizer.encode(p)[:1]}
 
     # -- the grammar as tokens ----------------------------------------------------------------------
     def spellings(self, word: str) -> tuple[tuple[int, ...], ...]:
@@ -310,10 +313,32 @@ class GrammarScorer:
         """Whisper's own greedy decoding of ``seconds`` of speech: (text, total log probability,
         no-speech probability). At most 8 tokens a second (people say 2-3 words a second): Whisper
         may otherwise repeat itself to its 448-token limit on a short word."""
+        return self._free(encoded, seconds)[:3]
+
+    def _free(self, encoded, seconds: float) -> tuple[str, float, float, str, float, int]:
+        """:meth:`free`, and its first sentence as if Whisper had ended there: (text, log probability
+        with the end of text after it, tokens with the end). Whisper often says a short word again
+        ("Stop. Stop. Stop") on audio padded to seconds; the first sentence is what was said."""
         r = self.model.generate(encoded, [self.prompt], beam_size=1, return_scores=True, length_penalty=0.0,
-                                max_length=len(self.prompt) + 6 + int(8 * seconds),
+                                max_length=len(self.prompt) + 6 + int(8 * seconds), return_logits_vocab=True,
                                 return_no_speech_prob=True, suppress_blank=False, suppress_tokens=[])[0]
-        return self.tokenizer.decode(r.sequences_ids[0]).strip(), float(r.scores[0]), float(r.no_speech_prob)
+        ids = list(r.sequences_ids[0])
+        text = self.tokenizer.decode(ids).strip()
+        steps = r.logits[0] if r.logits else []
+        first, lp, n = "", -np.inf, 0
+        total = 0.0
+        for j, tok in enumerate(ids):
+            if j + 1 >= len(steps):
+                break
+            x = np.asarray(steps[j], np.float64)
+            total += x[tok] - np.logaddexp.reduce(x)
+            if tok in self._stops:
+                y = np.asarray(steps[j + 1], np.float64)
+                first, lp, n = self.tokenizer.decode(ids[:j + 1]).strip(), total + y[self.tokenizer.eot] - np.logaddexp.reduce(y), j + 2
+                break
+        if not first and ids and len(steps) > len(ids):  # one sentence, ended by Whisper itself
+            first, lp, n = text, float(r.scores[0]), len(ids) + 1
+        return text, float(r.scores[0]), float(r.no_speech_prob), first, float(lp), n
 
     def _already_a_sentence(self, free_text: str, free_lp: float, no_speech: float) -> GrammarDecoding | None:
         """The fast path: Whisper's own decoding is already a sentence of the grammar, word for word
@@ -330,13 +355,37 @@ class GrammarScorer:
             return None
         return GrammarDecoding(text, ((text, 1.0),), free_lp, free_text, free_lp, no_speech, tokens=n, fast=True)
 
-    def decode(self, audio: np.ndarray) -> GrammarDecoding:
-        """The best sentence of the grammar for ``audio`` (float32 at 16 kHz), with the checks above."""
+    def _agreed(self, heard: str, first: tuple[str, float, int], free_text: str, free_lp: float,
+                no_speech: float) -> GrammarDecoding | None:
+        """The agreement path: PocketSphinx heard ``heard`` and the first sentence of Whisper's own
+        decoding (``first``: text, log probability, tokens) is the same sentence of the grammar, word
+        for word, and explains the speech (at least ``reject_per_token`` a token): two recognisers
+        agree, so the beam is skipped. The confidence is the fit alone (below ``sure_per_token`` the
+        loop asks). None: decode with the beam."""
+        first_text, lp, n = first
+        if not self.agree or no_speech > self.max_no_speech or not n:
+            return None
+        words = tokenize(first_text)
+        if not words or words != tokenize(heard) or any(w not in self._vocabulary_set for w in words):
+            return None
+        text = " ".join(words)
+        if lp / n < self.reject_per_token or not self.graph.accepts(text):
+            return None
+        fit = min(1.0, max(0.0, (lp / n - self.reject_per_token) / (self.sure_per_token - self.reject_per_token)))
+        return GrammarDecoding(text, ((text, 1.0),), lp, free_text, free_lp, no_speech, tokens=n, fit=fit,
+                               agreed=True)
+
+    def decode(self, audio: np.ndarray, heard: str | None = None) -> GrammarDecoding:
+        """The best sentence of the grammar for ``audio`` (float32 at 16 kHz), with the checks above.
+        ``heard``: what PocketSphinx made of it (when Whisper's own decoding says the same, no beam)."""
         encoded = self.encode(audio)
-        free_text, free_lp, no_speech = self.free(encoded, len(audio) / 16000)
+        free_text, free_lp, no_speech, *first = self._free(encoded, len(audio) / 16000)
         fast = self._already_a_sentence(free_text, free_lp, no_speech)
         if fast is not None:
             return fast
+        agreed = self._agreed(heard, tuple(first), free_text, free_lp, no_speech) if heard else None
+        if agreed is not None:
+            return agreed
         enc = np.asarray(encoded)
         eot = self.tokenizer.eot
         # A hypothesis: (log prob, tokens, states, prefix of the word being spelled, the words before it,
@@ -420,7 +469,7 @@ class WhisperRecognizer(PocketSphinxRecognizer):
     ``model_path``: a CTranslate2 Whisper folder (default: the bundled Whisper base).
     ``beam_size``, ``reject_margin``, ``max_no_speech``, ``frame_step_s``, ``reject_per_token``,
     ``sure_per_token``, ``cpu_threads``, ``language`` (a language pack: "en", "ko"),
-    ``compute_type``: :class:`GrammarScorer`'s. Every other keyword is PocketSphinx's (endpointing,
+    ``compute_type``, ``agree``: :class:`GrammarScorer`'s. Every other keyword is PocketSphinx's (endpointing,
     ``partial_every_s``, ...).
     """
 
@@ -429,13 +478,14 @@ class WhisperRecognizer(PocketSphinxRecognizer):
     def __init__(self, model_path: str | Path | None = None, decode: str = "grammar", beam_size: int = 4,
                  reject_margin: float = 8.0, max_no_speech: float = 0.9, frame_step_s: float = 1.0,
                  reject_per_token: float = -1.6, sure_per_token: float = -0.8, cpu_threads: int = 0,
-                 compute_type: str = "int8", language: str = "en", **pocketsphinx_options):
+                 compute_type: str = "int8", language: str = "en", agree: bool = True, **pocketsphinx_options):
         if decode not in ("grammar", "free"):
             raise ConfigError(f"whisper: decode must be 'grammar' or 'free', got {decode!r}")
         self.scorer = shared_scorer(str(resolve_model(model_path)), beam_size=beam_size, reject_margin=reject_margin,
                                     max_no_speech=max_no_speech, frame_step_s=frame_step_s,
                                     reject_per_token=reject_per_token, sure_per_token=sure_per_token,
-                                    cpu_threads=cpu_threads, compute_type=compute_type, language=language)
+                                    cpu_threads=cpu_threads, compute_type=compute_type, language=language,
+                                    agree=agree)
         pocketsphinx_options.setdefault("garbage_weight", 0)  # Whisper decides what is out of grammar
         super().__init__(**pocketsphinx_options)
         self.language = self.scorer.language
@@ -466,7 +516,7 @@ class WhisperRecognizer(PocketSphinxRecognizer):
             self.last = None
             text = map_to_grammar(text, self.scorer.vocabulary)
         else:
-            self.last = self.scorer.decode(audio)
+            self.last = self.scorer.decode(audio, heard=sphinx_text or None)
             text = self.last.text
             if self.last.rejected:
                 log.info("whisper dropped the utterance: %s", self.last.rejected)
