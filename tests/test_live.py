@@ -223,3 +223,15 @@ def test_a_stage_that_is_gone_is_waited_for_said_once_and_nothing_moves(tmp_path
     first_command = next(k for k, e in enumerate(events) if e.kind == "execution_start")
     assert events.index(waiting[0]) < first_command  # nothing moved while it was gone
     assert report.commands and report.commands[0].plan is not None and robot.commands_sent  # then it ran
+
+
+def test_the_loops_own_prompts_are_in_the_operators_language_and_the_detail_is_logged():
+    from types import SimpleNamespace
+
+    from nvp_hri.app.loop import InteractionLoop
+
+    logged = []
+    for language, said in (("en", "I am waiting: the camera node is gone"), ("ko", "기다리고 있습니다.")):
+        me = SimpleNamespace(config=SimpleNamespace(language=language), info=logged.append)
+        assert InteractionLoop._message(me, "loop.waiting", "the camera node is gone") == said
+    assert logged == ["loop.waiting: the camera node is gone"] * 2

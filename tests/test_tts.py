@@ -52,6 +52,8 @@ def test_colours_and_names_of_objects_no_detector_knows():
     S.objects = [Obj(k, m) for k, m in enumerate(masks)]
     assert describe_objects(S, F) == {0: "the red object on the left", 1: "the blue object",
                                       2: "the red object on the right"}
+    # in Korean: the pack's colour words and places ("the red one" is "빨간 거" in its answers)
+    assert describe_objects(S, F, "ko") == {0: "왼쪽의 빨간 물건", 1: "파란 물건", 2: "오른쪽의 빨간 물건"}
 
 
 def test_a_run_is_confirmed_aloud_in_order():
@@ -73,6 +75,11 @@ def test_a_run_is_confirmed_aloud_in_order():
     assert stop.phrase(Event("stop", 0.0)) == "stopping"
     assert stop.phrase(Event("plan", 0.0, {"ok": False})).startswith("I cannot do that safely")
     stop.close()
+    ko = SpokenFeedback(build_speaker("none"), language="ko")
+    assert ko.phrase(Event("stop", 0.0)) == "멈춥니다" and ko.phrase(Event("approval", 0.0)) == "알겠습니다"
+    assert ko.phrase(Event("target", 0.0, {"target": 3, "action": "pick"})) == "3번 물건, '확인'이라고 말하세요"
+    assert ko.phrase(Event("plan", 0.0, {"ok": False})).startswith("안전하게 할 수 없습니다")
+    ko.close()
 
 
 def test_every_colour_the_feedback_names_is_a_word_an_answer_can_use():

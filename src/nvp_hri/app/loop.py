@@ -243,6 +243,14 @@ class InteractionLoop:
         self.report.prompts.append(text)
         self.stages.speaker.say(text)
 
+    def _message(self, key: str, detail) -> str:
+        """The loop's own prompt ``key`` in the operator's language (``detail``: what the stage said;
+        it is also logged, since a language pack may leave it out of the spoken prompt)."""
+        from ..language.packs import language_pack
+
+        self.info(f"{key}: {detail}")
+        return language_pack(self.config.language).message(key, detail=detail)
+
     def info(self, text: str) -> None:
         if self.log is not None:
             print(f"[{self.clock.now():7.2f} s] {text}", file=self.log, flush=True)
@@ -299,7 +307,7 @@ class InteractionLoop:
                 except StageUnavailable as exc:  # the robot node is gone: nothing to plan for
                     rec.refused = f"StageUnavailable: {exc}"
                     self.events.emit("waiting", self.clock.now(), reason=str(exc))
-                    self.say(f"I cannot reach the arm: {exc}")
+                    self.say(self._message("loop.unreachable", exc))
                     continue
                 if carried_index is not None:
                     state = replace(state, held=carried_index)
@@ -352,7 +360,7 @@ class InteractionLoop:
         if why != self._waiting:
             self._waiting = why
             self.events.emit("waiting", self.clock.now(), reason=why)
-            self.say(f"I am waiting: {why}")
+            self.say(self._message("loop.waiting", why))
         self.clock.sleep(0.5)
 
     def _end(self, why: str, failure: bool = False) -> None:
@@ -560,7 +568,7 @@ class InteractionLoop:
             rec.refused, rec.attempts = f"PlanRejected: {exc}", len(exc.attempts)
             self.events.emit("plan", self.clock.now(), attempts=[attempt_summary(a) for a in exc.attempts], ok=False,
                              plan=None, refused=str(exc), plan_ms=_ms(time.perf_counter() - t0))
-            self.say(f"I cannot do that safely: {exc}")
+            self.say(self._message("loop.unsafe", exc))
             return None
         rec.plan, rec.attempts = outcome.checked.plan.to_dict(), len(outcome.attempts)
         self.events.emit("plan", self.clock.now(), {"verdict": outcome.checked.verdict, "scene": scene},
@@ -576,7 +584,7 @@ class InteractionLoop:
         except (ExecutionError, StageUnavailable) as exc:
             rec.refused = f"{type(exc).__name__}: {exc}"
             self.info(f"the robot refused the plan: {exc}")
-            self.say(f"I will not move: {exc}")
+            self.say(self._message("loop.refused", exc))
             return None
         self.info(f"executing {len(checked.plan.steps)} steps on {st.robot.name}")
         self.events.emit("execution_start", clock.now(), steps=len(checked.plan.steps))
@@ -637,7 +645,7 @@ class InteractionLoop:
         self.events.emit("execution", clock.now(), result=rec.result, finish_to_first_command_ms=first_ms)
         self.info(f"done: {'ok' if result.ok else result.failure}")
         if not result.ok and not result.stopped:
-            self.say(f"the arm stopped: {result.failure}")
+            self.say(self._message("loop.arm_stopped", result.failure))
         return result
 
     def _person_in_the_way(self, checked) -> str | None:

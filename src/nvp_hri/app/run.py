@@ -127,6 +127,7 @@ def cmd_run(args) -> int:
     from ..feedback.options import open_feedback
 
     cell = _choose_speech_output(args, cell)
+    args.language = getattr(cell, "language", "en")  # the spoken feedback's language is the cell's
     core = _start_roscore() if getattr(args, "start_roscore", False) else None
     feedback = open_feedback(args)
     ros_view = None

@@ -125,10 +125,13 @@ def open_feedback(args) -> Feedback:
             raise ConfigError("--participant/--age-group/--method-order/--retention-days apply to a record: "
                               "add --record FILE")
         if args.speak:
+            from ..language.packs import language_pack
             from .tts import SpokenFeedback, build_speaker
 
-            kwargs = {"rate": args.speech_rate} if args.speaker == "espeak" else {}
-            spoken = SpokenFeedback(build_speaker(args.speaker, **kwargs))
+            language = getattr(args, "language", None) or "en"
+            kwargs = {"rate": args.speech_rate, "voice": language_pack(language).espeak_voice} \
+                if args.speaker == "espeak" else {}
+            spoken = SpokenFeedback(build_speaker(args.speaker, **kwargs), language=language)
             fb.observers.append(spoken)
             fb._closers.append(spoken.close)
         if args.rerun or args.save:

@@ -140,24 +140,30 @@ def object_colours(scene, frame) -> dict[int, str | None]:
             for o in scene.objects}
 
 
-def describe_objects(scene, frame) -> dict[int, str]:
-    """{Γ index: "the red object" / "the red object on the left"} from the masks' mean colours."""
+def describe_objects(scene, frame, language: str = "en") -> dict[int, str]:
+    """{Γ index: "the red object" / "the red object on the left"} from the masks' mean colours, in
+    ``language`` (a language pack's code; the pack's ``object.*`` messages and colour words)."""
+    from ..language.packs import language_pack
+
+    pack = language_pack(language)
     colours = object_colours(scene, frame)
     out = {}
     for o in scene.objects:
         c = colours[o.index]
         same = [p for p in scene.objects if colours[p.index] == c]
-        base = f"the {c} object" if c else f"object {o.index}"
+        colour = pack.colour_word(c) if c else None
+        base = pack.message("object.colour", colour=colour) if colour else pack.message("object.index", n=o.index)
+        where = None
         if len(same) > 1 and o.mask is not None and o.mask.any():
             cols = {p.index: np.nonzero(p.mask)[1].mean() for p in same if p.mask is not None and p.mask.any()}
             rank = sorted(cols, key=cols.get)
             if o.index == rank[0]:
-                base += " on the left"
+                where = "object.left"
             elif o.index == rank[-1]:
-                base += " on the right"
+                where = "object.right"
             else:
-                base += " in the middle" if len(rank) == 3 else f" number {o.index}"
-        out[o.index] = base
+                where = "object.middle" if len(rank) == 3 else "object.number"
+        out[o.index] = pack.message(where, name=base, n=o.index) if where else base
     return out
 
 
@@ -167,9 +173,13 @@ class SpokenFeedback:
     ``close()`` lets what is queued be said, then stops the worker (waiting at most ``timeout`` s).
     """
 
-    def __init__(self, speaker: Speaker, say_prompts: bool = True):
+    def __init__(self, speaker: Speaker, say_prompts: bool = True, language: str = "en"):
+        from ..language.packs import language_pack
+
         self.speaker = speaker
         self.say_prompts = say_prompts
+        self.language = language
+        self._pack = language_pack(language)
         self.names: dict[int, str] = {}
         self.errors: list[str] = []
         self._q: queue.Queue = queue.Queue()
@@ -202,21 +212,23 @@ class SpokenFeedback:
         """What to say for one event (None: nothing)."""
         k, d = event.kind, event.data
         if k == "scene" and "scene" in event.objects and "frame" in event.objects:
-            self.names = describe_objects(event.objects["scene"], event.objects["frame"])
+            self.names = describe_objects(event.objects["scene"], event.objects["frame"], self.language)
             return None
+        m = self._pack.message
         if k == "target" and d.get("target") is not None and d.get("action"):
-            return f"{self.names.get(d['target'], 'object ' + str(d['target']))} — say confirm"
+            name = self.names.get(d["target"]) or m("object.index", n=d["target"])
+            return m("feedback.target", name=name)
         if k == "approval":
-            return "got it"
+            return m("feedback.approval")
         if k == "stop":
-            return "stopping"
+            return m("feedback.stopping")
         if k == "utterance" and self.say_prompts and d.get("prompt") and d.get("source") != "button":
             prompt = d["prompt"]
             return prompt if len(prompt) <= 80 else prompt.split(":")[0].split("(")[0].strip()
         if k == "plan":
-            return "moving" if d.get("ok") else "I cannot do that safely; nothing moves"
+            return m("feedback.moving") if d.get("ok") else m("feedback.unsafe")
         if k == "execution" and not d.get("result", {}).get("ok", True):
-            return "the arm stopped"
+            return m("feedback.arm_stopped")
         return None
 
     def __call__(self, event) -> None:

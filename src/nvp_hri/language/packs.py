@@ -47,10 +47,16 @@ class LanguagePack:
     #: word → smaller written pieces that join back into it (no space), for a recogniser vocabulary
     #: that lacks the word (Vosk's Korean model: "왼쪽" + "으로"); None: none.
     pieces: Callable | None = None
+    #: English canonical colour → this language's word for it (None: the English names).
+    colours: dict | None = None
 
     def message(self, key: str, **values) -> str:
         """The prompt ``key`` in this language, with ``values`` filled in."""
         return self.messages[key].format(**values)
+
+    def colour_word(self, colour: str) -> str:
+        """The spoken feedback's colour ``colour`` (an English canonical name) in this language."""
+        return (self.colours or {}).get(colour, colour)
 
 
 MESSAGES_EN = {
@@ -78,6 +84,25 @@ MESSAGES_EN = {
     "not_yet": "Not yet: {missing}.",
     "which.lateral": "Which one: the left one or the right one? Say which, or point again and say 'confirm'.",
     "which.depth": "Which one: the nearer one or the farther one? Say which, or point again and say 'confirm'.",
+    # the loop's own (``detail``: the stage's message, as it is logged)
+    "loop.unreachable": "I cannot reach the arm: {detail}",
+    "loop.waiting": "I am waiting: {detail}",
+    "loop.unsafe": "I cannot do that safely: {detail}",
+    "loop.refused": "I will not move: {detail}",
+    "loop.arm_stopped": "The arm stopped: {detail}",
+    # the spoken feedback (nvp_hri.feedback.tts.SpokenFeedback)
+    "feedback.target": "{name} — say confirm",
+    "feedback.approval": "got it",
+    "feedback.stopping": "stopping",
+    "feedback.moving": "moving",
+    "feedback.unsafe": "I cannot do that safely; nothing moves",
+    "feedback.arm_stopped": "the arm stopped",
+    "object.colour": "the {colour} object",
+    "object.index": "object {n}",
+    "object.left": "{name} on the left",
+    "object.right": "{name} on the right",
+    "object.middle": "{name} in the middle",
+    "object.number": "{name} number {n}",
 }
 
 MESSAGES_KO = {
@@ -105,6 +130,24 @@ MESSAGES_KO = {
     "not_yet": "아직입니다: {missing}.",
     "which.lateral": "어느 것입니까: 왼쪽 거, 오른쪽 거? 말하거나, 다시 가리키고 '확인'이라고 말하세요.",
     "which.depth": "어느 것입니까: 가까운 거, 먼 거? 말하거나, 다시 가리키고 '확인'이라고 말하세요.",
+    # The stage's detail is logged and shown in English; it is not spoken in Korean.
+    "loop.unreachable": "로봇 팔에 연결할 수 없습니다.",
+    "loop.waiting": "기다리고 있습니다.",
+    "loop.unsafe": "안전하게 할 수 없습니다. 다르게 말하거나 다시 가리키세요.",
+    "loop.refused": "움직이지 않겠습니다.",
+    "loop.arm_stopped": "로봇 팔이 멈췄습니다.",
+    "feedback.target": "{name}, '확인'이라고 말하세요",
+    "feedback.approval": "알겠습니다",
+    "feedback.stopping": "멈춥니다",
+    "feedback.moving": "움직입니다",
+    "feedback.unsafe": "안전하게 할 수 없습니다. 움직이지 않습니다",
+    "feedback.arm_stopped": "로봇 팔이 멈췄습니다",
+    "object.colour": "{colour} 물건",
+    "object.index": "{n}번 물건",
+    "object.left": "왼쪽의 {name}",
+    "object.right": "오른쪽의 {name}",
+    "object.middle": "가운데의 {name}",
+    "object.number": "{n}번 {name}",
 }
 
 
@@ -132,7 +175,7 @@ def _korean() -> LanguagePack:
     }
     return LanguagePack(
         code="ko", name="Korean", word_classes=classes, read_number=k.read_number,
-        jsgf=build_jsgf_ko, messages=MESSAGES_KO, espeak_voice="ko", whisper_language="ko",
+        colours=k.COLOURS, jsgf=build_jsgf_ko, messages=MESSAGES_KO, espeak_voice="ko", whisper_language="ko",
         whisper_context="이거 집어. 확인. 거기 놔. 구십 도 천천히 부어. 사십오 도. 원위치. 완료. 멈춰.",
         reorder=k.verb_first, direction_after_move=False, written_forms=k.written_forms, pieces=k.pieces)
 
