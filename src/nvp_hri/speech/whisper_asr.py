@@ -183,7 +183,10 @@ class GrammarScorer:
     command of 58 more asked on the tuning accents). ``context``: Whisper's
     previous text (None: none). ``lookahead``: greedy tokens decoded past each prefix (see
     :meth:`_step_logprobs`). ``fast_per_token``: Whisper's own decoding is taken as it is when it is
-    already a sentence of the grammar at this many nats a token or better (None: always the beam). ``frame_step_s``: the
+    already a sentence of the grammar at this many nats a token or better (None: always the beam).
+    ``agree``: the beam is skipped, too, when the first sentence of Whisper's own decoding is the
+    sentence PocketSphinx heard (:meth:`_agreed`; on the tuning accents the same results at two
+    thirds of the latency). ``frame_step_s``: the
     encoder's input is the audio padded to a multiple of this (seconds; at least ``min_frames_s``).
     """
 
