@@ -177,8 +177,11 @@ def test_the_live_bench_runs_the_loop_on_the_photo_at_each_stride():
     out = live.run(Namespace(live_seconds=1.5, live_strides=[1, 2], live_rounds=1, live_records=True, live_view=True,
                              live_speech=speech))
     assert out["speech"] == speech
-    assert out["bare_pose_ms"]["n"] > 0 and set(out["runs"]) == {"1", "2"}
+    assert out["bare_pose_ms"]["n"] > 0 and set(out["runs"]) == {"1", "2", "thread"}
     for r in out["runs"].values():
         assert r["frames"] > 10 and 0 < r["fps"] and len(r["fps_each_run"]) == 1
         assert r["pointing_ms"]["n"] > 10 and r["pose_stage_ms"]["n"] >= r["pointing_ms"]["n"]
-    assert "every 2" in live.markdown(out)
+    # the pose thread: the model ran on some frames, every frame the loop handled got joints
+    thread = out["runs"]["thread"]
+    assert 0 < thread["model_runs"] < thread["predicted"] and out["runs"]["1"]["model_runs"] is None
+    assert "every 2" in live.markdown(out) and "own thread" in live.markdown(out)

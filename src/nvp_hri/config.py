@@ -22,7 +22,7 @@ T_base_cam = [[...4 rows of 4...]]   # camera optical frame -> robot base frame,
 [envelope]              # workspace_min/max, max_tcp_speed, ..., [[envelope.keep_out]] boxes
 [sim]                   # seed, scenario, realtime (simulated cell only)
 [live]                  # camera_timeout_s, person_timeout_s, max_commands, tick_s, plan_attempts,
-                        # pose_stride, pose_prediction, confirm_below
+                        # pose_stride, pose_prediction, pose_thread, confirm_below
 [pointing]              # preset = "default" | "paper", then any TrackerConfig field: ray, arm, eye,
                         # metric, ambiguity_margin (degrees, or false: never ask), filtered, ...
 language = "en"         # top level: the operator's language ("en", "ko"): words, grammar, prompts, voice
@@ -136,6 +136,16 @@ class LiveSection:
     pose_prediction: str = "velocity"
     #: Recogniser confidence below which the loop asks "is that right?" before it applies the words.
     confirm_below: float = 0.6
+    #: The pose model on a thread of its own, handed every pose_stride-th frame, the joints predicted
+    #: at each frame's time (nvp_hri.posture.prediction.ThreadedPose). None: the default for the
+    #: backend (:meth:`thread_for`).
+    pose_thread: bool | None = None
+
+    def thread_for(self, pose_backend: str) -> bool:
+        """Whether the pose stage runs on its own thread for ``pose_backend``."""
+        if self.pose_thread is not None:
+            return self.pose_thread
+        return False
 
     def stride_for(self, pose_backend: str) -> int:
         """The stride the pose stage runs with for ``pose_backend``."""
@@ -346,6 +356,10 @@ def parse_cell(data: dict, source: str = "cell") -> CellFile:
 
     if live.pose_prediction not in PREDICTIONS:
         raise lv.error("pose_prediction", f"expected one of {', '.join(PREDICTIONS)}, got {live.pose_prediction!r}")
+    pose_thread = lv.get("pose_thread", None)
+    if pose_thread is not None and not isinstance(pose_thread, bool):
+        raise lv.error("pose_thread", f"expected true or false, got {pose_thread!r}")
+    live = replace(live, pose_thread=pose_thread)
     lv.done()
     pointing = _pointing(top.table("pointing"))
     from .distributed.bus import DistributedConfig

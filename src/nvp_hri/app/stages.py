@@ -140,7 +140,11 @@ def stages_from_cell(cell_file, clock, log=None, world=None):
             world.close()
         raise
     stride = cell_file.live.stride_for(b.pose)
-    if stride > 1:
+    if cell_file.live.thread_for(b.pose):
+        from ..posture.prediction import ThreadedPose
+
+        built["pose"] = ThreadedPose(built["pose"], stride, cell_file.live.pose_prediction)
+    elif stride > 1:
         from ..posture.prediction import StridedPose
 
         built["pose"] = StridedPose(built["pose"], stride, cell_file.live.pose_prediction)

@@ -22,6 +22,7 @@ Bare MediaPipe Pose on the same frames, in the same run, is the peer the figures
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 import time
@@ -31,6 +32,8 @@ import numpy as np
 
 SECTION = "live"
 FPS = 30.0
+#: The variant with the pose model on its own thread ([live] pose_thread), beside the strides.
+THREAD = "thread"
 
 
 def add_arguments(parser) -> None:
@@ -40,6 +43,8 @@ def add_arguments(parser) -> None:
     g.add_argument("--live-seconds", type=float_in(1.0, 600.0), default=10.0,
                    help="seconds of recording per run (default 10)")
     g.add_argument("--live-strides", type=int_in(1, 8), nargs="+", default=[1, 2], help="pose strides to compare")
+    g.add_argument("--live-thread", action=argparse.BooleanOptionalAction, default=True,
+                   help="also run the pose model on a thread of its own ([live] pose_thread; default on)")
     g.add_argument("--live-rounds", type=int_in(1, 20), default=2, help="runs per stride, interleaved (default 2)")
     g.add_argument("--live-records", action="store_true", help="also write an interaction record (records on)")
     g.add_argument("--live-view", action="store_true", help="also serve the operator view (it draws on its own thread)")
@@ -57,7 +62,9 @@ def run(args) -> dict:
         print(f"live loop: skipped ({exc})")
         return {"skipped": str(exc)}
     seconds = float(getattr(args, "live_seconds", 10.0))
-    strides = [int(s) for s in getattr(args, "live_strides", [1, 2])]
+    strides: list = [int(s) for s in getattr(args, "live_strides", [1, 2])]
+    if getattr(args, "live_thread", True):
+        strides.append(THREAD)
     records = bool(getattr(args, "live_records", False))
     view = bool(getattr(args, "live_view", False))
     speech = bool(getattr(args, "live_speech", False))
@@ -75,7 +82,7 @@ def run(args) -> dict:
         per: dict = {str(s): [] for s in strides}
         for r in range(rounds):  # interleaved, so that the machine's load falls on every stride alike
             for stride in strides:
-                print(f"live loop, round {r + 1}/{rounds}, the model on every {stride}: {seconds:g} s at 30 FPS ...",
+                print(f"live loop, round {r + 1}/{rounds}, the model {_variant(stride)}: {seconds:g} s at 30 FPS ...",
                       file=sys.stderr, flush=True)
                 per[str(stride)].append(_one_run(Path(tmp), folder, stride, records, view, wav,
                                                      out["bare_pose_ms"].get("mean")))
@@ -86,11 +93,15 @@ def run(args) -> dict:
     print(f"live loop on a 640x480 recording paced at 30 FPS (bare MediaPipe Pose on the same frames: median "
           f"{bare['median']:.1f} ms, mean {bare['mean']:.1f}):")
     for stride, r in out["runs"].items():
-        print(f"  the model on every {stride}: {r['fps']:.1f} FPS handled (runs: {r['fps_each_run']}), frame interval median "
+        print(f"  the model {_variant(stride)}: {r['fps']:.1f} FPS handled (runs: {r['fps_each_run']}), frame interval median "
               f"{r['interval_ms']['median']:.1f} ms (p95 {r['interval_ms']['p95']:.1f}), {r['dropped_per_s']:.2f} "
               f"frames/s a camera would drop; pointing path {r['pointing_ms']['median']:.1f} ms median, "
               f"{r['pointing_ms']['mean']:.1f} mean (x{r['pointing_to_bare_pose']:.2f} bare Pose)")
     return out
+
+
+def _variant(stride) -> str:
+    return "on its own thread" if str(stride) == THREAD else f"on every {stride}"
 
 
 def _stats(values) -> dict:
@@ -147,7 +158,8 @@ def _one_run(tmp: Path, folder: Path, stride: int, records: bool, view: bool, wa
                                     "robot": "dry-run", "tts": "none"},
                        "camera": {"options": {"folder": str(folder), "realtime": 1.0}},
                        "asr": {"options": asr_options},
-                       "live": {"pose_stride": stride}}, str(tmp / "bench-cell.toml"))
+                       "live": {"pose_thread": True, "pose_stride": 2} if stride == THREAD else {"pose_stride": stride}},
+                      str(tmp / "bench-cell.toml"))
     pointing: list[float] = []
 
     def watch(event) -> None:
@@ -221,7 +233,8 @@ def _one_run(tmp: Path, folder: Path, stride: int, records: bool, view: bool, wa
             stats["mean"] = round(stats["mean"] + float(np.mean(pointing)), 2)
     return {"frames": len(got), "fps": round(fps, 2), "interval_ms": _stats(gaps),
             "dropped": lost, "dropped_per_s": round(lost / span, 2) if span > 0 else None, "pointing_ms": stats,
-            "pose_stage_ms": _stats(pose_ms), "pointing_to_bare_pose": round(stats.get("mean", 0.0) / bare_mean_ms, 2)
+            "pose_stage_ms": _stats(pose_ms), "model_runs": getattr(inner, "runs", None),
+            "predicted": getattr(inner, "predicted", None), "pointing_to_bare_pose": round(stats.get("mean", 0.0) / bare_mean_ms, 2)
             if bare_mean_ms else None}
 
 
@@ -232,7 +245,8 @@ def markdown(figures: dict) -> str:
         return f"Live loop: skipped ({figures['skipped']}).\n"
     rows = []
     for stride, r in figures["runs"].items():
-        rows.append([f"every {stride}", f"{r['fps']:.1f}", f"{r['interval_ms']['median']:.1f} / {r['interval_ms']['p95']:.1f}",
+        rows.append(["own thread" if stride == THREAD else f"every {stride}", f"{r['fps']:.1f}",
+                     f"{r['interval_ms']['median']:.1f} / {r['interval_ms']['p95']:.1f}",
                      f"{r['dropped_per_s']:.2f}", f"{r['pointing_ms']['median']:.1f} / {r['pointing_ms']['mean']:.1f}"])
     bare = figures["bare_pose_ms"]
     return (f"The live loop on a 640×480 recording paced at 30 FPS ({figures['seconds']:g} s; bare MediaPipe Pose on "

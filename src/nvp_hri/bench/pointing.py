@@ -33,22 +33,29 @@ PAPER = {"S1": 100.0, "S2": 95.0, "S3": 91.0}  # the paper's interaction accurac
 MARGINS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 #: The mixture fed as the live loop feeds it with ``[live] pose_stride = 2``: the skeletons of every
 #: other frame, predicted between (nvp_hri.posture.prediction).
-STRIDED_KINDS = {"mixture@2/velocity": (2, "velocity"), "mixture@2/hold": (2, "hold")}
+#: "mixture@2+1/velocity": as ``[live] pose_thread`` feeds it — the model on every other frame, on
+#: its own thread, each run's answer there one frame later, every frame predicted.
+STRIDED_KINDS = {"mixture@2/velocity": (2, "velocity"), "mixture@2/hold": (2, "hold"),
+                 "mixture@2+1/velocity": (2, "velocity", 1)}
 
 
-def strided_skeletons(skeletons: list, stride: int, predict: str) -> list:
+def strided_skeletons(skeletons: list, stride: int, predict: str, delay: int = 0) -> list:
     """``skeletons`` (one per frame) as the pose stage hands them on with the model on every
-    ``stride``-th frame: the model's on those frames, predicted from them on the frames between."""
+    ``stride``-th frame: the model's on those frames, predicted from them on the frames between.
+    ``delay``: frames before a run's answer is there (the pose thread); until then, predicted."""
     from ..posture.prediction import JointPredictor
 
     pred = JointPredictor(predict)
     out = []
     for k, sk in enumerate(skeletons):
-        if k % stride == 0:
-            pred.observe(sk)
+        j = k - delay  # the run whose answer arrives at this frame
+        if j >= 0 and j % stride == 0:
+            pred.observe(skeletons[j])
+        if delay == 0 and k % stride == 0:
             out.append(sk)
         else:
-            out.append(pred.predict(sk.timestamp))
+            p = pred.predict(sk.timestamp)
+            out.append(p if p is not None or k >= delay else skeletons[0])  # the first frame waits for its run
     return out
 
 
