@@ -119,6 +119,24 @@ def test_which_one_is_asked_and_answered_in_korean():
     assert step.target == 5 and step.approved_at == 1.0
 
 
+@pytest.mark.parametrize("said", ["삼 번", "3번", "삼 번 거"])
+def test_which_one_is_answered_with_the_index_the_view_shows_in_korean(said):
+    """"Number three" in Korean: the number first, then 번 (also written "3번"); in the grammar too."""
+    from nvp_hri.posture.pointing import AmbiguousTarget
+    from nvp_hri.speech.word_graph import language_graph
+
+    question = AmbiguousTarget((3, 5), "?", 0.5, axis="lateral")
+    fuser = IntentFuser(lambda t, action: question, language="ko")
+    fuser.choose = lambda q, choice, action: choice[1] if isinstance(choice, tuple) else None
+    fuser.feed_utterance(Utterance("이거 집어", 0.0, 0.5, language="ko"))
+    fuser.feed_utterance(Utterance("확인", 1.0, 1.3, language="ko"))
+    fuser.feed_utterance(Utterance(said, 2.0, 2.5, language="ko"))
+    assert fuser.current().steps[0].target == 3
+    graph = language_graph("ko")
+    assert graph.accepts("삼 번") and graph.accepts("삼 번 거") and not graph.accepts("번")
+    assert kinds("번") == []  # the mark with no number says nothing
+
+
 def test_a_cell_file_names_its_language_and_a_recogniser_that_hears_it():
     from nvp_hri.config import parse_cell
 

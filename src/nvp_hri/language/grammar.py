@@ -185,6 +185,12 @@ def parse_utterance(utt: Utterance) -> list[CommandEvent]:
             continue
         value, j = number
         unit_hit = match(tokens, j) if j < len(tokens) else None
+        if unit_hit is not None and unit_hit[0] == "choice" and unit_hit[1] == "number" and value == int(value):
+            # "이 번" (Korean: the number before its mark): "number two"
+            events.append(CommandEvent("choice", ("number", int(value)), None, " ".join(tokens[i:unit_hit[2]]),
+                                       when(i)))
+            i = unit_hit[2]
+            continue
         if unit_hit is not None and unit_hit[0] == "unit":
             unit, factor = UNIT_SCALE[unit_hit[1]]
             value, j = value * factor, unit_hit[2]

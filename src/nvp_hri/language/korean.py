@@ -41,9 +41,13 @@ TURNS = {180.0: ("반 바퀴",)}
 #: The spoken feedback's colour words (English canonical → Korean adjective before "거", "the ... one").
 COLOURS = {"black": "검은", "blue": "파란", "brown": "갈색", "cyan": "청록색", "green": "초록색", "grey": "회색",
            "orange": "주황색", "pink": "분홍색", "purple": "보라색", "red": "빨간", "white": "흰", "yellow": "노란"}
+#: "Number N" (the index the view shows) is said after its number: "이 번" / "2번" (number two),
+#: optionally "이 번 거" (the number-two one).
+NUMBER_MARK = "번"
 CHOICES = {
     "left": ("왼쪽 거",), "right": ("오른쪽 거",), "nearer": ("가까운 거",), "farther": ("먼 거",),
     **{c: (f"{k} 거",) for c, k in COLOURS.items()},
+    "number": (NUMBER_MARK,),
 }
 CONNECTORS = {"and": ("그리고",), "then": ("그 다음",)}
 #: Things named in a clause instead of pointed at ("물 여기 부어", pour water here): the grammar hears
@@ -91,11 +95,13 @@ def read_number(tokens: list[str], i: int) -> tuple[float, int] | None:
 
 #: Unit words a numeral is written together with ("구십도"): split off by the tokenizer.
 ATTACHED_UNITS = ("센티미터", "밀리미터", "센티", "밀리", "미터", "도")
+#: Every word written onto a numeral: the units and "번" ("2번", "이번").
+ATTACHED_AFTER_NUMBERS = (*ATTACHED_UNITS, NUMBER_MARK)
 
 
 def split_attached(token: str) -> list[str]:
-    """"구십도" → ["구십", "도"]; any other word unchanged."""
-    for unit in ATTACHED_UNITS:
+    """"구십도" → ["구십", "도"], "2번" → ["2", "번"]; any other word unchanged."""
+    for unit in ATTACHED_AFTER_NUMBERS:
         head = token[: -len(unit)]
         if token.endswith(unit) and head and read_number([head], 0) is not None:
             return [head, unit]
@@ -109,7 +115,7 @@ def written_forms(word: str) -> tuple[tuple[str, bool], ...]:
     number = read_number([word], 0)
     if number is not None:
         out.append((str(int(number[0])), False))
-    if word in ATTACHED_UNITS:
+    if word in ATTACHED_AFTER_NUMBERS:
         out.append((word, True))
     return tuple(out)
 

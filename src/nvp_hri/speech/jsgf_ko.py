@@ -4,7 +4,7 @@ Korean clauses end in their verb: "이거 집어" (pick this), "거기 놔" (put
 부어" (pour it ninety degrees slowly). Numbers are one Sino-Korean numeral word each: angles in 5°
 steps to 195° ("사십오 도"), lengths in whole units below a hundred ("십 센티"). An utterance is one
 command (one clause, with an optional connector before it), an approval, a finish, a cancel, a stop,
-a measure said alone, or an answer to "which one?" ("왼쪽 거", "빨간 거").
+a measure said alone, or an answer to "which one?" ("왼쪽 거", "빨간 거", "이 번": number two).
 """
 
 from __future__ import annotations
@@ -59,6 +59,10 @@ def build_jsgf_ko() -> str:
                         ("speed", K.SPEEDS), ("direction", K.DIRECTIONS), ("connector", K.CONNECTORS),
                         ("choice", K.CHOICES)):
         rules[kind] = _alt(_forms(table))
+    # "which one?" answered with the index the view shows: "이 번" (number two), "이 번 거"
+    rules["choice"] = (_alt(_forms({k: v for k, v in K.CHOICES.items() if k != "number"}))
+                       + f" | <index> {K.NUMBER_MARK} [거]")
+    rules["index"] = _alt(K.numeral(v) for v in range(1, 100))
     lines = ["#JSGF V1.0 UTF-8;", "", f"grammar {GRAMMAR_NAME};", ""]
     lines += [f"{'public ' if name == 'utterance' else ''}<{name}> = {body};" for name, body in rules.items()]
     return "\n".join(lines) + "\n"
