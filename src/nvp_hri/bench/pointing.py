@@ -160,8 +160,68 @@ def _bench_loop(n_frames: int) -> dict:
           f"ray+target {med['ray_target']}, total {med['total']} -> {fps:.1f} FPS (goal 30); CPU time "
           f"{med['cpu_total']} ms/frame over all threads; person found in {found}/{n_frames} frames")
     strided = _bench_strides(rgb, depth, K, cfg.T_base_cam, scene, n_frames, float(np.mean(times["pose"])))
+    fingertip = _bench_fingertip(rgb, n_frames)
     return {"median_ms": med, "fps": round(fps, 1), "goal_fps": 30, "frames": n_frames, "person_found": found,
-            "pose_stride": strided}
+            "pose_stride": strided, "fingertip": fingertip}
+
+
+def _bench_fingertip(astronaut_rgb, n_frames: int) -> dict:
+    """The pose stage (MediaPipe, video mode) with Pose's own index landmark and with the hand model's
+    fingertip (``fingertip="hand"``), interleaved: ms per frame on the astronaut photo (no hand in
+    view: the palm detector searches every frame) and, with the ``sam`` extra, on the photo of a
+    pointing hand (the hand tracked), with the fingertip's distance from the hand-labelled tip."""
+    from ..geometry import CameraIntrinsics
+    from ..perception.frame import RGBDFrame
+    from ..posture.mediapipe_pose import MediaPipePose
+    from .hand_photo import TIP_PX, pointing_photo
+
+    photos = {"astronaut, no hand in view": astronaut_rgb}
+    pointing = pointing_photo()
+    if pointing is not None:
+        photos["a pointing hand (zidane.jpg)"] = pointing
+    out: dict = {}
+    print("  the index landmark from Pose or from the hand model on a crop (ms per frame, pose stage, video mode):")
+    for name, rgb in photos.items():
+        h, w = rgb.shape[:2]
+        depth = np.full((h, w), 1.5, np.float32)
+        K = CameraIntrinsics(w, h, 1000.0, 1000.0, w / 2, h / 2)
+
+        def frame_of(k, rgb=rgb, depth=depth, K=K):
+            return RGBDFrame(rgb, depth, K, np.eye(4), k / 30.0)
+
+        times: dict = {"pose": [], "hand": []}
+        errors, pose_errors = [], []
+        for _ in range(2):
+            for how in ("pose", "hand"):
+                est = MediaPipePose(fingertip=how, min_detection_confidence=0.3)
+                for k in range(n_frames // 2 + 10):
+                    t0 = time.perf_counter()
+                    est.estimate(frame_of(k))
+                    if k >= 10:
+                        times[how].append((time.perf_counter() - t0) * 1000.0)
+                        if pointing is not None and rgb is pointing:
+                            if how == "hand" and est.last_fingertip is not None:
+                                errors.append(float(np.hypot(*(est.last_fingertip.pixel - TIP_PX))))
+                            marks = est.last_landmarks
+                            side = est.pointing_side(marks) if marks is not None else None
+                            if how == "pose" and side is not None:
+                                pose_errors.append(float(np.hypot(*(marks.of(f"{side}_index")[0] - TIP_PX))))
+                est.close()
+        row = {how: {"median_ms": round(float(np.median(v)), 2), "mean_ms": round(float(np.mean(v)), 2)}
+               for how, v in times.items()}
+        if errors or pose_errors:
+            row["tip_error_px_median"] = {"hand": round(float(np.median(errors)), 1) if errors else None,
+                                          "pose": round(float(np.median(pose_errors)), 1) if pose_errors else None,
+                                          "hand_found_frames": len(errors), "frames": len(times["hand"])}
+        out[name] = row
+        extra = ""
+        if "tip_error_px_median" in row:
+            e = row["tip_error_px_median"]
+            extra = (f"; fingertip {e['hand']} px from the labelled tip (median, found in {e['hand_found_frames']}/"
+                     f"{e['frames']} frames) against Pose's index {e['pose']} px")
+        print(f"    {name}: Pose's index {row['pose']['median_ms']} ms median ({row['pose']['mean_ms']} mean), "
+              f"with the hand model {row['hand']['median_ms']} ({row['hand']['mean_ms']}){extra}")
+    return out
 
 
 def _bench_strides(rgb, depth, K, T_base_cam, scene, n_frames: int, bare_pose_mean_ms: float,

@@ -31,6 +31,10 @@ LANDMARKS = {"nose": 0, "left_eye": 2, "right_eye": 5, "left_shoulder": 11, "rig
              "left_index": 19, "right_index": 20}
 MODEL_FILES = {0: "pose_landmark_lite.tflite", 1: "pose_landmark_full.tflite", 2: "pose_landmark_heavy.tflite"}
 BUNDLED_COMPLEXITY = 1
+#: Where the pointing arm's "index" landmark comes from: Pose's own, or the hand model's fingertip.
+FINGERTIPS = ("pose", "hand")
+#: A fingertip's own depth is taken when it is this close to the hand's (m); else the hand's.
+TIP_DEPTH_M = 0.15
 
 
 @dataclass(frozen=True)
@@ -86,14 +90,20 @@ class MediaPipePose(PoseEstimator):
     """MediaPipe Pose on the RGB image, each landmark lifted with the aligned depth (camera frame).
 
     ``static_image_mode=False`` (video) runs the person detector only when tracking is lost, which is
-    what makes camera rate reachable; use True for unrelated still images.
+    what makes camera rate reachable; use True for unrelated still images. ``fingertip="hand"``:
+    the pointing arm's "index" landmark is the index fingertip that MediaPipe Hands finds on a crop
+    around that hand (:mod:`nvp_hri.posture.fingertip`; ``fingertip_complexity`` 0 or 1), where it
+    finds one; ``"pose"`` (default): Pose's own, which lies near the knuckles. The pointing arm is the
+    one whose wrist is farther from its shoulder in the image; the tip's depth is the hand's (the
+    pose index's, else the wrist's) unless the depth at the tip itself is within ``TIP_DEPTH_M`` of it.
     """
 
     name = "mediapipe"
 
     def __init__(self, model_complexity: int = BUNDLED_COMPLEXITY, model_path: str | Path | None = None,
                  static_image_mode: bool = False, min_detection_confidence: float = 0.5,
-                 min_tracking_confidence: float = 0.5, lift: LiftConfig | None = None):
+                 min_tracking_confidence: float = 0.5, lift: LiftConfig | None = None, fingertip: str = "pose",
+                 fingertip_complexity: int = 0):
         if model_complexity not in MODEL_FILES:
             raise ConfigError(f"pose model_complexity must be 0, 1 or 2, got {model_complexity!r}")
         if model_complexity == BUNDLED_COMPLEXITY and model_path is not None:
@@ -102,8 +112,17 @@ class MediaPipePose(PoseEstimator):
         for field in ("min_detection_confidence", "min_tracking_confidence"):
             if not 0.0 <= float(locals()[field]) <= 1.0:
                 raise ConfigError(f"pose {field} must be in [0, 1]")
+        if fingertip not in FINGERTIPS:
+            raise ConfigError(f"pose fingertip: expected one of {', '.join(FINGERTIPS)}, got {fingertip!r}")
         _install_model(model_complexity, model_path)
         mp = _mediapipe()
+        self._fingertip = None
+        if fingertip == "hand":
+            from .fingertip import HandFingertip
+
+            self._fingertip = HandFingertip(fingertip_complexity, static_image_mode=static_image_mode)
+        #: The last fingertip the hand model found (None: none, or ``fingertip="pose"``).
+        self.last_fingertip = None
         self.lift = lift or LiftConfig()
         self._pose = mp.solutions.pose.Pose(static_image_mode=static_image_mode, model_complexity=model_complexity,
                                             smooth_landmarks=True, enable_segmentation=False,
@@ -128,6 +147,15 @@ class MediaPipePose(PoseEstimator):
         self.last_landmarks = Landmarks2D(pixels, np.where(inside, vis, 0.0))
         return self.last_landmarks
 
+    def pointing_side(self, marks: Landmarks2D) -> str | None:
+        """The arm whose wrist is farther from its shoulder in the image (both visible), or None."""
+        best, reach = None, -1.0
+        for side in ("right", "left"):
+            (s, vs), (w, vw), (_, vi) = marks.of(f"{side}_shoulder"), marks.of(f"{side}_wrist"), marks.of(f"{side}_index")
+            if min(vs, vw, vi) >= self.lift.min_visibility and float(np.linalg.norm(w - s)) > reach:
+                best, reach = side, float(np.linalg.norm(w - s))
+        return best
+
     def estimate(self, frame: RGBDFrame) -> list[Skeleton]:
         marks = self.detect(frame.rgb)
         if marks is None:
@@ -137,9 +165,30 @@ class MediaPipePose(PoseEstimator):
         pts = lift_landmarks(marks.pixels[idx], marks.visibility[idx], frame.depth, frame.intrinsics, self.lift,
                              frame.distortion)
         joints = {n: p for n, p in zip(names, pts) if np.all(np.isfinite(p))}
+        self.last_fingertip = None
+        side = self.pointing_side(marks) if self._fingertip is not None else None
+        if side is not None:
+            tip = self._fingertip.find(frame.rgb, marks.of(f"{side}_wrist")[0], marks.of(f"{side}_index")[0])
+            hand = joints.get(f"{side}_index", joints.get(f"{side}_wrist"))
+            if tip is not None and hand is not None:
+                self.last_fingertip = tip
+                joints[f"{side}_index"] = self._lift_tip(tip.pixel, float(hand[2]), frame)
         return [Skeleton(joints, "camera", frame.timestamp)]
+
+    def _lift_tip(self, pixel: np.ndarray, hand_z: float, frame: RGBDFrame) -> np.ndarray:
+        """The fingertip in the camera frame: at its own depth when that is the hand's (a finger is
+        thin, and the depth at its tip is often the wall behind), else at the hand's depth."""
+        (own,) = lift_landmarks(pixel[None], np.ones(1), frame.depth, frame.intrinsics, self.lift, frame.distortion)
+        if np.all(np.isfinite(own)) and abs(own[2] - hand_z) <= TIP_DEPTH_M:
+            return own
+        depth = np.full(frame.depth.shape, hand_z, np.float32)  # the tip's pixel at the hand's depth
+        (at_hand,) = lift_landmarks(pixel[None], np.ones(1), depth, frame.intrinsics, self.lift, frame.distortion)
+        return at_hand
 
     def close(self) -> None:
         if self._pose is not None:
             self._pose.close()
             self._pose = None
+        if self._fingertip is not None:
+            self._fingertip.close()
+            self._fingertip = None
