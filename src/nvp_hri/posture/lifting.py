@@ -77,10 +77,16 @@ def lift_landmarks(pixels: np.ndarray, visibility: np.ndarray, depth: np.ndarray
             continue
         z = joint_depth(depth, u, v, config)
         if np.isfinite(z):
-            x, y = (u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy
-            if distortion:
-                from ..perception.frame import undistort_normalized
-
-                x, y = (float(np.ravel(c)[0]) for c in undistort_normalized(np.array([x]), np.array([y]), tuple(distortion)))
-            out[i] = (x * z, y * z, z)
+            out[i] = pixel_at_depth(u, v, z, intrinsics, distortion)
     return out
+
+
+def pixel_at_depth(u: float, v: float, z: float, intrinsics: CameraIntrinsics,
+                   distortion: tuple[float, ...] | None = None) -> np.ndarray:
+    """The camera-frame point (m) seen at pixel (u, v) at depth ``z`` (m); ``distortion`` undone first."""
+    x, y = (u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy
+    if distortion:
+        from ..perception.frame import undistort_normalized
+
+        x, y = (float(np.ravel(c)[0]) for c in undistort_normalized(np.array([x]), np.array([y]), tuple(distortion)))
+    return np.array([x * z, y * z, z])

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import ConfigError, DependencyMissing
 from ..perception.frame import RGBDFrame
-from .lifting import LiftConfig, lift_landmarks
+from .lifting import LiftConfig, lift_landmarks, pixel_at_depth
 from .pose import PoseEstimator
 from .skeleton import Skeleton
 
@@ -181,9 +181,7 @@ class MediaPipePose(PoseEstimator):
         (own,) = lift_landmarks(pixel[None], np.ones(1), frame.depth, frame.intrinsics, self.lift, frame.distortion)
         if np.all(np.isfinite(own)) and abs(own[2] - hand_z) <= TIP_DEPTH_M:
             return own
-        depth = np.full(frame.depth.shape, hand_z, np.float32)  # the tip's pixel at the hand's depth
-        (at_hand,) = lift_landmarks(pixel[None], np.ones(1), depth, frame.intrinsics, self.lift, frame.distortion)
-        return at_hand
+        return pixel_at_depth(float(pixel[0]), float(pixel[1]), hand_z, frame.intrinsics, frame.distortion)
 
     def close(self) -> None:
         if self._pose is not None:

@@ -66,13 +66,17 @@ class JointPredictor:
         return Skeleton(joints, last.frame, t)
 
 
+def _check_stride(stride) -> None:
+    if isinstance(stride, bool) or not isinstance(stride, int) or not 1 <= stride <= 8:
+        raise ConfigError(f"pose stride: expected an integer in 1..8, got {stride!r}")
+
+
 class StridedPose:
     """The pose stage with the model on every ``stride``-th frame (``stride`` 1: every frame) and
     :class:`JointPredictor` between. ``runs`` / ``predicted``: frames of each kind so far."""
 
     def __init__(self, inner, stride: int = 2, predict: str = "velocity", max_gap_s: float = 0.2):
-        if isinstance(stride, bool) or not isinstance(stride, int) or not 1 <= stride <= 8:
-            raise ConfigError(f"pose stride: expected an integer in 1..8, got {stride!r}")
+        _check_stride(stride)
         self.inner, self.stride = inner, stride
         self.name = getattr(inner, "name", "?")
         self.predictor = JointPredictor(predict, max_gap_s)
@@ -122,8 +126,7 @@ class ThreadedPose:
 
         if not 0 < wait_s <= 30:
             raise ConfigError(f"pose thread: wait_s must be in (0, 30] s, got {wait_s!r}")
-        if isinstance(stride, bool) or not isinstance(stride, int) or not 1 <= stride <= 8:
-            raise ConfigError(f"pose stride: expected an integer in 1..8, got {stride!r}")
+        _check_stride(stride)
         self.inner, self.stride = inner, stride
         self._frames = 0
         self.name = getattr(inner, "name", "?")

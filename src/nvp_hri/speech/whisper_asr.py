@@ -358,6 +358,11 @@ class GrammarScorer:
             return None
         return GrammarDecoding(text, ((text, 1.0),), free_lp, free_text, free_lp, no_speech, tokens=n, fast=True)
 
+    def _fit(self, per_token: float) -> float:
+        """How well a sentence at ``per_token`` nats a token explains the speech: 1 at or above
+        ``sure_per_token``, falling linearly to 0 at ``reject_per_token``."""
+        return min(1.0, max(0.0, (per_token - self.reject_per_token) / (self.sure_per_token - self.reject_per_token)))
+
     def _agreed(self, heard: str, first: tuple[str, float, int], free_text: str, free_lp: float,
                 no_speech: float) -> GrammarDecoding | None:
         """The agreement path: PocketSphinx heard ``heard`` and the first sentence of Whisper's own
@@ -374,7 +379,7 @@ class GrammarScorer:
         text = " ".join(words)
         if lp / n < self.reject_per_token or not self.graph.accepts(text):
             return None
-        fit = min(1.0, max(0.0, (lp / n - self.reject_per_token) / (self.sure_per_token - self.reject_per_token)))
+        fit = self._fit(lp / n)
         return GrammarDecoding(text, ((text, 1.0),), lp, free_text, free_lp, no_speech, tokens=n, fit=fit,
                                agreed=True)
 
@@ -440,7 +445,7 @@ class GrammarScorer:
         z = sum(math.exp(v - top) for _, v in ranked)
         alternatives = tuple((" ".join(w), math.exp(v - top) / z) for w, v in ranked[:5])
         n = lengths[ranked[0][0]]
-        fit = min(1.0, max(0.0, (top / n - self.reject_per_token) / (self.sure_per_token - self.reject_per_token)))
+        fit = self._fit(top / n)
         result = GrammarDecoding(alternatives[0][0], alternatives, top, free_text, free_lp, no_speech, tokens=n,
                                  fit=fit)
         why = None
