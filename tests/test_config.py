@@ -94,6 +94,9 @@ def test_the_pointing_table_sets_the_live_loops_tracker():
     assert cell.pointing.ray == "forearm" and cell.pointing.ambiguity_margin == 2.0 and not cell.pointing.filtered
     assert cell.live.plan_attempts == 2
     assert parse_cell({"pointing": {"ambiguity_margin": False}}, "c.toml").pointing.ambiguity_margin is None
+    adapted = parse_cell({"pointing": {"adapted_ambiguity_margin": 2.5, "adapted_after": 6}}, "c.toml").pointing
+    assert (adapted.adapted_ambiguity_margin, adapted.adapted_after) == (2.5, 6)
+    assert parse_cell({"pointing": {"adapted_ambiguity_margin": False}}, "c.toml").pointing.adapted_ambiguity_margin is None
     assert parse_cell({}, "c.toml").pointing.ray == "mixture"
     for bad, text in (({"ray": "nose"}, "pointing: ray: unknown ray 'nose'"), ({"preset": "x"}, "pointing.preset"),
                       ({"filtered": 1}, "pointing.filtered"), ({"gaze": 1}, "pointing.gaze: unknown field")):

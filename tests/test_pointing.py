@@ -339,7 +339,9 @@ def test_the_profile_learns_a_persons_systematic_offset_and_corrects_their_ray(a
             tr.confirm(0.8, 0)  # the person says which one they meant; the arm acts on it
         return got, profile
 
-    cfg = TrackerConfig(ray="mixture")
+    # The neighbour stands 3.3° from the meant object for the eye ray: the adapted margin (3°) would
+    # ask about it, which is another test's; this one keeps the new operator's margin.
+    cfg = TrackerConfig(ray="mixture", adapted_ambiguity_margin=None)
     got, profile = session(cfg, 12)
     assert got[0] == 1  # the offset misleads a tracker that has not met this person
     assert got[-3:] == [0, 0, 0]
@@ -354,6 +356,41 @@ def test_the_profile_learns_a_persons_systematic_offset_and_corrects_their_ray(a
     assert AimProfile.from_dict({"counts": {"eye_index": 1.0}}).offset("eye_index") == (0.0, 0.0)
     with pytest.raises(ConfigError, match="offset_sums"):
         AimProfile.from_dict({"counts": {"eye_index": 1.0}, "offset_sums": {"eye_index": [1.0, "x", 2]}})
+
+
+def test_an_adapted_operator_is_asked_about_neighbours_a_new_operator_is_not():
+    """The margin widens once the profile holds ``adapted_after`` confirmed targets: two objects
+    ~2.3° apart on the ray are answered for a new operator (margin 1.5°) and asked about for one the
+    tracker knows (3°); a config without the adapted margin keeps 1.5°, a single ray ignores the
+    profile, and a tracker that never asks still never asks."""
+    from dataclasses import replace
+
+    from nvp_hri.posture.pointing import AimProfile
+
+    pair = Scene((obj(0, [0.45, -0.05, 0.045], (0.03, 0.03, 0.04)), obj(1, [0.45, -0.005, 0.045], (0.03, 0.03, 0.04))),
+                 0.085)
+
+    def lock(cfg, confirmed):
+        tr = TargetTracker(pair, cfg, profile=AimProfile(confirmed=confirmed))
+        for k in range(30):
+            tr.update(full_body([0.45, -0.05, 0.045], t=k / 30))
+        return tr, tr.estimate_at(0.8, "pick")
+
+    cfg = TrackerConfig()
+    assert (cfg.ambiguity_margin, cfg.adapted_ambiguity_margin, cfg.adapted_after) == (1.5, 3.0, 4)
+    tr, new = lock(cfg, 3)
+    assert 1.5 < new.margin < 3.0 and new.target == 0 and not new.ambiguous and tr.margin == 1.5
+    tr, adapted = lock(cfg, 4)
+    assert adapted.ambiguous and tr.margin == 3.0 and adapted.margin == pytest.approx(new.margin)
+    assert isinstance(tr.target_at(0.8, "pick"), AmbiguousTarget)
+    assert not lock(replace(cfg, adapted_ambiguity_margin=None), 40)[1].ambiguous
+    assert lock(replace(cfg, ray="eye_index", metric="angle"), 40)[0].margin == 1.5
+    assert lock(replace(cfg, ambiguity_margin=None), 40)[0].margin is None
+    assert TargetTracker(pair, TrackerConfig.paper()).margin is None
+    with pytest.raises(ConfigError, match="adapted_ambiguity_margin"):
+        TrackerConfig(adapted_ambiguity_margin=-1.0)
+    with pytest.raises(ConfigError, match="adapted_after"):
+        TrackerConfig(adapted_after=-1)
 
 
 def test_a_residual_too_large_for_an_aiming_offset_teaches_no_offset():

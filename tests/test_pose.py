@@ -206,17 +206,26 @@ def test_pointing_bench_runs_on_a_tiny_study():
 
 
 def test_adaptation_bench_learns_each_simulated_persons_offset():
-    """The adaptation study on a tiny set: every session's operator has an offset of their own; the
-    learnt correction comes closer to it than learning nothing would (3.5° median at 3° per axis),
-    and both trackers are reported for every position in the session."""
+    """The adaptation study on a tiny set, for a population without offsets and one where every
+    session's operator has an offset of their own: the learnt correction comes closer to it than
+    learning nothing would (3.5° median at 3° per axis), and every tracker and the paper's rule are
+    reported per aiming style and for both, for each third of the session and all after the first."""
     from nvp_hri.bench.pointing import adaptation_study
 
     out = adaptation_study(4, seed0=1000, session=6)
-    for aim_line in ("eye_index", "forearm"):
-        row = out[aim_line]
-        assert row["sessions"] == 2
-        assert set(row["by_position"]) == set(row["weights_only_by_position"]) == {"1-2", "3-4", "5-6"}
-        assert row["offset_error_deg_median"] < 2.5, row
+    assert (out["ambiguity_margin_deg"], out["adapted_ambiguity_margin_deg"], out["adapted_after"]) == (1.5, 3.0, 4)
+    assert list(out["populations"]) == ["offset_sd_0", "offset_sd_3"]
+    for pop in out["populations"].values():
+        for aim_line in ("eye_index", "forearm"):
+            assert pop[aim_line]["sessions"] == 2
+        for who in ("eye_index", "forearm", "both"):
+            assert set(pop[who]["trackers"]) == {"default", "fixed margin", "weights only", "paper forearm rule"}
+            for rows in pop[who]["trackers"].values():
+                assert set(rows) == {"1-2", "3-4", "5-6", "3-6"}
+                assert rows["3-6"]["trials"] == (16 if who == "both" else 8)  # 2 sessions × 4 positions
+        paper = pop["both"]["trackers"]["paper forearm rule"]["3-6"]
+        assert paper["answered_pct"] > 90  # it never asks
+    assert out["populations"]["offset_sd_3"]["eye_index"]["offset_error_deg_median"] < 2.5
 
 
 def test_accuracy_rates_count_answers_asks_and_catchable_mistakes():

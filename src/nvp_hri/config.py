@@ -24,7 +24,8 @@ T_base_cam = [[...4 rows of 4...]]   # camera optical frame -> robot base frame,
 [live]                  # camera_timeout_s, person_timeout_s, max_commands, tick_s, plan_attempts,
                         # pose_stride, pose_prediction, pose_thread, confirm_below
 [pointing]              # preset = "default" | "paper", then any TrackerConfig field: ray, arm, eye,
-                        # metric, ambiguity_margin (degrees, or false: never ask), filtered, ...
+                        # metric, ambiguity_margin (degrees, or false: never ask),
+                        # adapted_ambiguity_margin, adapted_after, filtered, ...
 language = "en"         # top level: the operator's language ("en", "ko"): words, grammar, prompts, voice
 ```
 Units: metres, seconds, degrees (radians only inside ``robot.tcp_offset``'s rotation vector, as
@@ -411,7 +412,7 @@ def _pointing(t: _Reader):
         if f.name not in t.data:
             continue
         current = getattr(base, f.name)
-        if f.name == "ambiguity_margin":
+        if f.name in ("ambiguity_margin", "adapted_ambiguity_margin"):
             v = t.get(f.name)
             if v is False:
                 changes[f.name] = None

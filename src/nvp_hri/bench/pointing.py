@@ -84,13 +84,28 @@ def _degrees(text: str) -> float:
     return v
 
 
+def _adapted_margin(text: str) -> float | None | str:
+    """Degrees, "none" (None: the new operator's margin throughout) or "default" (the tracker's)."""
+    import argparse
+
+    if text.strip().lower() in ("none", "default"):
+        return None if text.strip().lower() == "none" else "default"
+    v = _degrees(text)
+    if v > 45:
+        raise argparse.ArgumentTypeError(f"expected degrees in 0..45 or 'none', got {text!r}")
+    return v
+
+
 def add_arguments(parser) -> None:
     g = parser.add_argument_group("pointing section")
     g.add_argument("--pointing-scenes", type=_count, default=200, help="random cell layouts for the accuracy study")
     g.add_argument("--pointing-seed0", type=int, default=2000, help="first layout seed (held apart from tuning)")
     g.add_argument("--pointing-frames", type=_count, default=150, help="frames timed for the pointing loop")
     g.add_argument("--pointing-margin", type=_degrees, default=None,
-                   help="ambiguity margin in degrees (default: the tracker's)")
+                   help="ambiguity margin in degrees for a new operator (default: the tracker's)")
+    g.add_argument("--pointing-adapted-margin", type=_adapted_margin, default="default",
+                   help="the margin in degrees once an operator is adapted, or 'none' to keep the new operator's "
+                        "(default: the tracker's)")
 
 
 def run(args) -> dict:
@@ -98,7 +113,8 @@ def run(args) -> dict:
     out["accuracy"] = accuracy_study(getattr(args, "pointing_scenes", 200), getattr(args, "pointing_seed0", 2000),
                                      getattr(args, "pointing_margin", None))
     out["adaptation"] = adaptation_study(getattr(args, "pointing_scenes", 200), getattr(args, "pointing_seed0", 2000),
-                                         getattr(args, "pointing_margin", None))
+                                         getattr(args, "pointing_margin", None),
+                                         adapted_margin=getattr(args, "pointing_adapted_margin", "default"))
     return out
 
 
@@ -479,13 +495,17 @@ AIM_BIAS_SD_DEG = 3.0
 
 
 def adaptation_study(n_scenes: int, seed0: int = 2000, margin: float | None = None, session: int = 12,
-                     sigma: float = 5.0, bias_sd: float = AIM_BIAS_SD_DEG) -> dict:
+                     sigma: float = 5.0, bias_sds: tuple = (0.0, AIM_BIAS_SD_DEG),
+                     adapted_margin: float | None | str = "default") -> dict:
     """Per-operator adaptation of the mixture: one simulated operator per session of ``session``
-    gestures (each on another layout), with a systematic aim offset of their own (``bias_sd``
-    degrees per axis), their :class:`~nvp_hri.posture.pointing.AimProfile` learning from every
-    confirmed target — an answer that was right, or the object meant after a question (the person
-    answers it). The same frames go to a tracker that learns the rays' weights only and to one that
-    also learns each ray's offset. Accuracy by position in the session, per aiming style."""
+    gestures (each on another layout), their :class:`~nvp_hri.posture.pointing.AimProfile` learning
+    from every confirmed target — an answer that was right, or the object meant after a question
+    (the person answers it). Run once per population in ``bias_sds``: each person's systematic aim
+    offset drawn from N(0, sd²) degrees per axis (0: none, the issue's population). The same frames
+    go to the default tracker (``adapted_margin``: its margin once adapted, "default" the
+    TrackerConfig's), to one that keeps the new operator's margin throughout, and to one that
+    learns the rays' weights only; and to the paper's forearm rule (one frame, never asks).
+    Accuracy by position in the session, per aiming style and for both styles."""
     from dataclasses import replace
 
     from ..posture.pointing import AimProfile, TargetTracker, TrackerConfig
@@ -495,59 +515,80 @@ def adaptation_study(n_scenes: int, seed0: int = 2000, margin: float | None = No
     T = CellConfig().T_base_cam
     cfg = TrackerConfig(ray="mixture", arm="auto", metric="angle",
                         **({} if margin is None else {"ambiguity_margin": margin}))
-    variants = {"weights+offsets": cfg, "weights only": replace(cfg, learn_offsets=False)}
+    if adapted_margin != "default":
+        cfg = replace(cfg, adapted_ambiguity_margin=adapted_margin)
+    variants = {"default": cfg, "fixed margin": replace(cfg, adapted_ambiguity_margin=None),
+                "weights only": replace(cfg, learn_offsets=False, adapted_ambiguity_margin=None)}
+    paper = TrackerConfig(ray="forearm", arm="auto", metric="angle", ambiguity_margin=None)
     gestures = [(seed, scene, name, tgt) for seed, scene, targets in _layouts(n_scenes, seed0)
                 for name, tgt in sorted(targets.items())]
-    out: dict = {"session": session, "sigma_deg": sigma, "aim_bias_sd_deg": bias_sd,
-                 "ambiguity_margin_deg": cfg.ambiguity_margin}
-    print(f"\nper-operator adaptation (ray mixture), σ={sigma:g}°, a systematic offset per person "
-          f"(N(0, {bias_sd:g}°) per axis), sessions of {session} gestures on {len(gestures)} gestures "
-          "(S1+S2+S3 over the layouts):")
+    out: dict = {"session": session, "sigma_deg": sigma, "ambiguity_margin_deg": cfg.ambiguity_margin,
+                 "adapted_ambiguity_margin_deg": cfg.adapted_ambiguity_margin, "adapted_after": cfg.adapted_after,
+                 "populations": {}}
     thirds = [(0, session // 3), (session // 3, 2 * session // 3), (2 * session // 3, session)]
-    for a_i, aim_line in enumerate(AIM_LINES):
-        by_pos = {v: [[] for _ in range(session)] for v in variants}
-        weights, offsets = [], []
-        for start in range(0, len(gestures) - session + 1, session):
-            op_rng = np.random.default_rng([start, a_i, 77])
-            bias = tuple(float(b) for b in np.clip(op_rng.normal(0.0, bias_sd, 2), -3 * bias_sd, 3 * bias_sd))
-            profiles = {v: AimProfile() for v in variants}
-            for pos, (seed, scene, name, (intended, point, action, exclude)) in enumerate(gestures[start:start + session]):
-                op = SimulatedOperator(T, np.random.default_rng([seed, int(name[1]), a_i, int(op_rng.integers(1 << 30))]),
-                                       OperatorConfig(sigma_deg=sigma, aim_line=aim_line, aim_bias_deg=bias))
-                skels = [op.skeleton(k / 30.0, point, new_gesture=k == 0).to_base(T) for k in range(30)]
-                for v, vcfg in variants.items():
-                    tr = TargetTracker(scene, vcfg, profile=profiles[v])
+    for bias_sd in bias_sds:
+        pop = out["populations"][f"offset_sd_{bias_sd:g}"] = {"aim_bias_sd_deg": bias_sd}
+        print(f"\nper-operator adaptation (ray mixture), σ={sigma:g}°, "
+              + (f"a systematic offset per person (N(0, {bias_sd:g}°) per axis)" if bias_sd else "no offset per person")
+              + f", sessions of {session} on {len(gestures)} gestures (S1+S2+S3 over the layouts); margin "
+              f"{cfg.ambiguity_margin}°, {cfg.adapted_ambiguity_margin}° after {cfg.adapted_after} confirmed targets:")
+        trials = {}  # (variant, aim_line) -> [(position, intended, got, asked)]
+        for a_i, aim_line in enumerate(AIM_LINES):
+            weights, offsets = [], []
+            for start in range(0, len(gestures) - session + 1, session):
+                op_rng = np.random.default_rng([start, a_i, 77])
+                bias = tuple(float(b) for b in np.clip(op_rng.normal(0.0, bias_sd, 2), -3 * bias_sd, 3 * bias_sd))
+                profiles = {v: AimProfile() for v in variants}
+                for pos, (seed, scene, name, (intended, point, action, exclude)) in enumerate(
+                        gestures[start:start + session]):
+                    op = SimulatedOperator(T, np.random.default_rng([seed, int(name[1]), a_i,
+                                                                     int(op_rng.integers(1 << 30))]),
+                                           OperatorConfig(sigma_deg=sigma, aim_line=aim_line, aim_bias_deg=bias))
+                    skels = [op.skeleton(k / 30.0, point, new_gesture=k == 0).to_base(T) for k in range(30)]
+                    for v, vcfg in variants.items():
+                        tr = TargetTracker(scene, vcfg, profile=profiles[v])
+                        for sk in skels:
+                            tr.update(sk)
+                        est = tr.estimate_at(0.8, action, exclude)
+                        got = None if est is None else est.target
+                        asked = est is not None and est.ambiguous
+                        trials.setdefault((v, aim_line), []).append((pos, intended, got, asked))
+                        if (got == intended and not asked) or (asked and intended in (est.target, est.runner_up)):
+                            tr.confirm(0.8, intended)
+                    tr = TargetTracker(scene, paper)
                     for sk in skels:
                         tr.update(sk)
-                    est = tr.estimate_at(0.8, action, exclude)
-                    got = None if est is None else est.target
-                    asked = est is not None and est.ambiguous
-                    by_pos[v][pos].append((intended, got, asked))
-                    if (got == intended and not asked) or (asked and intended in (est.target, est.runner_up)):
-                        tr.confirm(0.8, intended)
-            weights.append(profiles["weights+offsets"].weights())
-            learned = profiles["weights+offsets"].offset("eye_index" if aim_line == "eye_index" else "forearm")
-            offsets.append(float(np.hypot(learned[0] + bias[0], learned[1] + bias[1])))  # it turns the bias back
-        row = {}
-        for v in variants:
-            rows = {}
-            for lo, hi in thirds:
-                trials = [t for p in by_pos[v][lo:hi] for t in p]
-                n = len(trials)
-                answered = [t for t in trials if t[1] is not None and not t[2]]
-                right = sum(t[1] == t[0] for t in answered)
-                rows[f"{lo + 1}-{hi}"] = {"trials": n, "answered_pct": 100.0 * len(answered) / n if n else None,
-                                          "correct_of_answered_pct": 100.0 * right / len(answered) if answered else None,
-                                          "correct_pct": 100.0 * right / n if n else None}
-            row[v] = rows
-            print(f"  aiming along {aim_line!r}, {v}: " + "; ".join(
-                f"gestures {k}: {r['correct_of_answered_pct'] or 0:.1f} % right of {r['answered_pct'] or 0:.1f} % answered"
-                for k, r in rows.items()))
-        mean_w = {k: round(float(np.mean([w[k] for w in weights])), 3) for k in weights[0]} if weights else {}
-        err = round(float(np.median(offsets)), 2) if offsets else None
-        out[aim_line] = {"by_position": row["weights+offsets"], "weights_only_by_position": row["weights only"],
-                         "final_weights": mean_w, "sessions": len(weights),
-                         "offset_error_deg_median": err}
-        print(f"    final weights {mean_w}; the aimed ray's learned correction misses the person's offset by "
-              f"{err}° (median; {bias_sd * np.sqrt(2 * np.log(2)):.1f}° with none learned)")
+                    trials.setdefault(("paper forearm rule", aim_line), []).append(
+                        (pos, *_trial(tr, intended, action, exclude, None)[:2], False))
+                weights.append(profiles["default"].weights())
+                learned = profiles["default"].offset("eye_index" if aim_line == "eye_index" else "forearm")
+                offsets.append(float(np.hypot(learned[0] + bias[0], learned[1] + bias[1])))  # it turns the bias back
+            mean_w = {k: round(float(np.mean([w[k] for w in weights])), 3) for k in weights[0]} if weights else {}
+            pop[aim_line] = {"final_weights": mean_w, "sessions": len(weights),
+                             "offset_error_deg_median": round(float(np.median(offsets)), 2) if offsets else None}
+        segments = [*thirds, (thirds[1][0], session)]  # and all after the first third: an adapted operator
+        shown = (f"{thirds[0][0] + 1}-{thirds[0][1]}", f"{thirds[1][0] + 1}-{session}")
+        for who in (*AIM_LINES, "both"):
+            for v in (*variants, "paper forearm rule"):
+                mine = [t for a in (AIM_LINES if who == "both" else (who,)) for t in trials.get((v, a), [])]
+                rows = {f"{lo + 1}-{hi}": _adaptation_rates([t for t in mine if lo <= t[0] < hi]) for lo, hi in segments}
+                pop.setdefault(who, {}).setdefault("trackers", {})[v] = rows
+                print(f"  {who:<9} {v:<18} " + "; ".join(
+                    f"gestures {k}: {rows[k]['correct_of_answered_pct'] or 0:5.1f} % right of "
+                    f"{rows[k]['answered_pct'] or 0:5.1f} % answered ({rows[k]['correct_pct'] or 0:4.1f} % of all)"
+                    for k in shown))
+        for aim_line in AIM_LINES:
+            print(f"    {aim_line}: final weights {pop[aim_line]['final_weights']}; the aimed ray's learned correction "
+                  f"misses the person's offset by {pop[aim_line]['offset_error_deg_median']}° (median"
+                  + (f"; {bias_sd * np.sqrt(2 * np.log(2)):.1f}° with none learned)" if bias_sd else ")"))
     return out
+
+
+def _adaptation_rates(trials: list) -> dict:
+    """Answered, right of answered and right of all, %, of (position, intended, got, asked) tuples."""
+    n = len(trials)
+    answered = [t for t in trials if t[2] is not None and not t[3]]
+    right = sum(t[2] == t[1] for t in answered)
+    return {"trials": n, "answered_pct": 100.0 * len(answered) / n if n else None,
+            "correct_of_answered_pct": 100.0 * right / len(answered) if answered else None,
+            "correct_pct": 100.0 * right / n if n else None}

@@ -451,6 +451,12 @@ class TrackerConfig:
     max_distance: float = 0.25
     max_angle_deg: float = 25.0
     ambiguity_margin: float | None = 1.5  # degrees; a wider margin asks more often and errs less (docs/notes/ambiguity-margin.md)
+    #: Ray "mixture": the margin (degrees) once the operator's profile holds ``adapted_after``
+    #: confirmed targets (None: ``ambiguity_margin`` throughout). Wider, because an adapted
+    #: operator's remaining errors are the aim noise between neighbours, which only asking catches
+    #: (docs/pointing.md#the-margin-for-an-adapted-operator).
+    adapted_ambiguity_margin: float | None = 3.0
+    adapted_after: int = 4
     filtered: bool = True
     window_before: float = 0.40
     window_after: float = 0.15
@@ -477,6 +483,11 @@ class TrackerConfig:
             raise ConfigError(f"TrackerConfig.metric: unknown metric {self.metric!r}; known: {', '.join(METRICS)}")
         if self.ambiguity_margin is not None and not self.ambiguity_margin >= 0:
             raise ConfigError("TrackerConfig.ambiguity_margin must be >= 0 (or None to never ask)")
+        if self.adapted_ambiguity_margin is not None and not 0 <= self.adapted_ambiguity_margin <= 45:
+            raise ConfigError("TrackerConfig.adapted_ambiguity_margin: expected degrees in [0, 45] (or None: "
+                              "ambiguity_margin throughout)")
+        if isinstance(self.adapted_after, bool) or not isinstance(self.adapted_after, int) or self.adapted_after < 0:
+            raise ConfigError("TrackerConfig.adapted_after: expected a count of confirmed targets >= 0")
         if not (self.window_before >= 0 and self.window_after >= 0 and self.sigma_s > 0):
             raise ConfigError("TrackerConfig: windows must be >= 0 s and sigma_s > 0 s")
         if self.dwell_frames < 1:
@@ -485,7 +496,8 @@ class TrackerConfig:
     @classmethod
     def paper(cls) -> TrackerConfig:
         """The paper's: right forearm, point-to-line distance, majority vote, never asks."""
-        return cls(ray="forearm", arm="right", metric="line", ambiguity_margin=None, filtered=False,
+        return cls(ray="forearm", arm="right", metric="line", ambiguity_margin=None, adapted_ambiguity_margin=None,
+                   filtered=False,
                    window_before=0.30, window_after=0.10, dwell_frames=1)
 
 
@@ -523,6 +535,17 @@ class TargetTracker:
     @property
     def mixture(self) -> bool:
         return self.config.ray == "mixture"
+
+    @property
+    def margin(self) -> float | None:
+        """The ambiguity margin in use (degrees for the angle metric; None: never ask): the config's
+        ``adapted_ambiguity_margin`` once this operator's profile holds ``adapted_after`` confirmed
+        targets (ray "mixture"), else ``ambiguity_margin``."""
+        c = self.config
+        if c.ambiguity_margin is None or c.adapted_ambiguity_margin is None or not self.mixture \
+                or self.profile.confirmed < c.adapted_after:
+            return c.ambiguity_margin
+        return c.adapted_ambiguity_margin
 
     def display_kind(self) -> str:
         """The ray drawn and kept per frame: the configured one, or the mixture's heaviest."""
@@ -571,7 +594,7 @@ class TargetTracker:
         for e in per_kind.values():
             for o, d in e.distances.items():
                 distances[o] = min(d, distances.get(o, float("inf")))
-        return _ranked(angles, distances, angles, timestamp, c.max_distance, c.max_angle_deg, c.ambiguity_margin,
+        return _ranked(angles, distances, angles, timestamp, c.max_distance, c.max_angle_deg, self.margin,
                        "the rays pass near no candidate object in front of the hand")
 
     def confirm(self, t: float, target: int) -> None:
