@@ -204,6 +204,34 @@ def test_simulated_participants_run_through_the_session_into_records(tmp_path):
     assert plan["ok"] and plan["attempts"][-1]["ok"]
 
 
+def test_a_participants_aiming_profile_is_kept_over_their_runs(monkeypatch, tmp_path):
+    """One participant is one person: the targets confirmed in their earlier runs are evidence of how
+    they aim in the later ones (the adapted margin and offsets need them); a session without a
+    profile meets a new operator every run."""
+    from nvp_hri.app import demo as D
+    from nvp_hri.app.participants import simulate_study
+    from nvp_hri.posture.pointing import AimProfile
+    from nvp_hri.sim.scenarios import load_scenarios
+
+    s1 = load_scenarios()["S1"]
+    profile = AimProfile()
+    session = D.DemoSession(aim_profile=profile)
+    assert session.run(s1, 3).success and profile.confirmed == 1
+    assert session.run(s1, 4).success and profile.confirmed == 2  # the same person, one more target
+    fresh = D.DemoSession()
+    assert fresh.run(s1, 3).success and fresh.aim_profile is None
+    kept = []
+    real = D.DemoSession
+
+    def spy(*args, **kwargs):
+        kept.append(kwargs.get("aim_profile"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr("nvp_hri.app.demo.DemoSession", spy)
+    simulate_study(tmp_path / "study.jsonl", n_participants=2, scenarios=("home",))
+    assert len(kept) == 2 and all(isinstance(p, AimProfile) for p in kept) and kept[0] is not kept[1]
+
+
 def test_demo_writes_a_record_only_when_asked(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     path = tmp_path / "demo.jsonl"

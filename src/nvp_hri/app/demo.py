@@ -164,10 +164,12 @@ class DemoSession:
     3D log, speech); :meth:`command` injects a word as if it were heard (the view's buttons);
     ``out_dir``: a picture per executed command. ``planner``/``fallback``: built planners (e.g. an
     LLM and the grammar planner to take over when its attempts are spent); default:
-    ``config.planner`` built by name, no fallback."""
+    ``config.planner`` built by name, no fallback. ``aim_profile``: one operator's
+    :class:`~nvp_hri.posture.pointing.AimProfile`, kept and sharpened over every run of this session
+    (one participant doing several tasks); None: each run meets a new operator."""
 
     def __init__(self, config: DemoConfig | None = None, out_dir: str | Path | None = None, observers=(),
-                 planner=None, fallback=None):
+                 planner=None, fallback=None, aim_profile=None):
         self.config = config or DemoConfig()
         self.observers = list(observers)
         self.out_dir = Path(out_dir) if out_dir else None
@@ -175,6 +177,7 @@ class DemoSession:
         self.check = CrossCheckConfig(home_tcp=self.config.cell.home_tcp)
         self.planner = planner if planner is not None else build_planner(self.config.planner, check=self.check)
         self.fallback = fallback
+        self.aim_profile = aim_profile
         self._loop: InteractionLoop | None = None
 
     def command(self, word: str) -> None:
@@ -216,6 +219,8 @@ class DemoSession:
         self._loop = loop = InteractionLoop(stages, loop_config, clock, observers=[*observers, *self.observers],
                                             run_info={"scenario": scenario.name, "seed": seed},
                                             outcome=scorer.finish)
+        if self.aim_profile is not None:
+            loop.aim_profile = self.aim_profile
         try:
             loop.run()
         except NvpHriError:

@@ -92,8 +92,10 @@ def at_speaking_rate(scenario, rate: float):
 
 def simulate_study(record_path, n_participants: int = 12, scenarios=("S1", "S2", "S3"), repeats: int = 1,
                    seed: int = 0, progress=None, base_config=None) -> int:
-    """Run every participant through every scenario ``repeats`` times, appending to ``record_path``.
-    Returns the number of runs."""
+    """Run every participant through every scenario ``repeats`` times, appending to ``record_path``;
+    each participant's aiming profile is kept over their runs, as over one sitting. Returns the
+    number of runs."""
+    from ..posture.pointing import AimProfile
     from ..sim.scenarios import load_scenarios
     from .demo import DemoConfig, DemoSession
 
@@ -110,7 +112,7 @@ def simulate_study(record_path, n_participants: int = 12, scenarios=("S1", "S2",
         rate = params.pop("speech_rate")
         config = replace(base, operator=replace(base.operator, **params))
         recorder = InteractionRecorder(record_path, person)
-        session = DemoSession(config, observers=[recorder])
+        session = DemoSession(config, observers=[recorder], aim_profile=AimProfile())
         for s_i, name in enumerate(scenarios):
             scenario = at_speaking_rate(known[name], rate)
             for rep in range(repeats):
