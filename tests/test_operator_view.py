@@ -52,6 +52,10 @@ def test_every_url_needs_the_token_and_buttons_do_what_the_words_do():
         view(Event("waiting", 2.0, {"reason": "the perception node is gone"}))  # the distributed form
         state = json.loads(_get(f"{base}/state?token={view.token}")[1])
         assert state["prompt"] == "Waiting: the perception node is gone"
+        assert state["aim"] is None
+        view(Event("aim", 3.0, {"text": "aims along forearm (71 %), 5 targets confirmed; asks within 3°"}))
+        state = json.loads(_get(f"{base}/state?token={view.token}")[1])
+        assert state["aim"].startswith("aims along forearm")
     assert pressed == ["stop"]
     with pytest.raises(ConfigError):
         OperatorView(port=70000)

@@ -393,6 +393,20 @@ def test_an_adapted_operator_is_asked_about_neighbours_a_new_operator_is_not():
         TrackerConfig(adapted_after=-1)
 
 
+def test_the_aim_summary_says_how_the_tracker_reads_the_operator():
+    from nvp_hri.posture.pointing import AimProfile, aim_summary
+
+    new = aim_summary(TrackerConfig(), AimProfile())
+    assert new["leading"] in ("eye_index", "forearm") and new["confirmed"] == 0 and new["margin_deg"] == 1.5
+    assert new["text"] == "a new operator: eye → fingertip 45 %, forearm 45 %, shoulder → wrist 10 %; asks within 1.5°"
+    known = AimProfile({"eye_index": 0.45, "forearm": 4.0, "shoulder_wrist": 0.1}, confirmed=5,
+                       offset_sums={"forearm": [-10.0, 4.0, 5]})
+    s = aim_summary(TrackerConfig(), known)
+    assert s["leading"] == "forearm" and s["margin_deg"] == 3.0 and s["offset_deg"] == [-1.25, 0.5]
+    assert s["text"] == "aims along forearm (88 %), 5 targets confirmed, turned -1.2° / +0.5°; asks within 3°"
+    assert aim_summary(TrackerConfig.paper(), known)["text"] == "reads the forearm ray; never asks"
+
+
 def test_a_residual_too_large_for_an_aiming_offset_teaches_no_offset():
     """A target confirmed 20° off the ray (a glance away, another style) is no offset of this person."""
     from nvp_hri.posture.pointing import AimProfile

@@ -215,9 +215,16 @@ def test_a_participants_aiming_profile_is_kept_over_their_runs(monkeypatch, tmp_
 
     s1 = load_scenarios()["S1"]
     profile = AimProfile()
-    session = D.DemoSession(aim_profile=profile)
+    events = []
+    session = D.DemoSession(aim_profile=profile, observers=[events.append])
     assert session.run(s1, 3).success and profile.confirmed == 1
     assert session.run(s1, 4).success and profile.confirmed == 2  # the same person, one more target
+    # Each run tells the view and the records how the tracker reads this person, at its start and
+    # after the command that confirmed a target.
+    aims = [e.data for e in events if e.kind == "aim"]
+    assert [a["confirmed"] for a in aims] == [0, 1, 1, 2]
+    assert aims[0]["text"].startswith("a new operator") and aims[1]["text"].startswith("aims along eye → fingertip")
+    assert all(a["margin_deg"] == 1.5 for a in aims)  # 3° only after 4 targets
     fresh = D.DemoSession()
     assert fresh.run(s1, 3).success and fresh.aim_profile is None
     kept = []

@@ -9,6 +9,9 @@ Event kinds and their ``data`` (JSON-able fields; times are seconds on the sessi
 
 ===============  ===============================================================================
 ``run_start``    ``scenario``, ``seed`` (simulation), ``participant`` (dict or None)
+``aim``          how the tracker reads the operator, at the start and after each command that
+                 confirmed targets (:func:`~nvp_hri.posture.pointing.aim_summary`): ``ray``,
+                 ``confirmed``, ``weights``, ``leading``, ``offset_deg``, ``margin_deg``, ``text``
 ``scene``        ``segment`` (commands so far), ``gamma`` (list of Γ dicts), ``carried`` (the held
                  object's Γ index or None), ``segmentation_ms``, ``scene_ms``; live objects:
                  ``frame`` (RGBDFrame), ``scene`` (Scene), ``masks``

@@ -47,7 +47,7 @@ from ..intent import IntentFuser
 from ..language.grammar import Utterance, parse_utterance
 from ..perception.scene_builder import build_scene
 from ..planning import PlanRequest, plan_and_check
-from ..posture.pointing import AimProfile, TargetTracker, TrackerConfig, resolve_choice
+from ..posture.pointing import AimProfile, TargetTracker, TrackerConfig, aim_summary, resolve_choice
 from ..robots.base import body_reach, pose_of
 from ..safety.crosscheck import CrossCheckConfig, shared_arm
 from ..safety.envelope import Envelope
@@ -272,6 +272,7 @@ class InteractionLoop:
         st.robot.connect()
         st.camera.open()
         self.events.emit("run_start", self.clock.now(), **self.run_info)
+        self._emit_aim()
         try:
             while not cfg.max_commands or len(self.report.commands) < cfg.max_commands:
                 if not st.speech.more():
@@ -347,9 +348,17 @@ class InteractionLoop:
         """The arm did what the operator asked: each target they locked is evidence of how they aim."""
         if self._tracker is None:
             return
+        confirmed = False
         for step in intent.steps:
             if step.target is not None and step.approved_at is not None:
                 self._tracker.confirm(step.approved_at, step.target)
+                confirmed = True
+        if confirmed:
+            self._emit_aim()
+
+    def _emit_aim(self) -> None:
+        """'aim': how the tracker reads this operator now (the view shows it, the records keep it)."""
+        self.events.emit("aim", self.clock.now(), **aim_summary(self.config.pointing, self.aim_profile))
 
     _waiting: str | None = None
     _camera_gone: StageUnavailable | None = None

@@ -501,6 +501,45 @@ class TrackerConfig:
                    window_before=0.30, window_after=0.10, dwell_frames=1)
 
 
+def margin_for(config: TrackerConfig, profile: AimProfile) -> float | None:
+    """The ambiguity margin a tracker of ``config`` uses for the operator of ``profile`` (degrees for
+    the angle metric; None: never ask): ``adapted_ambiguity_margin`` once the profile holds
+    ``adapted_after`` confirmed targets (ray "mixture"), else ``ambiguity_margin``."""
+    c = config
+    if c.ambiguity_margin is None or c.adapted_ambiguity_margin is None or c.ray != "mixture" \
+            or profile.confirmed < c.adapted_after:
+        return c.ambiguity_margin
+    return c.adapted_ambiguity_margin
+
+
+#: How the view and records name each ray kind.
+RAY_NAMES = {"eye_index": "eye → fingertip", "forearm": "forearm", "shoulder_wrist": "shoulder → wrist"}
+
+
+def aim_summary(config: TrackerConfig, profile: AimProfile) -> dict:
+    """How the tracker reads this operator now, for the view and the records: ``confirmed``
+    targets, the rays' ``weights``, the ``leading`` ray kind and its learned ``offset_deg``
+    (azimuth, elevation, degrees), the ``margin_deg`` in use, and a one-line ``text``."""
+    margin = margin_for(config, profile)
+    ask = "never asks" if margin is None else f"asks within {margin:g}°"
+    if config.ray != "mixture":
+        return {"ray": config.ray, "confirmed": profile.confirmed, "margin_deg": margin,
+                "text": f"reads the {RAY_NAMES.get(config.ray, config.ray)} ray; {ask}"}
+    w = profile.weights()
+    leading = max(MIXTURE_RAYS, key=lambda k: (w[k], -MIXTURE_RAYS.index(k)))
+    offset = profile.offset(leading) if config.learn_offsets else (0.0, 0.0)
+    if profile.confirmed == 0:  # nothing learnt: say the prior, not a "leading" ray it does not have
+        text = "a new operator: " + ", ".join(f"{RAY_NAMES[k]} {100 * w[k]:.0f} %" for k in MIXTURE_RAYS)
+    else:
+        text = (f"aims along {RAY_NAMES[leading]} ({100 * w[leading]:.0f} %), {profile.confirmed} "
+                f"target{'s' if profile.confirmed != 1 else ''} confirmed")
+    if config.learn_offsets and np.hypot(*offset) >= 0.5:
+        text += f", turned {offset[0]:+.1f}° / {offset[1]:+.1f}°"
+    return {"ray": "mixture", "confirmed": profile.confirmed, "weights": {k: round(v, 3) for k, v in w.items()},
+            "leading": leading, "offset_deg": [round(offset[0], 2), round(offset[1], 2)], "margin_deg": margin,
+            "text": f"{text}; {ask}"}
+
+
 class TargetTracker:
     """Per-frame rays over the last ``history_s`` seconds; the target at a given time for an action."""
 
@@ -538,14 +577,9 @@ class TargetTracker:
 
     @property
     def margin(self) -> float | None:
-        """The ambiguity margin in use (degrees for the angle metric; None: never ask): the config's
-        ``adapted_ambiguity_margin`` once this operator's profile holds ``adapted_after`` confirmed
-        targets (ray "mixture"), else ``ambiguity_margin``."""
-        c = self.config
-        if c.ambiguity_margin is None or c.adapted_ambiguity_margin is None or not self.mixture \
-                or self.profile.confirmed < c.adapted_after:
-            return c.ambiguity_margin
-        return c.adapted_ambiguity_margin
+        """The ambiguity margin in use (degrees for the angle metric; None: never ask):
+        :func:`margin_for` this config and operator."""
+        return margin_for(self.config, self.profile)
 
     def display_kind(self) -> str:
         """The ray drawn and kept per frame: the configured one, or the mixture's heaviest."""

@@ -70,7 +70,7 @@ class OperatorView:
         self._closing = False
         self._state = {"state": "idle", "state_text": STATE_TEXT["idle"], "heard": [], "target": None,
                        "target_name": None, "action": None, "verdict": None, "plan_steps": [], "execution": None,
-                       "prompt": None, "scenario": None, "locked": [], "image": 0, "commands": []}
+                       "prompt": None, "scenario": None, "locked": [], "image": 0, "commands": [], "aim": None}
         self._png = b""
         self._frame = self._scene = self._skeleton = self._verdict = self._intent = self._ray = None
         self._last_render = 0.0
@@ -194,6 +194,8 @@ class OperatorView:
                 s["heard"] = (s["heard"] + [{"text": d.get("text"), "t": round(event.t, 2),
                                              "source": d.get("source")}])[-8:]
                 s["prompt"] = d.get("prompt")
+            elif k == "aim":
+                s["aim"] = d.get("text")
             elif k == "approval":
                 s["locked"] = s["locked"] + [{"action": d.get("action"), "target": d.get("target"),
                                               "name": self._names.get(d.get("target"))}]
