@@ -146,3 +146,25 @@ def test_the_confirm_and_cancel_buttons_are_heard_like_the_words(word):
         assert kinds[button + 1] == "approval" and rec.success
     else:  # what was said so far is dropped: the spoken "confirm" and "done" find no action
         assert "approval" not in kinds and not rec.success and "never completed" in rec.failure
+
+
+def test_mask_edges_drawn_from_each_masks_box_match_the_whole_frame_erosion():
+    """The view outlines each object by the inner edge of its mask; eroding only the mask's box
+    gives the same pixels as eroding the whole frame, masks touching the border included."""
+    import numpy as np
+    from scipy import ndimage
+
+    from nvp_hri.feedback.draw import mask_edge
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        mask = np.zeros((60, 80), bool)
+        y, x = rng.integers(-10, 60), rng.integers(-10, 80)
+        mask[max(0, y):y + rng.integers(1, 30), max(0, x):x + rng.integers(1, 30)] = True
+        mask &= rng.random(mask.shape) < 0.97  # holes
+        got = np.zeros_like(mask)
+        edge = mask_edge(mask)
+        if edge is not None:
+            got[edge[0]] = edge[1]
+        assert (got == (mask & ~ndimage.binary_erosion(mask, iterations=2))).all()
+    assert mask_edge(np.zeros((4, 4), bool)) is None
