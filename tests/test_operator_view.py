@@ -103,6 +103,9 @@ def test_the_page_follows_a_run_and_its_stop_button_halts_the_arm(tmp_path):
             heard = page.inner_text("#heard")
             assert "and put it there" in heard and "pick this" in heard
             assert "cross-check passed" in page.inner_text("#verdict")
+            # While the arm moves, the page names what it acts on, not where the hand points now.
+            moving = page.inner_text("#target")
+            assert moving.startswith("pick #") and " → place #" in moving, moving
             page.wait_for_timeout(800)  # the image with the planned path is drawn on the view's own thread
             page.screenshot(path=str(tmp_path / "view-executing.png"))
             page.click("#stop")

@@ -70,7 +70,8 @@ class OperatorView:
         self._closing = False
         self._state = {"state": "idle", "state_text": STATE_TEXT["idle"], "heard": [], "target": None,
                        "target_name": None, "action": None, "verdict": None, "plan_steps": [], "execution": None,
-                       "prompt": None, "scenario": None, "locked": [], "image": 0, "commands": [], "aim": None}
+                       "prompt": None, "scenario": None, "locked": [], "image": 0, "commands": [], "aim": None,
+                       "moving": []}
         self._png = b""
         self._frame = self._scene = self._skeleton = self._verdict = self._intent = self._ray = None
         self._last_render = 0.0
@@ -167,7 +168,7 @@ class OperatorView:
             s = self._state
             render = False
             if k == "run_start":
-                s.update(heard=[], locked=[], verdict=None, plan_steps=[], execution=None, prompt=None,
+                s.update(heard=[], locked=[], moving=[], verdict=None, plan_steps=[], execution=None, prompt=None,
                          scenario=d.get("scenario"), target=None, target_name=None)
                 self._verdict = self._intent = None
             elif k == "scene" and "frame" in event.objects:
@@ -205,6 +206,10 @@ class OperatorView:
                 s["prompt"] = f"Waiting: {d.get('reason')}"
             elif k == "intent":
                 self._intent = event.objects.get("intent_obj")
+                # While the arm moves, the page names the targets it acts on, not where the hand points.
+                s["moving"] = [{"action": st.get("action"), "target": st.get("target"),
+                                "name": self._names.get(st.get("target"))}
+                               for st in (d.get("intent") or {}).get("steps", []) if st.get("target") is not None]
                 render = True
             elif k == "plan":
                 self._verdict = event.objects.get("verdict")
