@@ -331,7 +331,10 @@ def test_s3_over_ros_pours_into_the_bowl(roscore, tmp_path):
 
 
 def test_killing_roscore_mid_plan_stops_the_arm_and_nothing_more_is_sent(roscore, tmp_path):
-    cell = _wiring_cell(tmp_path, "S1", 0)
+    # Seed 4: its S1 object stands 0.36 m out, far from the operator. Seed 0's stands at 0.68 m, where the
+    # approach passes close to the person's head box: under load the live skeleton leaned into it once
+    # and the plan was rightly refused, so nothing ran for the test to cut off.
+    cell = _wiring_cell(tmp_path, "S1", 4)
     env = roscore.env
     sim = nvp_hri("sim-node", "--config", cell, "--report", tmp_path / "sim.json", env=env,
                   stdout=subprocess.DEVNULL, stderr=open(tmp_path / "sim.err", "w"))
