@@ -315,6 +315,10 @@ def _sim_cell(tmp_path, router: str, scenario: str = "S1", realtime: float = 4.0
         text += f"nodes = {json.dumps(list(nodes))}\n"
     text = text.replace('router = "tcp/127.0.0.1:7447"', f'router = "{router}"')
     text = text.replace('scenario = "S1"', f'scenario = "{scenario}"').replace("realtime = 1.0 ", f"realtime = {realtime} ")
+    # An operator who aims well (σ = 2°, not the study's 5°), as in the ROS end-to-end tests: these test
+    # the wiring of five processes on a busy 2-core machine, not pointing at a layout's borderline pair.
+    assert "[sim]\n" in text
+    text = text.replace("[sim]\n", "[sim]\nsigma_deg = 2.0\n", 1)
     path = tmp_path / f"cell-{scenario}.toml"
     path.write_text(text)
     from nvp_hri.config import load_cell
