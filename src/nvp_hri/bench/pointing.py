@@ -88,8 +88,9 @@ def _adapted_margin(text: str) -> float | None | str:
     """Degrees, "none" (None: the new operator's margin throughout) or "default" (the tracker's)."""
     import argparse
 
-    if text.strip().lower() in ("none", "default"):
-        return None if text.strip().lower() == "none" else "default"
+    word = text.strip().lower()
+    if word in ("none", "default"):
+        return None if word == "none" else "default"
     v = _degrees(text)
     if v > 45:
         raise argparse.ArgumentTypeError(f"expected degrees in 0..45 or 'none', got {text!r}")

@@ -379,6 +379,11 @@ class AimProfile:
         total = sum(self.counts.get(k, 0.0) for k in MIXTURE_RAYS)
         return {k: self.counts.get(k, 0.0) / total for k in MIXTURE_RAYS}
 
+    def leading(self) -> str:
+        """The heaviest ray kind (the first of :data:`MIXTURE_RAYS` on a tie)."""
+        w = self.weights()
+        return max(MIXTURE_RAYS, key=lambda k: (w[k], -MIXTURE_RAYS.index(k)))
+
     def observe(self, angles_deg: dict, spread_deg: float) -> None:
         """One confirmed target: ``angles_deg`` from each ray kind's (filtered) ray to it."""
         w = self.weights()
@@ -497,8 +502,7 @@ class TrackerConfig:
     def paper(cls) -> TrackerConfig:
         """The paper's: right forearm, point-to-line distance, majority vote, never asks."""
         return cls(ray="forearm", arm="right", metric="line", ambiguity_margin=None, adapted_ambiguity_margin=None,
-                   filtered=False,
-                   window_before=0.30, window_after=0.10, dwell_frames=1)
+                   filtered=False, window_before=0.30, window_after=0.10, dwell_frames=1)
 
 
 def margin_for(config: TrackerConfig, profile: AimProfile) -> float | None:
@@ -525,8 +529,7 @@ def aim_summary(config: TrackerConfig, profile: AimProfile) -> dict:
     if config.ray != "mixture":
         return {"ray": config.ray, "confirmed": profile.confirmed, "margin_deg": margin,
                 "text": f"reads the {RAY_NAMES.get(config.ray, config.ray)} ray; {ask}"}
-    w = profile.weights()
-    leading = max(MIXTURE_RAYS, key=lambda k: (w[k], -MIXTURE_RAYS.index(k)))
+    w, leading = profile.weights(), profile.leading()
     offset = profile.offset(leading) if config.learn_offsets else (0.0, 0.0)
     if profile.confirmed == 0:  # nothing learnt: say the prior, not a "leading" ray it does not have
         text = "a new operator: " + ", ".join(f"{RAY_NAMES[k]} {100 * w[k]:.0f} %" for k in MIXTURE_RAYS)
@@ -583,10 +586,7 @@ class TargetTracker:
 
     def display_kind(self) -> str:
         """The ray drawn and kept per frame: the configured one, or the mixture's heaviest."""
-        if not self.mixture:
-            return self.config.ray
-        w = self.profile.weights()
-        return max(MIXTURE_RAYS, key=lambda k: (w[k], -MIXTURE_RAYS.index(k)))
+        return self.profile.leading() if self.mixture else self.config.ray
 
     def rays_of(self, skeleton_base: Skeleton) -> dict:
         """{kind: ray} of every ray the tracker weighs (one for a single-ray config)."""
